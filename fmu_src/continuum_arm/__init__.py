@@ -1,0 +1,9 @@
+"""Modal spatial dynamics of variable-length multisection continuum arms (Godage et al., IJRR 2016).
+
+The public API: `ArmParameters` and `SectionParameters` (parameters), `ContinuumArm` (kinematics and
+dynamics, Eq. 2-58) and `simulate` (time integration of Eq. 58).
+"""
+from .arm import ContinuumArm
+from .parameters import ArmParameters, SectionParameters
+
+__all__ = ["ArmParameters", "ContinuumArm", "SectionParameters"]

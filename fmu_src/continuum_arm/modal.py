@@ -1,0 +1,125 @@
+"""Run-time side of the symbolic layer: load (or derive once) and evaluate the generated tables.
+
+The tables hold the modal HTM (Appendix A.2) and the xi-integrals of Sec. 3.2-3.4 as polynomials in
+the section coordinates w = (u, v, s) (see `symbolic`).  This module never imports sympy unless a
+table is missing and has to be derived.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import scipy.sparse as sparse
+
+from .parameters import check_order
+
+#: Bumped whenever the layout of the generated tables changes (part of the inputs hash).
+TABLE_FORMAT = 1
+GENERATED_DIR = Path(__file__).with_name("generated")
+CACHE_ENV = "CONTINUUM_ARM_CACHE"
+
+
+def inputs_hash(order: int) -> str:
+    """Hash of what a table is generated from: the generator's source, the table format, the order."""
+    text = Path(__file__).with_name("symbolic.py").read_text(encoding="utf-8")
+    return hashlib.sha256(f"{TABLE_FORMAT}|{order}|{text}".encode()).hexdigest()[:16]
+
+
+def table_path(order: int, cache_dir: Path | None = None) -> Path:
+    """Where the table of `order` is cached: `cache_dir`, $CONTINUUM_ARM_CACHE, or the package."""
+    folder = cache_dir or (Path(os.environ[CACHE_ENV]) if os.environ.get(CACHE_ENV) else GENERATED_DIR)
+    return Path(folder) / f"modal_order{order}.npz"
+
+
+@dataclass(frozen=True)
+class ModalTables:
+    """The generated polynomials of one modal order, ready to evaluate."""
+
+    order: int
+    header: dict
+    exponents: np.ndarray          # (n_mono, 3) exponents of u, v, s
+    coeffs: sparse.csr_matrix      # (n_rows, n_mono) coefficients in w-coordinates
+    slice_exponents: np.ndarray    # (n_slice_mono, 4) exponents of xi, u, v, s
+    slice_coeffs: np.ndarray       # (12, n_slice_mono): the 9 entries of R then the 3 of p
+
+    @property
+    def layout(self) -> dict:
+        return self.header["layout"]
+
+    def monomials(self, w: np.ndarray) -> np.ndarray:
+        """The monomial basis at w of shape (..., 3), as (..., n_mono); complex w is allowed."""
+        return _monomials(np.asarray(w), self.exponents)
+
+    def section_operator(self, B: np.ndarray) -> sparse.csr_matrix:
+        """Coefficients of every table in q-coordinates for a section whose w = B q + c.
+
+        A table with d derivative indices over w gets them mapped to q by the chain rule,
+        d/dq_j = sum_a B[a, j] d/dw_a, which is exact because w is linear in q.
+        """
+        dense = self.coeffs.toarray()
+        blocks = []
+        for name, entry in self.layout.items():
+            shape, n_deriv = entry["shape"], entry["n_deriv"]
+            rows = dense[entry["offset"]: entry["offset"] + int(np.prod(shape))]
+            block = rows.reshape(*shape, -1)
+            for axis in range(n_deriv):
+                block = np.moveaxis(np.tensordot(B, block, axes=([0], [axis])), 0, axis)
+            blocks.append(block.reshape(-1, block.shape[-1]))
+        return sparse.csr_matrix(np.vstack(blocks))
+
+    def unpack(self, flat: np.ndarray) -> dict[str, np.ndarray]:
+        """Split one section's evaluated rows (in layout order) into named arrays."""
+        return {name: flat[e["offset"]: e["offset"] + int(np.prod(e["shape"]))].reshape(e["shape"])
+                for name, e in self.layout.items()}
+
+    def slice_htm(self, xi, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Modal R (..., 3, 3) and p (..., 3) at xi for section coordinates w (..., 3)."""
+        w = np.asarray(w)
+        xw = np.concatenate([np.broadcast_to(np.asarray(xi, dtype=w.dtype)[..., None],
+                                             w.shape[:-1] + (1,)), w], axis=-1)
+        values = _monomials(xw, self.slice_exponents) @ self.slice_coeffs.T
+        return values[..., :9].reshape(w.shape[:-1] + (3, 3)), values[..., 9:]
+
+
+def _monomials(x: np.ndarray, exponents: np.ndarray) -> np.ndarray:
+    """prod_k x[..., k] ** exponents[m, k] for every row m, by tables of powers."""
+    top = int(exponents.max()) if exponents.size else 0
+    powers = x[..., None] ** np.arange(top + 1)          # (..., n_var, top + 1)
+    out = powers[..., 0, exponents[:, 0]]
+    for k in range(1, exponents.shape[1]):
+        out = out * powers[..., k, exponents[:, k]]
+    return out
+
+
+def load_tables(order: int = 11, cache_dir: Path | None = None, progress: bool = True) -> ModalTables:
+    """The tables of `order`, read from the cache; derived with sympy and cached when missing or stale."""
+    order = check_order(order)
+    path = table_path(order, cache_dir)
+    tables = _read(path, order)
+    if tables is None:
+        from . import symbolic  # build-time dependency, imported only when a table must be derived
+
+        symbolic.write_tables(symbolic.derive_tables(order, progress=progress), path)
+        tables = _read(path, order)
+        if tables is None:
+            raise RuntimeError(f"the table derived for order {order} could not be read back from {path}")
+    return tables
+
+
+def _read(path: Path, order: int) -> ModalTables | None:
+    """Read a cached table, or None when it is missing or was generated from other inputs."""
+    if not path.exists():
+        return None
+    with np.load(path) as data:
+        header = json.loads(str(data["header"]))
+        if header.get("inputs_hash") != inputs_hash(order):
+            return None
+        n_mono = data["exponents"].shape[0]
+        coeffs = sparse.csr_matrix((data["vals"], (data["rows"], data["cols"])),
+                                   shape=(header["n_rows"], n_mono))
+        return ModalTables(order=order, header=header, exponents=data["exponents"], coeffs=coeffs,
+                           slice_exponents=data["slice_exponents"], slice_coeffs=data["slice_coeffs"])

@@ -21,6 +21,7 @@ from scipy.special import expit
 __all__ = [
     "BAR",
     "elastic_force",
+    "elastic_stiffness",
     "limited_pressure",
     "pressure_to_force",
     "ramp_end",
@@ -105,3 +106,14 @@ def limited_pressure(dt: ArrayLike, p_start: ArrayLike, p_cmd: ArrayLike, rate: 
     falling = np.maximum(p_start - travel, p_cmd)
     ramp = np.where(p_cmd >= p_start, rising, falling)
     return np.where(reached, p_cmd, ramp)
+
+
+def elastic_stiffness(q: ArrayLike, Kmin: ArrayLike, Kmax: ArrayLike, mu: ArrayLike,
+                      lmin: ArrayLike, lmax: ArrayLike) -> np.ndarray:
+    """d(K(q) q)/dq per actuator (N/m): the tangent stiffness of the elastic term (Eq. 56, Sec. 4.3)."""
+    q = np.asarray(q, dtype=float)
+    mu = np.asarray(mu, dtype=float)
+    above = expit(2.0 * mu * (q - np.asarray(lmax, dtype=float)))
+    below = expit(-2.0 * mu * (q - np.asarray(lmin, dtype=float)))
+    dK = np.asarray(Kmax, dtype=float) * 2.0 * mu * (above * (1.0 - above) - below * (1.0 - below))
+    return stiffness(q, Kmin, Kmax, mu, lmin, lmax) + q * dK

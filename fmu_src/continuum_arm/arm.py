@@ -4,7 +4,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-import scipy.sparse as sparse
+import scipy.linalg
 from scipy.integrate import quad
 
 from . import actuation, dynamics, kinematics
@@ -28,18 +28,15 @@ class ContinuumArm:
         maps = [kinematics.section_map(sec.r, sec.L0) for sec in params.sections]
         self._B = np.array([B for B, _ in maps])
         self._c = np.array([c for _, c in maps])
-        self._operator = sparse.block_diag([self.tables.section_operator(B) for B in self._B],
-                                           format="csr")
+        self._Bq = scipy.linalg.block_diag(*self._B)          # dw/dq of the whole arm
         self._sections = [
             dynamics.SectionConstants(m=sec.m, Ixx=sec.Ixx, RJ=TJ[:3, :3].copy(), pJ=TJ[:3, 3].copy())
             for sec, TJ in zip(params.sections, kinematics.joint_transforms(params))
         ]
         self._g = np.asarray(params.gravity, dtype=float)
-        sections = params.sections
-        self._Kmin = np.repeat([sec.Kmin for sec in sections], 3)
-        self._lmin = np.repeat([sec.lmin for sec in sections], 3)
-        self._lmax = np.repeat([sec.lmax for sec in sections], 3)
-        self._D = np.repeat([sec.D for sec in sections], 3)
+        self._stiffness_law = (params.per_actuator("Kmin"), params.Kmax, params.mu,
+                               params.per_actuator("lmin"), params.per_actuator("lmax"))
+        self._D = params.per_actuator("D")
 
     @property
     def n_sections(self) -> int:
@@ -81,37 +78,39 @@ class ContinuumArm:
         return kinematics.tip_positions(self.tables, self.params, q)
 
     # -- dynamics ----------------------------------------------------------------------------
-    def section_tables(self, q) -> list[dict]:
-        """The precomputed integrals of every section evaluated at q, in q-coordinates."""
-        w = self._c + np.einsum("nab,nb->na", self._B, np.asarray(q).reshape(-1, 3))
-        values = (self._operator @ self.tables.monomials(w).ravel()).reshape(self.n_sections, -1)
-        return [self.tables.unpack(row) for row in values]
+    # The recursion runs in the section coordinates w = (u, v, s) of every section, which are affine
+    # in q (w_i = B_i q_i + c_i), so M_q = B^T M_w B, G_q = B^T G_w and (C dq)_q = B^T (C_w dw) with
+    # dw = B dq and B = Diag(B_1, ..., B_N): exact, and the tables need no r or L0.
+    def _recursion(self, q: np.ndarray, with_derivatives: bool) -> dynamics.RecursionResult:
+        w = self._c + np.einsum("nab,nb->na", self._B, q.reshape(-1, 3))
+        return dynamics.recursion(self.tables.evaluate(w), self._sections, self._g, with_derivatives)
 
-    def _terms(self, q, with_derivatives: bool) -> dynamics.RecursionResult:
-        return dynamics.recursion(self.section_tables(q), self._sections, self._g, with_derivatives)
+    def _to_q(self, X: np.ndarray, axes: int) -> np.ndarray:
+        """Map the first `axes` axes of a w-coordinate tensor to q-coordinates."""
+        for axis in range(axes):
+            X = np.moveaxis(np.tensordot(self._Bq, X, axes=([0], [axis])), 0, axis)
+        return X
 
     def mass_matrix(self, q) -> np.ndarray:
         """M(q) (Eq. 8, 17, 39-51)."""
-        return self._terms(self._vector(q, "q"), False).M
+        Mw = self._recursion(self._vector(q, "q"), False).M
+        return self._Bq.T @ Mw @ self._Bq
 
     def mass_matrix_derivatives(self, q) -> np.ndarray:
         """dM/dq, shape (3N, 3N, 3N), entry [j, k, s] = dM_jk / dq_s (Eq. 40-52)."""
-        return self._terms(self._vector(q, "q"), True).dM
+        return self._to_q(self._recursion(self._vector(q, "q"), True).dM, 3)
 
     def coriolis_matrix(self, q, dq) -> np.ndarray:
         """C(q, dq) from the Christoffel symbols of M (Eq. 9)."""
-        dM = self._terms(self._vector(q, "q"), True).dM
-        return dynamics.coriolis_matrix(dM, self._vector(dq, "dq"))
+        return dynamics.coriolis_matrix(self.mass_matrix_derivatives(q), self._vector(dq, "dq"))
 
     def gravity_force(self, q) -> np.ndarray:
         """G^g(q) = dP_g/dq (Eq. 55)."""
-        return self._terms(self._vector(q, "q"), False).G
+        return self._Bq.T @ self._recursion(self._vector(q, "q"), False).G
 
     def elastic_force(self, q) -> np.ndarray:
         """G^e(q) = K(l) l with the tanh stiffness law (Eq. 56, Sec. 4.3)."""
-        p = self.params
-        return actuation.elastic_force(self._vector(q, "q"), self._Kmin, p.Kmax, p.mu, self._lmin,
-                                       self._lmax)
+        return actuation.elastic_force(self._vector(q, "q"), *self._stiffness_law)
 
     def damping_force(self, dq) -> np.ndarray:
         """D dq with D = Diag(D_i, D_i, D_i) per section (Eq. 58)."""
@@ -120,11 +119,32 @@ class ContinuumArm:
     def forward_dynamics(self, q, dq, tau) -> np.ndarray:
         """ddq solving M ddq + C dq + D dq + G = tau (Eq. 58)."""
         q, dq, tau = self._vector(q, "q"), self._vector(dq, "dq"), self._vector(tau, "tau")
-        terms = self._terms(q, True)
-        p = self.params
-        rhs = (tau - dynamics.coriolis_force(terms.dM, dq) - self._D * dq - terms.G
-               - actuation.elastic_force(q, self._Kmin, p.Kmax, p.mu, self._lmin, self._lmax))
-        return np.linalg.solve(terms.M, rhs)
+        return self._forward_dynamics(q, dq, tau)[0]
+
+    def _forward_dynamics(self, q, dq, tau):
+        """(ddq, M_q, dM_w, dw) of Eq. 58 for checked inputs."""
+        terms = self._recursion(q, True)
+        dw = self._Bq @ dq
+        M = self._Bq.T @ terms.M @ self._Bq
+        rhs = (tau - self._Bq.T @ (dynamics.coriolis_force(terms.dM, dw) + terms.G) - self._D * dq
+               - actuation.elastic_force(q, *self._stiffness_law))
+        return np.linalg.solve(M, rhs), M, terms.dM, dw
+
+    def state_jacobian(self, q, dq, tau) -> tuple[np.ndarray, np.ndarray]:
+        """(d ddq/dq, d ddq/d dq) of Eq. 58 without the slow gravity and Coriolis-in-q terms.
+
+        Exact in the stiff parts (inertia, elastic tangent stiffness, damping, Coriolis in dq);
+        the omitted dG/dq and d(C dq)/dq are small beside them.  Meant for implicit solvers.
+        """
+        q, dq, tau = self._vector(q, "q"), self._vector(dq, "dq"), self._vector(tau, "tau")
+        ddq, M, dMw, dw = self._forward_dynamics(q, dq, tau)
+        dM = self._to_q(dMw, 3)
+        # d(C dq)_k/d dq_j = sum_h (dM_kj,h + dM_kh,j - dM_jh,k) dq_h (Eq. 9)
+        dC = dM @ dq + np.einsum("khj,h->kj", dM, dq) - np.einsum("jhk,h->kj", dM, dq)
+        stiff = np.diag(actuation.elastic_stiffness(q, *self._stiffness_law)) + dM @ ddq
+        lu = scipy.linalg.lu_factor(M)
+        return (-scipy.linalg.lu_solve(lu, stiff),
+                -scipy.linalg.lu_solve(lu, dC + np.diag(self._D)))
 
     # -- energy ------------------------------------------------------------------------------
     def kinetic_energy(self, q, dq) -> float:
@@ -134,17 +154,16 @@ class ContinuumArm:
 
     def gravity_energy(self, q) -> float:
         """P_g = -sum_i m_i int Psi_i . g dxi (Eq. 25)."""
-        return self._terms(self._vector(q, "q"), False).P
+        return self._recursion(self._vector(q, "q"), False).P
 
     def elastic_energy(self, q) -> float:
         """P_e = sum over actuators of int_0^l K(x) x dx (Eq. 26 with the tanh law), by quadrature."""
-        p = self.params
         q = self._vector(q, "q")
-        lo, hi = self._lmin, self._lmax
+        Kmin, Kmax, mu, lo, hi = self._stiffness_law
 
         def integral(k: int) -> float:
             def force(x: float) -> float:
-                return float(actuation.elastic_force(x, self._Kmin[k], p.Kmax, p.mu, lo[k], hi[k]))
+                return float(actuation.elastic_force(x, Kmin[k], Kmax, mu, lo[k], hi[k]))
             points = [x for x in (lo[k], hi[k]) if min(0.0, q[k]) < x < max(0.0, q[k])]
             return quad(force, 0.0, q[k], points=points or None, limit=200)[0]
 

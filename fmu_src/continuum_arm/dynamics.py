@@ -114,7 +114,7 @@ def _add_derivatives(dM, t, m, Ixx, Theta, gram, a, A, ha, hA, P):
     e = np.einsum("jxy,sy->jsx", A, t["Ipk"])                          # A_j Ip_s
     # Case 1, prior s: T[j, s, k] + T[k, s, j]
     T = m * (np.einsum("jsx,kx->jsk", ha, a + b) + np.einsum("jsx,kx->jsk", hb, a))
-    T += np.einsum("jsab,kac,bc->jsk", hA, A, X, optimize=True)
+    T += np.einsum("jsab,kab->jsk", hA, A @ X)                         # <X, hA_js^T A_k>, X = X^T
     dM[:P, :P, :P] += T.transpose(0, 2, 1) + T.transpose(2, 0, 1)
     # Case 1, local s
     Xs = m * (t["Ippk"] + t["Ippk"].transpose(0, 2, 1)) + Ixx * (t["IRRk"] + t["IRRk"].transpose(0, 2, 1))

@@ -10,6 +10,7 @@ import hashlib
 import json
 import os
 from dataclasses import dataclass
+from functools import cached_property
 from pathlib import Path
 
 import numpy as np
@@ -54,26 +55,18 @@ class ModalTables:
         """The monomial basis at w of shape (..., 3), as (..., n_mono); complex w is allowed."""
         return _monomials(np.asarray(w), self.exponents)
 
-    def section_operator(self, B: np.ndarray) -> sparse.csr_matrix:
-        """Coefficients of every table in q-coordinates for a section whose w = B q + c.
+    def evaluate(self, w: np.ndarray) -> list[dict[str, np.ndarray]]:
+        """Every table at the section coordinates w (N, 3), one dict of named arrays per section.
 
-        A table with d derivative indices over w gets them mapped to q by the chain rule,
-        d/dq_j = sum_a B[a, j] d/dw_a, which is exact because w is linear in q.
+        Derivative axes are with respect to w = (u, v, s) (see `symbolic.TABLES`).
         """
-        dense = self.coeffs.toarray()
-        blocks = []
-        for name, entry in self.layout.items():
-            shape, n_deriv = entry["shape"], entry["n_deriv"]
-            rows = dense[entry["offset"]: entry["offset"] + int(np.prod(shape))]
-            block = rows.reshape(*shape, -1)
-            for axis in range(n_deriv):
-                block = np.moveaxis(np.tensordot(B, block, axes=([0], [axis])), 0, axis)
-            blocks.append(block.reshape(-1, block.shape[-1]))
-        return sparse.csr_matrix(np.vstack(blocks))
+        values = self.coeffs @ self.monomials(w).T            # (n_rows, N)
+        return [{name: values[rows, i].reshape(shape) for name, (rows, shape) in self._slices.items()}
+                for i in range(values.shape[1])]
 
-    def unpack(self, flat: np.ndarray) -> dict[str, np.ndarray]:
-        """Split one section's evaluated rows (in layout order) into named arrays."""
-        return {name: flat[e["offset"]: e["offset"] + int(np.prod(e["shape"]))].reshape(e["shape"])
+    @cached_property
+    def _slices(self) -> dict[str, tuple[slice, tuple[int, ...]]]:
+        return {name: (slice(e["offset"], e["offset"] + int(np.prod(e["shape"]))), tuple(e["shape"]))
                 for name, e in self.layout.items()}
 
     def slice_htm(self, xi, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -14,6 +14,7 @@ import numpy as np
 from scipy.integrate import BDF, LSODA, Radau
 from tqdm import tqdm
 
+from . import actuation
 from .arm import ContinuumArm
 
 SOLVERS = {"BDF": BDF, "Radau": Radau, "LSODA": LSODA}
@@ -62,6 +63,11 @@ class Integrator:
         n = self.arm.n_dof
         return np.concatenate([x[n:], self.arm.forward_dynamics(x[:n], x[n:], self.force(t))])
 
+    def _jac(self, t: float, x: np.ndarray) -> np.ndarray:
+        n = self.arm.n_dof
+        J_q, J_dq = self.arm.state_jacobian(x[:n], x[n:], self.force(t))
+        return np.block([[np.zeros((n, n)), np.eye(n)], [J_q, J_dq]])
+
     def advance(self, t1: float) -> np.ndarray:
         """Integrate to t1 >= t and return x(t1)."""
         if not t1 >= self.t:
@@ -70,7 +76,7 @@ class Integrator:
             return self.x
         if self._solver is None:
             self._solver = SOLVERS[self.method](self._rhs, self.t, self.x, HORIZON, rtol=self.rtol,
-                                                atol=self.atol)
+                                                atol=self.atol, jac=self._jac)
         solver = self._solver
         while solver.t < t1:
             message = solver.step()
@@ -83,46 +89,135 @@ class Integrator:
         return self.x
 
 
+class HeldInputs:
+    """The force law over a stretch of time with the inputs held (Sec. 5.1, Eq. 58):
+
+    tau(t) = tau_cmd + A * p_limited(t), where p_limited moves from p_ref (its value at t_ref) toward
+    the held command p_cmd at the arm's pressure rate (bar/s; 0 = no limit).
+    """
+
+    def __init__(self, arm: ContinuumArm, t_ref: float, tau_cmd, p_cmd, p_ref):
+        self.t_ref = float(t_ref)
+        self.tau_cmd = np.array(tau_cmd, dtype=float)
+        self.p_cmd = np.array(p_cmd, dtype=float)
+        self.p_ref = np.array(p_ref, dtype=float)
+        self._area = arm.params.per_actuator("area")
+        self._rate = arm.params.pressure_rate
+
+    def pressure(self, t: float) -> np.ndarray:
+        """p_limited(t) in bar."""
+        return actuation.limited_pressure(max(t - self.t_ref, 0.0), self.p_ref, self.p_cmd, self._rate)
+
+    def __call__(self, t: float) -> np.ndarray:
+        return self.tau_cmd + actuation.pressure_to_force(self.pressure(t), self._area)
+
+
+class ArmSimulator:
+    """Eq. 58 under inputs that are held between calls, as an FMU's over a communication step.
+
+    The solver keeps running while tau and p stay the same, so the trajectory depends on where the
+    inputs change, not on how often the state is read.  `state()`/`restore()` round-trip everything
+    (time, q, dq, the rate limiter) as plain Python data; the solver restarts after a restore.
+    """
+
+    def __init__(self, arm: ContinuumArm, t0: float, q0, dq0, rtol: float = DEFAULT_RTOL,
+                 atol: float = DEFAULT_ATOL, method: str = "BDF"):
+        self.arm = arm
+        zero = np.zeros(arm.n_dof)
+        self.inputs = HeldInputs(arm, t0, zero, zero, zero)
+        self.integrator = Integrator(arm, t0, q0, dq0, self.inputs, rtol=rtol, atol=atol, method=method)
+
+    @property
+    def t(self) -> float:
+        return self.integrator.t
+
+    @property
+    def q(self) -> np.ndarray:
+        return self.integrator.q
+
+    @property
+    def dq(self) -> np.ndarray:
+        return self.integrator.dq
+
+    @property
+    def p_limited(self) -> np.ndarray:
+        """The rate limiter's output now (bar)."""
+        return self.inputs.pressure(self.t)
+
+    def set_inputs(self, tau, p) -> None:
+        """Hold actuator forces tau (N) and pressure commands p (bar) from now on."""
+        tau = self.arm._vector(tau, "tau")
+        p = self.arm._vector(p, "p")
+        if np.array_equal(tau, self.inputs.tau_cmd) and np.array_equal(p, self.inputs.p_cmd):
+            return
+        self.inputs = HeldInputs(self.arm, self.t, tau, p, self.p_limited)
+        self.integrator.set_force(self.inputs)
+
+    def advance(self, t1: float) -> None:
+        """Integrate to t1; on failure the state stays at the last good time."""
+        self.integrator.advance(t1)
+
+    def state(self) -> dict:
+        """Everything that decides the future, as JSON-serialisable data."""
+        return {"t": self.t, "x": self.integrator.x.tolist(), "t_ref": self.inputs.t_ref,
+                "tau_cmd": self.inputs.tau_cmd.tolist(), "p_cmd": self.inputs.p_cmd.tolist(),
+                "p_ref": self.inputs.p_ref.tolist()}
+
+    def restore(self, state: dict) -> None:
+        """Go back to a `state()`; the solver restarts from it."""
+        self.inputs = HeldInputs(self.arm, state["t_ref"], state["tau_cmd"], state["p_cmd"], state["p_ref"])
+        self.integrator.t = float(state["t"])
+        self.integrator.x = np.array(state["x"], dtype=float)
+        self.integrator.set_force(self.inputs)
+
+
 @dataclass
 class SimulationResult:
-    t: np.ndarray        # (n_t,) s
-    q: np.ndarray        # (n_t, 3N) m
-    dq: np.ndarray       # (n_t, 3N) m/s
-    tips: np.ndarray     # (n_t, N, 3) m, section tips in the task frame
-    nfev: int            # right-hand-side evaluations
+    t: np.ndarray          # (n_t,) s
+    q: np.ndarray          # (n_t, 3N) m
+    dq: np.ndarray         # (n_t, 3N) m/s
+    tips: np.ndarray       # (n_t, N, 3) m, section tips in the task frame
+    p_limited: np.ndarray  # (n_t, 3N) bar, the rate limiter's output
+    nfev: int              # right-hand-side evaluations
 
 
-def simulate(arm: ContinuumArm, t_eval, q0, dq0, tau, rtol: float = DEFAULT_RTOL,
+def simulate(arm: ContinuumArm, t_eval, q0, dq0, tau=None, p=None, rtol: float = DEFAULT_RTOL,
              atol: float = DEFAULT_ATOL, method: str = "BDF", progress: bool = False) -> SimulationResult:
     """Integrate Eq. 58 and sample q, dq and the section tips at the times t_eval.
 
-    tau is either a callable tau(t) -> (3N,) or an array (len(t_eval), 3N) of samples, each held from
-    its time to the next (zero-order hold, as an FMU's inputs over a communication step).
+    tau (N) is a callable tau(t) -> (3N,) or an array (len(t_eval), 3N) of samples; p (bar) is an
+    array of pressure-command samples.  Samples are held from their time to the next (zero-order
+    hold, as an FMU's inputs); pressures pass through the rate limiter and the effective areas.
     """
     t_eval = np.asarray(t_eval, dtype=float)
-    if t_eval.ndim != 1 or t_eval.size == 0 or np.any(np.diff(t_eval) <= 0) or not np.all(np.isfinite(t_eval)):
+    if t_eval.ndim != 1 or t_eval.size == 0 or not np.all(np.isfinite(t_eval)) or np.any(np.diff(t_eval) <= 0):
         raise ValueError(f"t_eval: expected a non-empty, finite, increasing 1-D array, got {t_eval!r}")
+    shape = (t_eval.size, arm.n_dof)
+    sim = ArmSimulator(arm, t_eval[0], q0, dq0, rtol=rtol, atol=atol, method=method)
     if callable(tau):
+        if p is not None:
+            raise ValueError("p: pressures go with sampled forces, not with a callable tau")
+        sim.integrator.set_force(tau)
         samples = None
-        force = tau
     else:
-        samples = np.asarray(tau, dtype=float)
-        if samples.shape != (t_eval.size, arm.n_dof):
-            raise ValueError(f"tau: expected a callable or an array of shape {(t_eval.size, arm.n_dof)}, "
-                             f"got {samples.shape}")
-        force = _held(samples[0])
-    integrator = Integrator(arm, t_eval[0], q0, dq0, force, rtol=rtol, atol=atol, method=method)
+        samples = [_samples(x, name, shape) for x, name in ((tau, "tau"), (p, "p"))]
     xs = np.empty((t_eval.size, 2 * arm.n_dof))
+    p_lim = np.zeros(shape)
     for k, t in enumerate(tqdm(t_eval, desc="simulate", disable=not progress, leave=False)):
-        xs[k] = integrator.advance(t)
-        if samples is not None and k > 0 and not np.array_equal(samples[k], samples[k - 1]):
-            integrator.set_force(_held(samples[k]))
+        sim.advance(t)
+        xs[k], p_lim[k] = sim.integrator.x, sim.p_limited
+        if samples is not None:
+            sim.set_inputs(samples[0][k], samples[1][k])
     n = arm.n_dof
     return SimulationResult(t=t_eval, q=xs[:, :n], dq=xs[:, n:], tips=arm.tip_positions(xs[:, :n]),
-                            nfev=integrator.nfev)
+                            p_limited=p_lim, nfev=sim.integrator.nfev)
 
 
-def _held(value: np.ndarray) -> Force:
-    """The force law that holds `value`."""
-    value = np.array(value, dtype=float)
-    return lambda t: value
+def _samples(x, name: str, shape: tuple[int, int]) -> np.ndarray:
+    """Input samples of the given shape (zeros when x is None)."""
+    if x is None:
+        return np.zeros(shape)
+    x = np.asarray(x, dtype=float)
+    if x.shape != shape:
+        raise ValueError(f"{name}: expected an array of shape {shape}, got {x.shape}")
+    return x

@@ -1,0 +1,78 @@
+"""`continuum-arm`: one entry point with subcommands.
+
+Examples:
+    continuum-arm build                       # build/ContinuumArm.fmu, the prototype at order 11
+    continuum-arm build --sections 10 -o build/Arm10.fmu
+    continuum-arm derive --order 9            # regenerate the modal tables of order 9
+    continuum-arm bench                       # timing figures
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+DEFAULT_FMU = Path("build/ContinuumArm.fmu")
+
+
+def _build(args: argparse.Namespace) -> int:
+    from .fmu.builder import build_fmu
+    from .parameters import ArmParameters
+
+    if args.params and args.sections:
+        raise ValueError("--sections and --params: give one of them (the file sets the sections)")
+    params = (ArmParameters.load_json(args.params) if args.params
+              else ArmParameters.uniform(args.sections) if args.sections else ArmParameters.prototype())
+    path = build_fmu(args.output, params=params, order=args.order)
+    print(f"built {path} ({params.n_sections} sections, order {args.order})")
+    return 0
+
+
+def _derive(args: argparse.Namespace) -> int:
+    from . import symbolic
+    from .modal import table_path
+
+    path = table_path(args.order, Path(args.cache_dir) if args.cache_dir else None)
+    symbolic.write_tables(symbolic.derive_tables(args.order, progress=True), path)
+    print(f"wrote {path}")
+    return 0
+
+
+def _bench(args: argparse.Namespace) -> int:
+    from . import bench
+
+    bench.main(quick=args.quick)
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="continuum-arm", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    p = sub.add_parser("build", help="build the FMI 2.0 co-simulation FMU")
+    p.add_argument("--sections", type=int, help="uniform arm of this many sections (default: the prototype)")
+    p.add_argument("--order", type=int, default=11, help="modal order (default 11)")
+    p.add_argument("--params", help="ArmParameters JSON file")
+    p.add_argument("-o", "--output", type=Path, default=DEFAULT_FMU, help=f"FMU path (default {DEFAULT_FMU})")
+    p.set_defaults(func=_build)
+
+    p = sub.add_parser("derive", help="derive and cache the modal tables of an order (sympy)")
+    p.add_argument("--order", type=int, default=11)
+    p.add_argument("--cache-dir", help="where to write (default: the package's generated/ folder)")
+    p.set_defaults(func=_derive)
+
+    p = sub.add_parser("bench", help="time forward_dynamics and simulation against brute force")
+    p.add_argument("--quick", action="store_true", help="fewer repetitions and a shorter brute-force run")
+    p.set_defaults(func=_bench)
+
+    args = parser.parse_args(argv)
+    try:
+        return args.func(args)
+    except (ValueError, OSError) as err:
+        print(f"continuum-arm {args.command}: error: {err}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -49,9 +49,17 @@ def test_prototype_values_match_the_paper():
     assert sum(s.L0 + s.joint_offset for s in arm.sections) == pytest.approx(0.474, rel=1e-12)
 
 
-def test_default_area_is_the_sheath_mid_diameter_circle():
-    # 7 mm and 17 mm sheath OD (Sec. 4.1) -> 12 mm mid diameter.
-    assert A_DEFAULT == pytest.approx(math.pi * (0.012 / 2) ** 2, rel=1e-15)
+def test_default_area_lets_the_smallest_experimental_step_extend_an_actuator():
+    # The elastic force K(l) l peaks just above lmin = 0 (K = Kmin + Kmax/2 there, Sec. 4.3); the
+    # 3 bar steps of Sec. 5.5-5.6 must pass that peak for the actuator to extend at all.
+    from continuum_arm.actuation import elastic_force, pressure_to_force
+
+    arm = ArmParameters.prototype()
+    l = np.linspace(0.0, 0.01, 200_001)
+    for sec in arm.sections:
+        peak = elastic_force(l, sec.Kmin, arm.Kmax, arm.mu, sec.lmin, sec.lmax).max()
+        assert 60.0 < peak < 80.0
+        assert pressure_to_force(3.0, A_DEFAULT) > 1.1 * peak
 
 
 def test_per_actuator_follows_q_order():

@@ -40,10 +40,14 @@ __all__ = [
     "check_order",
 ]
 
-# ASSUMPTION: the paper gives no effective area for its pneumatic muscle actuators (PMAs). This is the
-# area of a circle of the braided sheath's mid diameter: min. OD 7 mm, max. OD 17 mm (Sec. 4.1), mid 12 mm,
-# i.e. radius 0.006 m. It is a parameter (`SectionParameters.area`), to be identified for a real arm.
-A_DEFAULT = math.pi * 0.006**2  # m^2, effective area of one actuator (assumption, see above)
+# ASSUMPTION: the paper gives no effective area for its pneumatic muscle actuators (PMAs). With the
+# tanh stiffness law of Sec. 4.3 and lmin = 0, the elastic force K(l) l of an actuator at rest rises to a
+# peak of about 70 N at l = 0.3 mm (K is Kmin + Kmax/2 at lmin) before it falls to Kmin l: an actuator
+# extends only when its force passes that peak. The smallest steps of the experiments are 3 bar
+# (Sec. 5.5, 5.6), so the area must exceed 70 N / 3 bar = 2.3e-4 m^2; 2.8e-4 m^2 (a 19 mm circle, about
+# the braided sheath's 17 mm maximum OD of Sec. 4.1) gives 84 N at 3 bar. A parameter
+# (`SectionParameters.area`), to be identified for a real arm.
+A_DEFAULT = 2.8e-4  # m^2, effective area of one actuator (assumption, see above)
 
 MIN_ORDER = 3  # Lowest modal order: keeps the first bending terms (cos x to x^2, sin x to x), DESIGN.md.
 DEFAULT_ORDER = 11  # Sec. 4.3: order 11 gives a 0.0043 m maximum tip error on the prototype.

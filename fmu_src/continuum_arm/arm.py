@@ -29,14 +29,22 @@ class ContinuumArm:
         self._B = np.array([B for B, _ in maps])
         self._c = np.array([c for _, c in maps])
         self._Bq = scipy.linalg.block_diag(*self._B)          # dw/dq of the whole arm
-        self._sections = [
-            dynamics.SectionConstants(m=sec.m, Ixx=sec.Ixx, RJ=TJ[:3, :3].copy(), pJ=TJ[:3, 3].copy())
-            for sec, TJ in zip(params.sections, kinematics.joint_transforms(params))
-        ]
+        TJ = kinematics.joint_transforms(params)
+        self._RJ = np.array([T[:3, :3] for T in TJ])
+        self._pJ = np.array([T[:3, 3] for T in TJ])
+        self._m = np.array([sec.m for sec in params.sections])
+        self._Ixx = np.array([sec.Ixx for sec in params.sections])
+        self._offsets = self.tables.offsets(dynamics.TABLE_ORDER)
+        self._top = int(self.tables.exponents.max())
         self._g = np.asarray(params.gravity, dtype=float)
         self._stiffness_law = (params.per_actuator("Kmin"), params.Kmax, params.mu,
                                params.per_actuator("lmin"), params.per_actuator("lmax"))
         self._D = params.per_actuator("D")
+        C = self.tables.coeffs
+        Kmin, Kmax, mu, lmin, lmax = self._stiffness_law
+        self._kernel_constants = (self._B, self._c, self.tables.exponents, self._top, C.indptr, C.indices,
+                                  C.data, self._offsets, self._m, self._Ixx, self._RJ, self._pJ, self._g,
+                                  Kmin, float(Kmax), float(mu), lmin, lmax, self._D)
 
     @property
     def n_sections(self) -> int:
@@ -81,9 +89,13 @@ class ContinuumArm:
     # The recursion runs in the section coordinates w = (u, v, s) of every section, which are affine
     # in q (w_i = B_i q_i + c_i), so M_q = B^T M_w B, G_q = B^T G_w and (C dq)_q = B^T (C_w dw) with
     # dw = B dq and B = Diag(B_1, ..., B_N): exact, and the tables need no r or L0.
-    def _recursion(self, q: np.ndarray, with_derivatives: bool) -> dynamics.RecursionResult:
+    def _recursion(self, q: np.ndarray, with_derivatives: bool):
+        """(M, dM, G, P_g, tips) in w-coordinates (Algorithm 1), dM empty unless asked for."""
         w = self._c + np.einsum("nab,nb->na", self._B, q.reshape(-1, 3))
-        return dynamics.recursion(self.tables.evaluate(w), self._sections, self._g, with_derivatives)
+        C = self.tables.coeffs
+        vals = dynamics.evaluate_tables(w, self.tables.exponents, self._top, C.indptr, C.indices, C.data)
+        return dynamics.recursion(vals, self._offsets, self._m, self._Ixx, self._RJ, self._pJ, self._g,
+                                  with_derivatives)
 
     def _to_q(self, X: np.ndarray, axes: int) -> np.ndarray:
         """Map the first `axes` axes of a w-coordinate tensor to q-coordinates."""
@@ -93,12 +105,12 @@ class ContinuumArm:
 
     def mass_matrix(self, q) -> np.ndarray:
         """M(q) (Eq. 8, 17, 39-51)."""
-        Mw = self._recursion(self._vector(q, "q"), False).M
+        Mw = self._recursion(self._vector(q, "q"), False)[0]
         return self._Bq.T @ Mw @ self._Bq
 
     def mass_matrix_derivatives(self, q) -> np.ndarray:
         """dM/dq, shape (3N, 3N, 3N), entry [j, k, s] = dM_jk / dq_s (Eq. 40-52)."""
-        return self._to_q(self._recursion(self._vector(q, "q"), True).dM, 3)
+        return self._to_q(self._recursion(self._vector(q, "q"), True)[1], 3)
 
     def coriolis_matrix(self, q, dq) -> np.ndarray:
         """C(q, dq) from the Christoffel symbols of M (Eq. 9)."""
@@ -106,7 +118,7 @@ class ContinuumArm:
 
     def gravity_force(self, q) -> np.ndarray:
         """G^g(q) = dP_g/dq (Eq. 55)."""
-        return self._Bq.T @ self._recursion(self._vector(q, "q"), False).G
+        return self._Bq.T @ self._recursion(self._vector(q, "q"), False)[2]
 
     def elastic_force(self, q) -> np.ndarray:
         """G^e(q) = K(l) l with the tanh stiffness law (Eq. 56, Sec. 4.3)."""
@@ -119,16 +131,7 @@ class ContinuumArm:
     def forward_dynamics(self, q, dq, tau) -> np.ndarray:
         """ddq solving M ddq + C dq + D dq + G = tau (Eq. 58)."""
         q, dq, tau = self._vector(q, "q"), self._vector(dq, "dq"), self._vector(tau, "tau")
-        return self._forward_dynamics(q, dq, tau)[0]
-
-    def _forward_dynamics(self, q, dq, tau):
-        """(ddq, M_q, dM_w, dw) of Eq. 58 for checked inputs."""
-        terms = self._recursion(q, True)
-        dw = self._Bq @ dq
-        M = self._Bq.T @ terms.M @ self._Bq
-        rhs = (tau - self._Bq.T @ (dynamics.coriolis_force(terms.dM, dw) + terms.G) - self._D * dq
-               - actuation.elastic_force(q, *self._stiffness_law))
-        return np.linalg.solve(M, rhs), M, terms.dM, dw
+        return dynamics.forward_dynamics(q, dq, tau, *self._kernel_constants)
 
     def state_jacobian(self, q, dq, tau) -> tuple[np.ndarray, np.ndarray]:
         """(d ddq/dq, d ddq/d dq) of Eq. 58 without the slow gravity and Coriolis-in-q terms.
@@ -137,7 +140,9 @@ class ContinuumArm:
         the omitted dG/dq and d(C dq)/dq are small beside them.  Meant for implicit solvers.
         """
         q, dq, tau = self._vector(q, "q"), self._vector(dq, "dq"), self._vector(tau, "tau")
-        ddq, M, dMw, dw = self._forward_dynamics(q, dq, tau)
+        ddq = dynamics.forward_dynamics(q, dq, tau, *self._kernel_constants)
+        Mw, dMw, _, _, _ = self._recursion(q, True)
+        M = self._Bq.T @ Mw @ self._Bq
         dM = self._to_q(dMw, 3)
         # d(C dq)_k/d dq_j = sum_h (dM_kj,h + dM_kh,j - dM_jh,k) dq_h (Eq. 9)
         dC = dM @ dq + np.einsum("khj,h->kj", dM, dq) - np.einsum("jhk,h->kj", dM, dq)
@@ -154,7 +159,7 @@ class ContinuumArm:
 
     def gravity_energy(self, q) -> float:
         """P_g = -sum_i m_i int Psi_i . g dxi (Eq. 25)."""
-        return self._recursion(self._vector(q, "q"), False).P
+        return self._recursion(self._vector(q, "q"), False)[3]
 
     def elastic_energy(self, q) -> float:
         """P_e = sum over actuators of int_0^l K(x) x dx (Eq. 26 with the tanh law), by quadrature."""

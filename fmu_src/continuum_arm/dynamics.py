@@ -25,155 +25,346 @@ own three ("local").  With X = (a, A) the derivatives of the base frame Theta, P
     Case 3 (local j, k):  <m Iqq_jk + Ixx ISS_jk, Theta^T Theta>
 
 with <X, Y> = sum(X * Y) = V(X)^T V(Y) (Identities 2, 3).
+
+The kernels are compiled with numba (cached on disk); the generalized coordinates of a section are
+its w = (u, v, s), which `arm.py` maps to q.
 """
+
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
+from numba import njit
+
+#: The order in which `recursion` expects the table offsets (names of `symbolic.TABLES`).
+TABLE_ORDER = ("Ip", "Ipk", "Ipks", "Ipp", "Ippk", "Ippks", "Iqq", "Iqqs", "IRR", "IRRk", "IRRks",
+               "ISS", "ISSs", "Rt", "Rtk", "Rtks", "pt", "ptk", "ptks")
 
 
-@dataclass(frozen=True)
-class SectionConstants:
-    """What the recursion needs of one section besides its tables."""
-
-    m: float
-    Ixx: float
-    RJ: np.ndarray   # rotation of T^J (Eq. 57)
-    pJ: np.ndarray   # translation of T^J
+@njit(cache=True)
+def _dot(x, y):
+    """x . y for 3-vectors."""
+    return x[0] * y[0] + x[1] * y[1] + x[2] * y[2]
 
 
-@dataclass
-class RecursionResult:
-    M: np.ndarray                 # generalized inertia (Eq. 8, 17)
-    dM: np.ndarray | None         # dM[j, k, s] = dM_jk / dq_s
-    G: np.ndarray                 # gravity force dP_g/dq (Eq. 55)
-    P: float                      # gravitational potential energy (Eq. 25)
-    tips: np.ndarray              # (N, 3) section tips, origins of the carried base frames
+@njit(cache=True)
+def _frob(X, Y):
+    """<X, Y> = sum(X * Y) for 3x3 matrices (Identities 2, 3)."""
+    acc = 0.0
+    for r in range(3):
+        for c in range(3):
+            acc += X[r, c] * Y[r, c]
+    return acc
 
 
-def recursion(tables: list[dict], sections: list[SectionConstants], g: np.ndarray,
-              with_derivatives: bool) -> RecursionResult:
-    """Algorithm 1: M, optionally dM/dq, G and P of the whole arm from the per-section tables."""
-    n = 3 * len(sections)
+@njit(cache=True)
+def _mv(A, x, out):
+    """out = A x for a 3x3 A."""
+    for r in range(3):
+        out[r] = A[r, 0] * x[0] + A[r, 1] * x[1] + A[r, 2] * x[2]
+
+
+@njit(cache=True)
+def _mm(A, B, out):
+    """out = A B for 3x3 matrices."""
+    for r in range(3):
+        for c in range(3):
+            out[r, c] = A[r, 0] * B[0, c] + A[r, 1] * B[1, c] + A[r, 2] * B[2, c]
+
+
+@njit(cache=True)
+def _mmt(A, B, out):
+    """out = A B^T for 3x3 matrices."""
+    for r in range(3):
+        for c in range(3):
+            out[r, c] = A[r, 0] * B[c, 0] + A[r, 1] * B[c, 1] + A[r, 2] * B[c, 2]
+
+
+@njit(cache=True)
+def _mtm(A, B, out):
+    """out = A^T B for 3x3 matrices."""
+    for r in range(3):
+        for c in range(3):
+            out[r, c] = A[0, r] * B[0, c] + A[1, r] * B[1, c] + A[2, r] * B[2, c]
+
+
+@njit(cache=True)
+def evaluate_tables(w, exponents, top, indptr, indices, data):
+    """Every table row of every section at w (N, 3): a CSR matrix times the monomial basis."""
+    n_sec = w.shape[0]
+    n_mono = exponents.shape[0]
+    n_rows = indptr.shape[0] - 1
+    out = np.empty((n_sec, n_rows))
+    powers = np.empty((3, top + 1))
+    mono = np.empty(n_mono)
+    for i in range(n_sec):
+        for v in range(3):
+            powers[v, 0] = 1.0
+            for d in range(1, top + 1):
+                powers[v, d] = powers[v, d - 1] * w[i, v]
+        for k in range(n_mono):
+            mono[k] = powers[0, exponents[k, 0]] * powers[1, exponents[k, 1]] * powers[2, exponents[k, 2]]
+        for r in range(n_rows):
+            acc = 0.0
+            for k in range(indptr[r], indptr[r + 1]):
+                acc += data[k] * mono[indices[k]]
+            out[i, r] = acc
+    return out
+
+
+@njit(cache=True)
+def recursion(vals, off, m, Ixx, RJ, pJ, g, with_derivatives):
+    """Algorithm 1 in w-coordinates: (M, dM or an empty array, G, P_g, tips)."""
+    N = m.shape[0]
+    n = 3 * N
     M = np.zeros((n, n))
-    dM = np.zeros((n, n, n)) if with_derivatives else None
+    dM = np.zeros((n, n, n)) if with_derivatives else np.zeros((0, 0, 0))
     G = np.zeros(n)
     P_g = 0.0
-    Theta, Psi = np.eye(3), np.zeros(3)
-    a = np.zeros((0, 3))
-    A = np.zeros((0, 3, 3))
-    ha = np.zeros((0, 0, 3))
-    hA = np.zeros((0, 0, 3, 3))
-    tips = np.zeros((len(sections), 3))
-    for i, (t, sec) in enumerate(zip(tables, sections)):
+    tips = np.zeros((N, 3))
+    Th = np.eye(3)
+    Psi = np.zeros(3)
+    a = np.zeros((n, 3))
+    A = np.zeros((n, 3, 3))
+    ha = np.zeros((n, n, 3))
+    hA = np.zeros((n, n, 3, 3))
+    a2 = np.zeros((n, 3))
+    A2 = np.zeros((n, 3, 3))
+    ha2 = np.zeros((n, n, 3))
+    hA2 = np.zeros((n, n, 3, 3))
+    for i in range(N):
         P = 3 * i
-        loc = slice(P, P + 3)
-        m, Ixx = sec.m, sec.Ixx
-        gram = Theta.T @ Theta
-        c = t["Ipk"] @ Theta.T                              # c[k] = Theta Ip_k
-        # Eq. 55, local case, and Eq. 25
-        G[loc] -= m * (c @ g)
-        P_g -= m * (Psi + Theta @ t["Ip"]) @ g
-        Z = m * t["Iqq"] + Ixx * t["ISS"]                   # Case 3 (Eq. 43, 51)
-        M[loc, loc] += np.einsum("jkbc,bc->jk", Z, gram)
-        if P:
-            b = A @ t["Ip"]                                 # b_j = A_j Ip
-            W = np.einsum("jab,kac->jkbc", A, A)            # A_j^T A_k
-            U = np.einsum("jab,ac->jbc", A, Theta)          # A_j^T Theta
-            X = m * t["Ipp"] + Ixx * t["IRR"]
-            Y = m * t["Ippk"] + Ixx * t["IRRk"]
-            # Case 1 (Eq. 39, 47) and Case 2 (Eq. 41, 49)
-            M[:P, :P] += m * (a @ a.T + a @ b.T + b @ a.T) + np.einsum("jkbc,bc->jk", W, X)
-            M12 = m * (a @ c.T) + np.einsum("jbc,kbc->jk", U, Y)
-            M[:P, loc] += M12
-            M[loc, :P] += M12.T
-            G[:P] -= m * ((a + b) @ g)                      # Eq. 55, prior case
+        t = vals[i]
+        Ip = t[off[0]:off[0] + 3]
+        Ipk = t[off[1]:off[1] + 9].reshape((3, 3))
+        Ipks = t[off[2]:off[2] + 27].reshape((3, 3, 3))
+        Ipp = t[off[3]:off[3] + 9].reshape((3, 3))
+        Ippk = t[off[4]:off[4] + 27].reshape((3, 3, 3))
+        Ippks = t[off[5]:off[5] + 81].reshape((3, 3, 3, 3))
+        Iqq = t[off[6]:off[6] + 81].reshape((3, 3, 3, 3))
+        Iqqs = t[off[7]:off[7] + 243].reshape((3, 3, 3, 3, 3))
+        IRR = t[off[8]:off[8] + 9].reshape((3, 3))
+        IRRk = t[off[9]:off[9] + 27].reshape((3, 3, 3))
+        IRRks = t[off[10]:off[10] + 81].reshape((3, 3, 3, 3))
+        ISS = t[off[11]:off[11] + 81].reshape((3, 3, 3, 3))
+        ISSs = t[off[12]:off[12] + 243].reshape((3, 3, 3, 3, 3))
+        Rt = t[off[13]:off[13] + 9].reshape((3, 3))
+        Rtk = t[off[14]:off[14] + 27].reshape((3, 3, 3))
+        Rtks = t[off[15]:off[15] + 81].reshape((3, 3, 3, 3))
+        pt = t[off[16]:off[16] + 3]
+        ptk = t[off[17]:off[17] + 9].reshape((3, 3))
+        ptks = t[off[18]:off[18] + 27].reshape((3, 3, 3))
+        mi, Ii = m[i], Ixx[i]
+        gram = np.empty((3, 3))
+        _mtm(Th, Th, gram)
+        c = np.empty((3, 3))                             # c[k] = Theta Ip_k
+        for k in range(3):
+            _mv(Th, Ipk[k], c[k])
+        Z = mi * Iqq + Ii * ISS                          # Case 3 (Eq. 43, 51)
+        for k in range(3):
+            G[P + k] -= mi * _dot(c[k], g)               # Eq. 55, local case
+            for j in range(3):
+                M[P + j, P + k] += _frob(Z[j, k], gram)
+        tmp = np.empty(3)
+        _mv(Th, Ip, tmp)
+        P_g -= mi * (_dot(Psi, g) + _dot(tmp, g))        # Eq. 25
+        if P > 0:
+            X = mi * Ipp + Ii * IRR
+            Y = mi * Ippk + Ii * IRRk
+            b = np.zeros((P, 3))
+            U = np.zeros((P, 3, 3))                      # U_j = A_j^T Theta
+            AX = np.zeros((P, 3, 3))                     # A_j X^T
+            for j in range(P):
+                _mv(A[j], Ip, b[j])
+                _mtm(A[j], Th, U[j])
+                _mmt(A[j], X, AX[j])
+            for j in range(P):
+                G[j] -= mi * (_dot(a[j], g) + _dot(b[j], g))   # Eq. 55, prior case
+                for k in range(P):                       # Case 1 (Eq. 39, 47)
+                    M[j, k] += (mi * (_dot(a[j], a[k]) + _dot(a[j], b[k]) + _dot(b[j], a[k]))
+                                + _frob(A[j], AX[k]))
+                for k in range(3):                       # Case 2 (Eq. 41, 49)
+                    v = mi * _dot(a[j], c[k]) + _frob(U[j], Y[k])
+                    M[j, P + k] += v
+                    M[P + k, j] += v
         if with_derivatives:
-            _add_derivatives(dM, t, m, Ixx, Theta, gram, a, A, ha, hA, P)
-        Theta, Psi, a, A, ha, hA = _next_base(t, sec, Theta, Psi, a, A, ha, hA)
+            Zs = mi * Iqqs + Ii * ISSs
+            for j in range(3):
+                for k in range(3):
+                    for s in range(3):
+                        dM[P + j, P + k, P + s] += _frob(Zs[j, k, s], gram)   # Case 3, local s
+            if P > 0:
+                _prior_derivatives(dM, P, mi, Ii, Th, a, A, ha, hA, Ip, Ipk, Ipks, Ippk, Ippks,
+                                   IRRk, IRRks, X, Y, Z, b, U, AX, c)
+        # Carry the base frame across the section and its joint (Eq. 28-33, 57)
+        E = np.empty((3, 3))
+        _mm(Rt, RJ[i], E)
+        e0 = np.empty(3)
+        _mv(Rt, pJ[i], e0)
+        e0 += pt
+        Ek = np.empty((3, 3, 3))
+        ek = np.empty((3, 3))
+        Eks = np.empty((3, 3, 3, 3))
+        eks = np.empty((3, 3, 3))
+        for k in range(3):
+            _mm(Rtk[k], RJ[i], Ek[k])
+            _mv(Rtk[k], pJ[i], ek[k])
+            ek[k] += ptk[k]
+            for s in range(3):
+                _mm(Rtks[k, s], RJ[i], Eks[k, s])
+                _mv(Rtks[k, s], pJ[i], eks[k, s])
+                eks[k, s] += ptks[k, s]
+        for j in range(P):
+            _mv(A[j], e0, a2[j])
+            a2[j] += a[j]
+            _mm(A[j], E, A2[j])
+            for k in range(P):
+                _mv(hA[j, k], e0, ha2[j, k])
+                ha2[j, k] += ha[j, k]
+                _mm(hA[j, k], E, hA2[j, k])
+            for k in range(3):
+                _mv(A[j], ek[k], ha2[j, P + k])
+                ha2[P + k, j] = ha2[j, P + k]
+                _mm(A[j], Ek[k], hA2[j, P + k])
+                hA2[P + k, j] = hA2[j, P + k]
+        for k in range(3):
+            _mv(Th, ek[k], a2[P + k])
+            _mm(Th, Ek[k], A2[P + k])
+            for s in range(3):
+                _mv(Th, eks[k, s], ha2[P + k, P + s])
+                _mm(Th, Eks[k, s], hA2[P + k, P + s])
+        a, a2 = a2, a
+        A, A2 = A2, A
+        ha, ha2 = ha2, ha
+        hA, hA2 = hA2, hA
+        _mv(Th, e0, tmp)
+        Psi = Psi + tmp
+        Th2 = np.empty((3, 3))
+        _mm(Th, E, Th2)
+        Th = Th2
         tips[i] = Psi
-    return RecursionResult(M=M, dM=dM, G=G, P=P_g, tips=tips)
+    return M, dM, G, P_g, tips
 
 
-def _add_derivatives(dM, t, m, Ixx, Theta, gram, a, A, ha, hA, P):
-    """Section i's share of dM/dq (Eq. 40, 42, 44, 48, 50, 52), in the task-frame form."""
-    loc = slice(P, P + 3)
-    Zs = m * t["Iqqs"] + Ixx * t["ISSs"]
-    dM[loc, loc, loc] += np.einsum("jksbc,bc->jks", Zs, gram)          # Case 3, local s
-    if not P:
-        return
-    c = t["Ipk"] @ Theta.T
-    b = A @ t["Ip"]
-    W = np.einsum("jab,kac->jkbc", A, A)
-    U = np.einsum("jab,ac->jbc", A, Theta)
-    X = m * t["Ipp"] + Ixx * t["IRR"]
-    Y = m * t["Ippk"] + Ixx * t["IRRk"]
-    Z = m * t["Iqq"] + Ixx * t["ISS"]
-    hb = hA @ t["Ip"]                                                  # hA_js Ip
-    e = np.einsum("jxy,sy->jsx", A, t["Ipk"])                          # A_j Ip_s
+@njit(cache=True)
+def _prior_derivatives(dM, P, mi, Ii, Th, a, A, ha, hA, Ip, Ipk, Ipks, Ippk, Ippks, IRRk, IRRks,
+                       X, Y, Z, b, U, AX, c):
+    """Section i's share of dM/dq that involves preceding variables (Eq. 40, 42, 48, 50, 52)."""
+    e = np.zeros((P, 3, 3))                              # e[j, s] = A_j Ip_s
+    for j in range(P):
+        for s in range(3):
+            _mv(A[j], Ipk[s], e[j, s])
     # Case 1, prior s: T[j, s, k] + T[k, s, j]
-    T = m * (np.einsum("jsx,kx->jsk", ha, a + b) + np.einsum("jsx,kx->jsk", hb, a))
-    T += np.einsum("jsab,kab->jsk", hA, A @ X)                         # <X, hA_js^T A_k>, X = X^T
-    dM[:P, :P, :P] += T.transpose(0, 2, 1) + T.transpose(2, 0, 1)
+    T = np.zeros((P, P, P))
+    hb = np.empty(3)
+    for j in range(P):
+        for s in range(P):
+            _mv(hA[j, s], Ip, hb)
+            for k in range(P):
+                T[j, s, k] = (mi * (_dot(ha[j, s], a[k]) + _dot(ha[j, s], b[k]) + _dot(hb, a[k]))
+                              + _frob(hA[j, s], AX[k]))
+    for j in range(P):
+        for k in range(P):
+            for s in range(P):
+                dM[j, k, s] += T[j, s, k] + T[k, s, j]
     # Case 1, local s
-    Xs = m * (t["Ippk"] + t["Ippk"].transpose(0, 2, 1)) + Ixx * (t["IRRk"] + t["IRRk"].transpose(0, 2, 1))
-    d1 = m * (np.einsum("jx,ksx->jks", a, e) + np.einsum("kx,jsx->jks", a, e))
-    d1 += np.einsum("jkbc,sbc->jks", W, Xs)
-    dM[:P, :P, loc] += d1
+    AXs = np.zeros((P, 3, 3, 3))                         # A_k Xs_s^T
+    for s in range(3):
+        Xs = mi * (Ippk[s] + Ippk[s].T) + Ii * (IRRk[s] + IRRk[s].T)
+        for k in range(P):
+            _mmt(A[k], Xs, AXs[k, s])
+    for j in range(P):
+        for k in range(P):
+            for s in range(3):
+                dM[j, k, P + s] += (mi * (_dot(a[j], e[k, s]) + _dot(a[k], e[j, s]))
+                                    + _frob(A[j], AXs[k, s]))
     # Case 2, prior s
-    V = np.einsum("jsab,ac->jsbc", hA, Theta)                          # hA_js^T Theta
-    d2 = m * (np.einsum("jsx,kx->jks", ha, c) + np.einsum("jx,skx->jks", a, e))
-    d2 += np.einsum("jsbc,kbc->jks", V + W, Y)
-    dM[:P, loc, :P] += d2
-    dM[loc, :P, :P] += d2.transpose(1, 0, 2)
+    ThY = np.zeros((3, 3, 3))                            # Theta Y_k^T
+    for k in range(3):
+        _mmt(Th, Y[k], ThY[k])
+    AY = np.zeros((3, 3, 3))                             # A_s Y_k^T
+    for s in range(P):
+        for k in range(3):
+            _mmt(A[s], Y[k], AY[k])
+        for j in range(P):
+            for k in range(3):
+                v = (mi * (_dot(ha[j, s], c[k]) + _dot(a[j], e[s, k])) + _frob(hA[j, s], ThY[k])
+                     + _frob(A[j], AY[k]))
+                dM[j, P + k, s] += v
+                dM[P + k, j, s] += v
     # Case 2, local s
-    cs = np.einsum("xy,ksy->ksx", Theta, t["Ipks"])                    # Theta Ip_ks
-    Yks = m * t["Ippks"] + Ixx * t["IRRks"]
-    d2l = m * np.einsum("jx,ksx->jks", a, cs) + np.einsum("jbc,ksbc->jks", U, Yks)
-    dM[:P, loc, loc] += d2l
-    dM[loc, :P, loc] += d2l.transpose(1, 0, 2)
+    cs = np.empty(3)
+    for k in range(3):
+        for s in range(3):
+            _mv(Th, Ipks[k, s], cs)
+            Yks = mi * Ippks[k, s] + Ii * IRRks[k, s]
+            for j in range(P):
+                v = mi * _dot(a[j], cs) + _frob(U[j], Yks)
+                dM[j, P + k, P + s] += v
+                dM[P + k, j, P + s] += v
     # Case 3, prior s: d(Theta^T Theta)/dq_s = U_s + U_s^T
-    dM[loc, loc, :P] += np.einsum("jkbc,sbc->jks", Z + Z.transpose(0, 1, 3, 2), U)
+    for j in range(3):
+        for k in range(3):
+            Zsym = Z[j, k] + Z[j, k].T
+            for s in range(P):
+                dM[P + j, P + k, s] += _frob(Zsym, U[s])
 
 
-def _next_base(t, sec, Theta, Psi, a, A, ha, hA):
-    """Carry the base frame and its derivatives across the section and its joint (Eq. 28-33, 57)."""
-    E = t["Rt"] @ sec.RJ
-    Ek = t["Rtk"] @ sec.RJ
-    Eks = t["Rtks"] @ sec.RJ
-    e = t["pt"] + t["Rt"] @ sec.pJ
-    ek = t["ptk"] + t["Rtk"] @ sec.pJ
-    eks = t["ptks"] + t["Rtks"] @ sec.pJ
-    P = a.shape[0]
-    n = P + 3
-    a2 = np.empty((n, 3))
-    A2 = np.empty((n, 3, 3))
-    ha2 = np.empty((n, n, 3))
-    hA2 = np.empty((n, n, 3, 3))
-    a2[:P] = a + A @ e
-    a2[P:] = ek @ Theta.T
-    A2[:P] = A @ E
-    A2[P:] = Theta @ Ek
-    ha2[:P, :P] = ha + hA @ e
-    cross = np.einsum("jxy,ky->jkx", A, ek)                             # A_j e_k
-    ha2[:P, P:] = cross
-    ha2[P:, :P] = cross.transpose(1, 0, 2)
-    ha2[P:, P:] = eks @ Theta.T
-    hA2[:P, :P] = hA @ E
-    crossA = A[:, None] @ Ek[None]                                      # A_j E_k
-    hA2[:P, P:] = crossA
-    hA2[P:, :P] = crossA.transpose(1, 0, 2, 3)
-    hA2[P:, P:] = Theta @ Eks
-    return Theta @ E, Psi + Theta @ e, a2, A2, ha2, hA2
+@njit(cache=True)
+def coriolis_force(dM, dq):
+    """C(q, dq) dq = sum_jh (dM_kj/dq_h - 1/2 dM_jh/dq_k) dq_j dq_h (Eq. 9)."""
+    n = dq.shape[0]
+    out = np.zeros(n)
+    for k in range(n):
+        acc = 0.0
+        for j in range(n):
+            for h in range(n):
+                acc += (dM[k, j, h] - 0.5 * dM[j, h, k]) * dq[j] * dq[h]
+        out[k] = acc
+    return out
+
+
+@njit(cache=True)
+def elastic_force(q, Kmin, Kmax, mu, lmin, lmax):
+    """K(l) l with K(l) = Kmin + Kmax/2 (2 + tanh(mu (l - lmax)) - tanh(mu (l - lmin))) (Eq. 56, Sec. 4.3),
+    written as Kmin + Kmax (expit(2 mu (l - lmax)) + expit(-2 mu (l - lmin))) like `actuation.stiffness`."""
+    out = np.empty(q.shape[0])
+    for k in range(q.shape[0]):
+        above = 1.0 / (1.0 + np.exp(-2.0 * mu * (q[k] - lmax[k])))
+        below = 1.0 / (1.0 + np.exp(2.0 * mu * (q[k] - lmin[k])))
+        out[k] = (Kmin[k] + Kmax * (above + below)) * q[k]
+    return out
+
+
+@njit(cache=True)
+def forward_dynamics(q, dq, tau, B, c, exponents, top, indptr, indices, data, off, m, Ixx, RJ, pJ, g,
+                     Kmin, Kmax, mu, lmin, lmax, D):
+    """ddq of Eq. 58, M ddq + C dq + D dq + G = tau, with w_i = B_i q_i + c_i per section."""
+    N = m.shape[0]
+    n = 3 * N
+    w = np.empty((N, 3))
+    dw = np.empty(n)
+    for i in range(N):
+        _mv(B[i], q[3 * i:3 * i + 3], w[i])
+        w[i] += c[i]
+        _mv(B[i], dq[3 * i:3 * i + 3], dw[3 * i:3 * i + 3])
+    vals = evaluate_tables(w, exponents, top, indptr, indices, data)
+    Mw, dMw, Gw, _, _ = recursion(vals, off, m, Ixx, RJ, pJ, g, True)
+    fw = coriolis_force(dMw, dw) + Gw
+    Mq = np.empty((n, n))
+    rhs = tau - D * dq - elastic_force(q, Kmin, Kmax, mu, lmin, lmax)
+    blk = np.empty((3, 3))
+    tmp = np.empty((3, 3))
+    for i in range(N):
+        for a in range(3):
+            rhs[3 * i + a] -= B[i, 0, a] * fw[3 * i] + B[i, 1, a] * fw[3 * i + 1] + B[i, 2, a] * fw[3 * i + 2]
+        for j in range(N):
+            _mtm(B[i], np.ascontiguousarray(Mw[3 * i:3 * i + 3, 3 * j:3 * j + 3]), tmp)
+            _mm(tmp, B[j], blk)
+            Mq[3 * i:3 * i + 3, 3 * j:3 * j + 3] = blk
+    return np.linalg.solve(Mq, rhs)
 
 
 def coriolis_matrix(dM: np.ndarray, dq: np.ndarray) -> np.ndarray:
     """[C]_kj = sum_h Gamma_kjh dq_h with the Christoffel symbols of M (Eq. 9)."""
     return 0.5 * (np.einsum("kjh,h->kj", dM, dq) + np.einsum("khj,h->kj", dM, dq)
                   - np.einsum("hjk,h->kj", dM, dq))
-
-
-def coriolis_force(dM: np.ndarray, dq: np.ndarray) -> np.ndarray:
-    """C(q, dq) dq = sum_jh (dM_kj/dq_h - 1/2 dM_jh/dq_k) dq_j dq_h (Eq. 9)."""
-    return (dM @ dq) @ dq - 0.5 * np.einsum("jhk,j,h->k", dM, dq, dq)

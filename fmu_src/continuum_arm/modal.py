@@ -10,7 +10,6 @@ import hashlib
 import json
 import os
 from dataclasses import dataclass
-from functools import cached_property
 from pathlib import Path
 
 import numpy as np
@@ -55,19 +54,9 @@ class ModalTables:
         """The monomial basis at w of shape (..., 3), as (..., n_mono); complex w is allowed."""
         return _monomials(np.asarray(w), self.exponents)
 
-    def evaluate(self, w: np.ndarray) -> list[dict[str, np.ndarray]]:
-        """Every table at the section coordinates w (N, 3), one dict of named arrays per section.
-
-        Derivative axes are with respect to w = (u, v, s) (see `symbolic.TABLES`).
-        """
-        values = self.coeffs @ self.monomials(w).T            # (n_rows, N)
-        return [{name: values[rows, i].reshape(shape) for name, (rows, shape) in self._slices.items()}
-                for i in range(values.shape[1])]
-
-    @cached_property
-    def _slices(self) -> dict[str, tuple[slice, tuple[int, ...]]]:
-        return {name: (slice(e["offset"], e["offset"] + int(np.prod(e["shape"]))), tuple(e["shape"]))
-                for name, e in self.layout.items()}
+    def offsets(self, names) -> np.ndarray:
+        """Row offsets of the named tables, in the given order."""
+        return np.array([self.layout[name]["offset"] for name in names], dtype=np.int64)
 
     def slice_htm(self, xi, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Modal R (..., 3, 3) and p (..., 3) at xi for section coordinates w (..., 3)."""

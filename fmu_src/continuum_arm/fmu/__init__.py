@@ -1,0 +1,20 @@
+"""The FMU layer (DESIGN.md): the FMI 2.0 co-simulation slave and its builder.
+
+- `variables`: the table of every FMU variable, the single source of truth for the interface.
+- `slave`: the pythonfmu slave, `ContinuumArmSlave` (imports pythonfmu).
+- `builder`: `build_fmu(output, params, order)` (imports pythonfmu's builder).
+
+Nothing is imported here eagerly, so that `continuum_arm.fmu.variables` works without pythonfmu;
+``from continuum_arm.fmu import build_fmu`` imports the builder on first use.
+"""
+from __future__ import annotations
+
+__all__ = ["build_fmu"]
+
+
+def __getattr__(name: str):
+    if name == "build_fmu":
+        from .builder import build_fmu
+
+        return build_fmu
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -88,6 +88,12 @@ def _mtm(A, B, out):
 
 
 @njit(cache=True)
+def _combine(x, X, y, Y):
+    """x X + y Y, flattened (keeps numba from generating an N-d loop nest per expression)."""
+    return x * X.ravel() + y * Y.ravel()
+
+
+@njit(cache=True)
 def evaluate_tables(w, exponents, top, indptr, indices, data):
     """Every table row of every section at w (N, 3): a CSR matrix times the monomial basis."""
     n_sec = w.shape[0]
@@ -159,7 +165,7 @@ def recursion(vals, off, m, Ixx, RJ, pJ, g, with_derivatives):
         c = np.empty((3, 3))                             # c[k] = Theta Ip_k
         for k in range(3):
             _mv(Th, Ipk[k], c[k])
-        Z = mi * Iqq + Ii * ISS                          # Case 3 (Eq. 43, 51)
+        Z = _combine(mi, Iqq, Ii, ISS).reshape((3, 3, 3, 3))                          # Case 3 (Eq. 43, 51)
         for k in range(3):
             G[P + k] -= mi * _dot(c[k], g)               # Eq. 55, local case
             for j in range(3):
@@ -168,8 +174,8 @@ def recursion(vals, off, m, Ixx, RJ, pJ, g, with_derivatives):
         _mv(Th, Ip, tmp)
         P_g -= mi * (_dot(Psi, g) + _dot(tmp, g))        # Eq. 25
         if P > 0:
-            X = mi * Ipp + Ii * IRR
-            Y = mi * Ippk + Ii * IRRk
+            X = _combine(mi, Ipp, Ii, IRR).reshape((3, 3))
+            Y = _combine(mi, Ippk, Ii, IRRk).reshape((3, 3, 3))
             b = np.zeros((P, 3))
             U = np.zeros((P, 3, 3))                      # U_j = A_j^T Theta
             AX = np.zeros((P, 3, 3))                     # A_j X^T
@@ -187,7 +193,7 @@ def recursion(vals, off, m, Ixx, RJ, pJ, g, with_derivatives):
                     M[j, P + k] += v
                     M[P + k, j] += v
         if with_derivatives:
-            Zs = mi * Iqqs + Ii * ISSs
+            Zs = _combine(mi, Iqqs, Ii, ISSs).reshape((3, 3, 3, 3, 3))
             for j in range(3):
                 for k in range(3):
                     for s in range(3):
@@ -296,7 +302,7 @@ def _prior_derivatives(dM, P, mi, Ii, Th, a, A, ha, hA, Ip, Ipk, Ipks, Ippk, Ipp
     for k in range(3):
         for s in range(3):
             _mv(Th, Ipks[k, s], cs)
-            Yks = mi * Ippks[k, s] + Ii * IRRks[k, s]
+            Yks = _combine(mi, Ippks[k, s], Ii, IRRks[k, s]).reshape((3, 3))
             for j in range(P):
                 v = mi * _dot(a[j], cs) + _frob(U[j], Yks)
                 dM[j, P + k, P + s] += v

@@ -187,3 +187,13 @@ def test_limiter_composition():
 def test_limiter_refuses_negative_time_or_rate(dt, rate, name):
     with pytest.raises(ValueError, match=name):
         limited_pressure(dt, 0.0, 1.0, rate)
+
+
+def test_elastic_stiffness_is_the_derivative_of_the_elastic_force():
+    from continuum_arm.actuation import elastic_stiffness
+
+    l = np.linspace(-0.003, 0.068, 4001)
+    h = 1e-8
+    args = (1700.0, 1e6, 2000.0, 0.0, 0.065)
+    numeric = (elastic_force(l + h, *args) - elastic_force(l - h, *args)) / (2 * h)
+    np.testing.assert_allclose(elastic_stiffness(l, *args), numeric, rtol=1e-5, atol=1e-2)

@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import numpy as np
 from numpy.typing import ArrayLike
-from scipy.special import expit
+from numba import njit, vectorize
 
 __all__ = [
     "BAR",
@@ -26,25 +26,46 @@ __all__ = [
     "pressure_to_force",
     "ramp_end",
     "stiffness",
+    "stiffness_law",
 ]
 
+EXP_MAX = 700.0  # largest argument passed to exp (exp(700) ~ 1e304, below the float64 overflow)
 BAR = 1e5  # Pa per bar; the FMU's pressure inputs are gauge pressures in bar (DESIGN.md).
+
+
+@njit(cache=True)
+def stiffness_law(l: float, Kmin: float, Kmax: float, mu: float, lmin: float, lmax: float):
+    """(K(l), dK/dl) of one actuator, Sec. 4.3; the one implementation of the law (scalar, compiled).
+
+    K(l) = Kmin + Kmax/2 * (2 + tanh(mu (l - lmax)) - tanh(mu (l - lmin))), evaluated through
+    1 +- tanh(y) = 2 expit(+-2 y): K = Kmin + Kmax (expit(2 mu (l - lmax)) + expit(-2 mu (l - lmin))),
+    the same function without the cancellation of 2 - 1 - 1 inside the range.
+    """
+    above = 1.0 / (1.0 + np.exp(min(-2.0 * mu * (l - lmax), EXP_MAX)))  # (1 + tanh(mu (l - lmax))) / 2
+    below = 1.0 / (1.0 + np.exp(min(2.0 * mu * (l - lmin), EXP_MAX)))   # (1 - tanh(mu (l - lmin))) / 2
+    K = Kmin + Kmax * (above + below)
+    dK = Kmax * 2.0 * mu * (above * (1.0 - above) - below * (1.0 - below))
+    return K, dK
+
+
+@vectorize(["float64(float64, float64, float64, float64, float64, float64)"], cache=True)
+def _stiffness(l, Kmin, Kmax, mu, lmin, lmax):
+    return stiffness_law(l, Kmin, Kmax, mu, lmin, lmax)[0]
+
+
+@vectorize(["float64(float64, float64, float64, float64, float64, float64)"], cache=True)
+def _tangent(l, Kmin, Kmax, mu, lmin, lmax):
+    K, dK = stiffness_law(l, Kmin, Kmax, mu, lmin, lmax)
+    return K + l * dK
 
 
 def stiffness(l: ArrayLike, Kmin: ArrayLike, Kmax: ArrayLike, mu: ArrayLike,
               lmin: ArrayLike, lmax: ArrayLike) -> np.ndarray:
-    """Stiffness K(l) of an actuator with length change l (N/m), Sec. 4.3.
+    """Stiffness K(l) of an actuator with length change l (N/m), Sec. 4.3 (see `stiffness_law`).
 
-    K(l) = Kmin + Kmax/2 * (2 + tanh(mu (l - lmax)) - tanh(mu (l - lmin))): Kmin inside (lmin, lmax),
-    Kmin + Kmax beyond either limit, Kmin + Kmax/2 at a limit. Evaluated through the identity
-    1 +- tanh(y) = 2 expit(+-2 y), i.e. K = Kmin + Kmax (expit(2 mu (l - lmax)) + expit(-2 mu (l - lmin))),
-    which is the same function without the cancellation of 2 - 1 - 1 inside the range.
+    Kmin inside (lmin, lmax), Kmin + Kmax beyond either limit, Kmin + Kmax/2 at a limit; vectorised.
     """
-    l = np.asarray(l, dtype=float)
-    mu = np.asarray(mu, dtype=float)
-    above = expit(2.0 * mu * (l - np.asarray(lmax, dtype=float)))  # (1 + tanh(mu (l - lmax))) / 2
-    below = expit(-2.0 * mu * (l - np.asarray(lmin, dtype=float)))  # (1 - tanh(mu (l - lmin))) / 2
-    return np.asarray(Kmin, dtype=float) + np.asarray(Kmax, dtype=float) * (above + below)
+    return np.asarray(_stiffness(l, Kmin, Kmax, mu, lmin, lmax), dtype=float)
 
 
 def elastic_force(q: ArrayLike, Kmin: ArrayLike, Kmax: ArrayLike, mu: ArrayLike,
@@ -55,6 +76,12 @@ def elastic_force(q: ArrayLike, Kmin: ArrayLike, Kmax: ArrayLike, mu: ArrayLike,
     """
     q = np.asarray(q, dtype=float)
     return stiffness(q, Kmin, Kmax, mu, lmin, lmax) * q
+
+
+def elastic_stiffness(q: ArrayLike, Kmin: ArrayLike, Kmax: ArrayLike, mu: ArrayLike,
+                      lmin: ArrayLike, lmax: ArrayLike) -> np.ndarray:
+    """d(K(q) q)/dq per actuator (N/m): the tangent stiffness of the elastic term (Eq. 56, Sec. 4.3)."""
+    return np.asarray(_tangent(q, Kmin, Kmax, mu, lmin, lmax), dtype=float)
 
 
 def pressure_to_force(p_bar: ArrayLike, area: ArrayLike) -> np.ndarray:
@@ -107,13 +134,3 @@ def limited_pressure(dt: ArrayLike, p_start: ArrayLike, p_cmd: ArrayLike, rate: 
     ramp = np.where(p_cmd >= p_start, rising, falling)
     return np.where(reached, p_cmd, ramp)
 
-
-def elastic_stiffness(q: ArrayLike, Kmin: ArrayLike, Kmax: ArrayLike, mu: ArrayLike,
-                      lmin: ArrayLike, lmax: ArrayLike) -> np.ndarray:
-    """d(K(q) q)/dq per actuator (N/m): the tangent stiffness of the elastic term (Eq. 56, Sec. 4.3)."""
-    q = np.asarray(q, dtype=float)
-    mu = np.asarray(mu, dtype=float)
-    above = expit(2.0 * mu * (q - np.asarray(lmax, dtype=float)))
-    below = expit(-2.0 * mu * (q - np.asarray(lmin, dtype=float)))
-    dK = np.asarray(Kmax, dtype=float) * 2.0 * mu * (above * (1.0 - above) - below * (1.0 - below))
-    return stiffness(q, Kmin, Kmax, mu, lmin, lmax) + q * dK

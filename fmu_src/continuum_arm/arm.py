@@ -131,7 +131,7 @@ class ContinuumArm:
     def forward_dynamics(self, q, dq, tau) -> np.ndarray:
         """ddq solving M ddq + C dq + D dq + G = tau (Eq. 58)."""
         q, dq, tau = self._vector(q, "q"), self._vector(dq, "dq"), self._vector(tau, "tau")
-        return dynamics.forward_dynamics(q, dq, tau, *self._kernel_constants)
+        return dynamics.dynamics(q, dq, tau, *self._kernel_constants, False)[0]
 
     def state_jacobian(self, q, dq, tau) -> tuple[np.ndarray, np.ndarray]:
         """(d ddq/dq, d ddq/d dq) of Eq. 58 without the slow gravity and Coriolis-in-q terms.
@@ -140,16 +140,8 @@ class ContinuumArm:
         the omitted dG/dq and d(C dq)/dq are small beside them.  Meant for implicit solvers.
         """
         q, dq, tau = self._vector(q, "q"), self._vector(dq, "dq"), self._vector(tau, "tau")
-        ddq = dynamics.forward_dynamics(q, dq, tau, *self._kernel_constants)
-        Mw, dMw, _, _, _ = self._recursion(q, True)
-        M = self._Bq.T @ Mw @ self._Bq
-        dM = self._to_q(dMw, 3)
-        # d(C dq)_k/d dq_j = sum_h (dM_kj,h + dM_kh,j - dM_jh,k) dq_h (Eq. 9)
-        dC = dM @ dq + np.einsum("khj,h->kj", dM, dq) - np.einsum("jhk,h->kj", dM, dq)
-        stiff = np.diag(actuation.elastic_stiffness(q, *self._stiffness_law)) + dM @ ddq
-        lu = scipy.linalg.lu_factor(M)
-        return (-scipy.linalg.lu_solve(lu, stiff),
-                -scipy.linalg.lu_solve(lu, dC + np.diag(self._D)))
+        _, J_q, J_dq = dynamics.dynamics(q, dq, tau, *self._kernel_constants, True)
+        return J_q, J_dq
 
     # -- energy ------------------------------------------------------------------------------
     def kinetic_energy(self, q, dq) -> float:

@@ -35,6 +35,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from .actuation import stiffness_law
+
 #: The order in which `recursion` expects the table offsets (names of `symbolic.TABLES`).
 TABLE_ORDER = ("Ip", "Ipk", "Ipks", "Ipp", "Ippk", "Ippks", "Iqq", "Iqqs", "IRR", "IRRk", "IRRks",
                "ISS", "ISSs", "Rt", "Rtk", "Rtks", "pt", "ptk", "ptks")
@@ -330,21 +332,42 @@ def coriolis_force(dM, dq):
 
 
 @njit(cache=True)
-def elastic_force(q, Kmin, Kmax, mu, lmin, lmax):
-    """K(l) l with K(l) = Kmin + Kmax/2 (2 + tanh(mu (l - lmax)) - tanh(mu (l - lmin))) (Eq. 56, Sec. 4.3),
-    written as Kmin + Kmax (expit(2 mu (l - lmax)) + expit(-2 mu (l - lmin))) like `actuation.stiffness`."""
-    out = np.empty(q.shape[0])
+def elastic_terms(q, Kmin, Kmax, mu, lmin, lmax):
+    """(K(l) l, d(K(l) l)/dl) per actuator (Eq. 56 with the law of Sec. 4.3)."""
+    force = np.empty(q.shape[0])
+    tangent = np.empty(q.shape[0])
     for k in range(q.shape[0]):
-        above = 1.0 / (1.0 + np.exp(-2.0 * mu * (q[k] - lmax[k])))
-        below = 1.0 / (1.0 + np.exp(2.0 * mu * (q[k] - lmin[k])))
-        out[k] = (Kmin[k] + Kmax * (above + below)) * q[k]
+        K, dK = stiffness_law(q[k], Kmin[k], Kmax, mu, lmin[k], lmax[k])
+        force[k] = K * q[k]
+        tangent[k] = K + q[k] * dK
+    return force, tangent
+
+
+@njit(cache=True)
+def _to_q(B, X, axis):
+    """Map one w-axis (0, 1 or 2) of X (n, n, n) to q with the block-diagonal B = Diag(B_i)."""
+    n = X.shape[0]
+    out = np.zeros((n, n, n))
+    for i in range(n // 3):
+        for a in range(3):
+            for x in range(3):
+                f = B[i, x, a]
+                src = 3 * i + x
+                dst = 3 * i + a
+                if axis == 0:
+                    out[dst] += f * X[src]
+                elif axis == 1:
+                    out[:, dst] += f * X[:, src]
+                else:
+                    out[:, :, dst] += f * X[:, :, src]
     return out
 
 
 @njit(cache=True)
-def forward_dynamics(q, dq, tau, B, c, exponents, top, indptr, indices, data, off, m, Ixx, RJ, pJ, g,
-                     Kmin, Kmax, mu, lmin, lmax, D):
-    """ddq of Eq. 58, M ddq + C dq + D dq + G = tau, with w_i = B_i q_i + c_i per section."""
+def dynamics(q, dq, tau, B, c, exponents, top, indptr, indices, data, off, m, Ixx, RJ, pJ, g,
+             Kmin, Kmax, mu, lmin, lmax, D, with_jacobian):
+    """ddq of Eq. 58, M ddq + C dq + D dq + G = tau, with w_i = B_i q_i + c_i per section; with
+    with_jacobian also (d ddq/dq, d ddq/d dq) without the small dG/dq and d(C dq)/dq terms."""
     N = m.shape[0]
     n = 3 * N
     w = np.empty((N, 3))
@@ -357,7 +380,8 @@ def forward_dynamics(q, dq, tau, B, c, exponents, top, indptr, indices, data, of
     Mw, dMw, Gw, _, _ = recursion(vals, off, m, Ixx, RJ, pJ, g, True)
     fw = coriolis_force(dMw, dw) + Gw
     Mq = np.empty((n, n))
-    rhs = tau - D * dq - elastic_force(q, Kmin, Kmax, mu, lmin, lmax)
+    elastic, tangent = elastic_terms(q, Kmin, Kmax, mu, lmin, lmax)
+    rhs = tau - D * dq - elastic
     blk = np.empty((3, 3))
     tmp = np.empty((3, 3))
     for i in range(N):
@@ -367,7 +391,21 @@ def forward_dynamics(q, dq, tau, B, c, exponents, top, indptr, indices, data, of
             _mtm(B[i], np.ascontiguousarray(Mw[3 * i:3 * i + 3, 3 * j:3 * j + 3]), tmp)
             _mm(tmp, B[j], blk)
             Mq[3 * i:3 * i + 3, 3 * j:3 * j + 3] = blk
-    return np.linalg.solve(Mq, rhs)
+    ddq = np.linalg.solve(Mq, rhs)
+    if not with_jacobian:
+        return ddq, np.zeros((0, 0)), np.zeros((0, 0))
+    dMq = _to_q(B, _to_q(B, _to_q(B, dMw, 0), 1), 2)
+    stiff = np.zeros((n, n))
+    damp = np.zeros((n, n))
+    for k in range(n):
+        stiff[k, k] += tangent[k]
+        damp[k, k] += D[k]
+        for j in range(n):
+            for h in range(n):
+                # d(C dq)_k/d dq_j = sum_h (dM_kj,h + dM_kh,j - dM_jh,k) dq_h (Eq. 9)
+                damp[k, j] += (dMq[k, j, h] + dMq[k, h, j] - dMq[j, h, k]) * dq[h]
+                stiff[k, h] += dMq[k, j, h] * ddq[j]
+    return ddq, -np.linalg.solve(Mq, stiff), -np.linalg.solve(Mq, damp)
 
 
 def coriolis_matrix(dM: np.ndarray, dq: np.ndarray) -> np.ndarray:

@@ -14,7 +14,7 @@ from scipy.integrate import solve_ivp
 from . import brute_force
 from .arm import ContinuumArm
 from .parameters import ArmParameters
-from .simulation import DEFAULT_ATOL, DEFAULT_RTOL, simulate
+from .simulation import DEFAULT_ATOL, DEFAULT_METHOD, DEFAULT_RTOL, simulate
 
 STEP_FORCE = 150.0        # N on actuator l33 from t = 0: bends the distal section near its limit
 SIM_TIME = 10.0           # s of prototype simulation
@@ -73,11 +73,11 @@ def simulation_figures(quick: bool) -> None:
         return np.concatenate([x[n:], brute_force.forward_dynamics(arm, x[:n], x[n:], tau)])
 
     start = time.perf_counter()
-    brute = solve_ivp(rhs, (0.0, BRUTE_SIM_TIME), np.zeros(2 * arm.n_dof), method="BDF",
+    brute = solve_ivp(rhs, (0.0, BRUTE_SIM_TIME), np.zeros(2 * arm.n_dof), method=DEFAULT_METHOD,
                       rtol=DEFAULT_RTOL, atol=DEFAULT_ATOL)
     slow_per_second = (time.perf_counter() - start) / BRUTE_SIM_TIME
     print(f"\nsimulation of the prototype, {sim_time:g} s, step force {STEP_FORCE:g} N on l33, "
-          f"BDF rtol {DEFAULT_RTOL:g} atol {DEFAULT_ATOL:g}")
+          f"{DEFAULT_METHOD} rtol {DEFAULT_RTOL:g} atol {DEFAULT_ATOL:g}")
     print(f"  recursive:   {fast:8.2f} s wall ({sim_time / fast:6.2f} x real time), "
           f"{result.nfev / sim_time:8.0f} evaluations per simulated second")
     print(f"  brute force: {slow_per_second * sim_time:8.2f} s wall (scaled from {BRUTE_SIM_TIME:g} s "

@@ -1,7 +1,8 @@
 """Stiff time integration of Eq. 58, shared by `simulate` and the FMU.
 
-The tanh length limits (K up to 1e6 N/m) and the damping make Eq. 58 stiff; as the paper used
-ode15s, the default solver is scipy's variable-order BDF.  An `Integrator` keeps one solver running
+The tanh length limits (K up to 1e6 N/m) and the damping make Eq. 58 stiff.  The paper used ode15s;
+the default here is LSODA, whose stiff branch is the same kind of variable-order BDF method and
+which measured fastest on the prototype (`continuum_arm.bench`); "BDF" and "Radau" are available.  An `Integrator` keeps one solver running
 for as long as the force law stays the same, and reads states at any time from its dense output, so
 where the inputs change is the only thing that decides the trajectory, not how often it is sampled.
 """
@@ -18,8 +19,9 @@ from . import actuation
 from .arm import ContinuumArm
 
 SOLVERS = {"BDF": BDF, "Radau": Radau, "LSODA": LSODA}
-DEFAULT_RTOL = 1e-8   # relative tolerance of the stiff solver
-DEFAULT_ATOL = 1e-10  # absolute tolerance (m, m/s)
+DEFAULT_METHOD = "LSODA"
+DEFAULT_RTOL = 1e-6   # relative tolerance of the stiff solver
+DEFAULT_ATOL = 1e-9   # absolute tolerance (m, m/s)
 HORIZON = 1e9         # s, t_bound handed to the solver: far beyond any simulation
 
 Force = Callable[[float], np.ndarray]
@@ -33,7 +35,7 @@ class Integrator:
     """Integrates x = [q, dq] of Eq. 58 under a force law tau(t), one solver per force law."""
 
     def __init__(self, arm: ContinuumArm, t0: float, q0, dq0, force: Force,
-                 rtol: float = DEFAULT_RTOL, atol: float = DEFAULT_ATOL, method: str = "BDF"):
+                 rtol: float = DEFAULT_RTOL, atol: float = DEFAULT_ATOL, method: str = DEFAULT_METHOD):
         if method not in SOLVERS:
             raise ValueError(f"method = {method!r}: expected one of {sorted(SOLVERS)}")
         for name, value in (("rtol", rtol), ("atol", atol)):
@@ -121,7 +123,7 @@ class ArmSimulator:
     """
 
     def __init__(self, arm: ContinuumArm, t0: float, q0, dq0, rtol: float = DEFAULT_RTOL,
-                 atol: float = DEFAULT_ATOL, method: str = "BDF"):
+                 atol: float = DEFAULT_ATOL, method: str = DEFAULT_METHOD):
         self.arm = arm
         zero = np.zeros(arm.n_dof)
         self.inputs = HeldInputs(arm, t0, zero, zero, zero)
@@ -182,7 +184,7 @@ class SimulationResult:
 
 
 def simulate(arm: ContinuumArm, t_eval, q0, dq0, tau=None, p=None, rtol: float = DEFAULT_RTOL,
-             atol: float = DEFAULT_ATOL, method: str = "BDF", progress: bool = False) -> SimulationResult:
+             atol: float = DEFAULT_ATOL, method: str = DEFAULT_METHOD, progress: bool = False) -> SimulationResult:
     """Integrate Eq. 58 and sample q, dq and the section tips at the times t_eval.
 
     tau (N) is a callable tau(t) -> (3N,) or an array (len(t_eval), 3N) of samples; p (bar) is an

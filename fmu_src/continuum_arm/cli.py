@@ -4,6 +4,9 @@ Examples:
     continuum-arm build                       # build/ContinuumArm.fmu, the prototype at order 11
     continuum-arm build --sections 10 -o build/Arm10.fmu
     continuum-arm derive --order 9            # regenerate the modal tables of order 9
+    continuum-arm scenario planar_bending     # a paper experiment through the FMU with fmpy
+    continuum-arm check                       # re-simulate every scenario against data/*_ref.csv
+    continuum-arm demo                        # the main job: planar_bending end to end
     continuum-arm bench                       # timing figures
 """
 from __future__ import annotations
@@ -45,6 +48,24 @@ def _bench(args: argparse.Namespace) -> int:
     return 0
 
 
+def _scenario(args: argparse.Namespace) -> int:
+    from .scenario import run_scenario
+
+    out = run_scenario(args.name, fmu=args.fmu, results_dir=args.results)
+    print(f"results of {args.name} in {out}")
+    return 0
+
+
+def _demo(args: argparse.Namespace) -> int:
+    return _scenario(argparse.Namespace(name="planar_bending", fmu=DEFAULT_FMU, results=Path("results")))
+
+
+def _check(args: argparse.Namespace) -> int:
+    from .scenario import check_scenarios
+
+    return 0 if check_scenarios(args.names or None, fmu=args.fmu) else 1
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="continuum-arm", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -61,6 +82,21 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--order", type=int, default=11)
     p.add_argument("--cache-dir", help="where to write (default: the package's generated/ folder)")
     p.set_defaults(func=_derive)
+
+    p = sub.add_parser("scenario", help="run a paper experiment (scenarios/NAME.py) through the FMU")
+    p.add_argument("name", help="planar_bending, spatial_two_sections, spatial_three_sections, "
+                                "random_forces or ten_sections")
+    p.add_argument("--fmu", type=Path, default=DEFAULT_FMU, help="FMU to use; built when missing")
+    p.add_argument("--results", type=Path, default=Path("results"), help="output folder (default results/)")
+    p.set_defaults(func=_scenario)
+
+    p = sub.add_parser("check", help="re-simulate scenarios and compare with data/NAME_ref.csv")
+    p.add_argument("names", nargs="*", help="scenarios to check (default: all)")
+    p.add_argument("--fmu", type=Path, default=DEFAULT_FMU, help="FMU to use; built when missing")
+    p.set_defaults(func=_check)
+
+    p = sub.add_parser("demo", help="the main job: planar_bending end to end, with figures")
+    p.set_defaults(func=_demo)
 
     p = sub.add_parser("bench", help="time forward_dynamics and simulation against brute force")
     p.add_argument("--quick", action="store_true", help="fewer repetitions and a shorter brute-force run")

@@ -57,7 +57,7 @@ def _scenario(args: argparse.Namespace) -> int:
 
 
 def _demo(args: argparse.Namespace) -> int:
-    return _scenario(argparse.Namespace(name="planar_bending", fmu=DEFAULT_FMU, results=Path("results")))
+    return _scenario(argparse.Namespace(name="planar_bending", fmu=None, results=Path("results")))
 
 
 def _check(args: argparse.Namespace) -> int:
@@ -86,13 +86,13 @@ def main(argv: list[str] | None = None) -> int:
     p = sub.add_parser("scenario", help="run a paper experiment (scenarios/NAME.py) through the FMU")
     p.add_argument("name", help="planar_bending, spatial_two_sections, spatial_three_sections, "
                                 "random_forces or ten_sections")
-    p.add_argument("--fmu", type=Path, default=DEFAULT_FMU, help="FMU to use; built when missing")
+    p.add_argument("--fmu", type=Path, help="FMU to use (default: the scenario's, built when missing)")
     p.add_argument("--results", type=Path, default=Path("results"), help="output folder (default results/)")
     p.set_defaults(func=_scenario)
 
     p = sub.add_parser("check", help="re-simulate scenarios and compare with data/NAME_ref.csv")
     p.add_argument("names", nargs="*", help="scenarios to check (default: all)")
-    p.add_argument("--fmu", type=Path, default=DEFAULT_FMU, help="FMU to use; built when missing")
+    p.add_argument("--fmu", type=Path, help="FMU to use (default: each scenario's, built when missing)")
     p.set_defaults(func=_check)
 
     p = sub.add_parser("demo", help="the main job: planar_bending end to end, with figures")

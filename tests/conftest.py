@@ -1,0 +1,174 @@
+"""Shared fixtures of the model-core tests (symbolic, kinematics, dynamics, simulation).
+
+Every arm built here reads its modal tables from a session-wide temporary cache (seeded with the
+table shipped in the package), so the suite never writes into fmu_src/ even when a table has to be
+derived.  `printed_a2` is an independent transcription of the paper's Appendix A.2.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+import shutil
+
+import numpy as np
+import pytest
+import sympy as sp
+
+from continuum_arm import ArmParameters, ContinuumArm, SectionParameters, modal, symbolic
+
+A1, A2, A3, A4, R_SYM = sp.symbols("A1 A2 A3 A4 r", positive=True)
+XI = symbolic.xi
+SQRT3 = sp.sqrt(3)
+
+
+def printed_a2_entries() -> dict[str, sp.Expr]:
+    """The 9 entries of Appendix A.2 exactly as printed in the paper (A1..A4, r, xi).
+
+    "R12" is the literal print, including its misprint: the sign of the xi^10 term is + in the paper,
+    whereas the Taylor series of sin(theta) cos(theta) (cos(xi phi) - 1) gives - (see test_symbolic).
+    "R12_corrected" is the same entry with that sign flipped.
+    """
+    xi, r = XI, R_SYM
+    e = {
+        "R11": 1 - A2**2 * A1**4 * xi**10 / (837019575 * r**10)
+               + A2**2 * A1**3 * xi**8 / (4133430 * r**8)
+               - A2**2 * A1**2 * xi**6 / (32805 * r**6)
+               + A1 * A2**2 * xi**4 / (486 * r**4)
+               - A2**2 * xi**2 / (18 * r**2),
+        "R12": SQRT3 * A2 * A3 * A1**4 * xi**10 / (837019575 * r**10)
+               + SQRT3 * A2 * A3 * A1**3 * xi**8 / (4133430 * r**8)
+               - SQRT3 * A2 * A3 * A1**2 * xi**6 / (32805 * r**6)
+               + SQRT3 * A2 * A3 * A1 * xi**4 / (486 * r**4)
+               - SQRT3 * A2 * A3 * xi**2 / (18 * r**2),
+        "R13": -2 * A2 * A1**4 * xi**9 / (55801305 * r**9)
+               + 4 * A2 * A1**3 * xi**7 / (688905 * r**7)
+               - 2 * A2 * A1**2 * xi**5 / (3645 * r**5)
+               + 2 * A2 * A1 * xi**3 / (81 * r**3)
+               - A2 * xi / (3 * r),
+        "R22": 1 - A3**2 * A1**4 * xi**10 / (279006525 * r**10)
+               + A3**2 * A1**3 * xi**8 / (1377810 * r**8)
+               - A3**2 * A1**2 * xi**6 / (10935 * r**6)
+               + A3**2 * A1 * xi**4 / (162 * r**4)
+               - A3**2 * xi**2 / (6 * r**2),
+        "R23": -2 * SQRT3 * A3 * A1**4 * xi**9 / (55801305 * r**9)
+               + 4 * SQRT3 * A3 * A1**3 * xi**7 / (688905 * r**7)
+               - 2 * SQRT3 * A3 * A1**2 * xi**5 / (3645 * r**5)
+               + 2 * SQRT3 * A3 * A1 * xi**3 / (81 * r**3)
+               - SQRT3 * A3 * xi / (3 * r),
+        "R33": 1 - 2 * xi**2 * A1 / (9 * r**2)
+               + 2 * xi**4 * A1**2 / (243 * r**4)
+               - 4 * xi**6 * A1**3 / (32805 * r**6)
+               + 2 * xi**8 * A1**4 / (2066715 * r**8)
+               - 4 * xi**10 * A1**5 / (837019575 * r**10),
+        "p1": -A2 * A1**4 * A4 * xi**10 / (837019575 * r**9)
+              + A2 * A1**3 * A4 * xi**8 / (4133430 * r**7)
+              - A2 * A1**2 * A4 * xi**6 / (32805 * r**5)
+              + A2 * A1 * A4 * xi**4 / (486 * r**3)
+              - A2 * A4 * xi**2 / (18 * r),
+        "p2": -SQRT3 * A4 * A3 * A1**4 * xi**10 / (837019575 * r**9)
+              + SQRT3 * A4 * A3 * A1**3 * xi**8 / (4133430 * r**7)
+              - SQRT3 * A4 * A3 * A1**2 * xi**6 / (32805 * r**5)
+              + SQRT3 * A4 * A1 * A3 * xi**4 / (486 * r**3)
+              - SQRT3 * A4 * A3 * xi**2 / (18 * r),
+        "p3": 2 * A1**4 * A4 * xi**9 / (55801305 * r**8)
+              - 4 * A1**3 * A4 * xi**7 / (688905 * r**6)
+              + 2 * A1**2 * A4 * xi**5 / (3645 * r**4)
+              - 2 * A1 * A4 * xi**3 / (81 * r**2)
+              + A4 * xi / 3,
+    }
+    # The misprinted term of [R]_12 as printed (with its printed sign +).
+    e["R12_misprinted_term"] = SQRT3 * A2 * A3 * A1**4 * xi**10 / (837019575 * r**10)
+    e["R12_corrected"] = e["R12"] - 2 * e["R12_misprinted_term"]
+    return e
+
+
+@pytest.fixture(scope="session")
+def printed_a2() -> dict[str, sp.Expr]:
+    return printed_a2_entries()
+
+
+@pytest.fixture(scope="session")
+def printed_a2_numeric(printed_a2):
+    """f(q_i, xi, r, L0) -> (R 3x3, p 3) from the printed A.2 (R12 corrected), evaluated numerically.
+
+    Uses R21 = R12, R31 = -R13, R32 = -R23 as the appendix states.
+    """
+    names = ["R11", "R12_corrected", "R13", "R22", "R23", "R33", "p1", "p2", "p3"]
+    f = sp.lambdify((A1, A2, A3, A4, R_SYM, XI), [printed_a2[k] for k in names], "math")
+
+    def evaluate(q_i, xi, r, L0):
+        l1, l2, l3 = (float(x) for x in q_i)
+        a1 = l1**2 + l2**2 + l3**2 - l1 * l2 - l1 * l3 - l2 * l3
+        a2, a3, a4 = 2 * l1 - l2 - l3, l2 - l3, 3 * L0 + l1 + l2 + l3
+        R11, R12, R13, R22, R23, R33, p1, p2, p3 = f(a1, a2, a3, a4, r, float(xi))
+        R = np.array([[R11, R12, R13], [R12, R22, R23], [-R13, -R23, R33]])
+        return R, np.array([p1, p2, p3])
+
+    return evaluate
+
+
+# --------------------------------------------------------------------------------------- arms and tables
+
+@pytest.fixture(scope="session")
+def table_cache(tmp_path_factory):
+    """A temporary table cache holding a copy of the shipped order-11 table (if there is one)."""
+    folder = tmp_path_factory.mktemp("modal_tables")
+    shipped = modal.table_path(11, modal.GENERATED_DIR)
+    if shipped.exists():
+        shutil.copy(shipped, folder / shipped.name)
+    return folder
+
+
+@pytest.fixture(scope="session")
+def make_arm(table_cache):
+    """make_arm(params, order=11) -> ContinuumArm, tables from the session cache."""
+    def build(params: ArmParameters, order: int = 11) -> ContinuumArm:
+        return ContinuumArm(params, order=order, cache_dir=table_cache, progress=False)
+    return build
+
+
+@pytest.fixture(scope="session")
+def prototype_arm(make_arm) -> ContinuumArm:
+    return make_arm(ArmParameters.prototype())
+
+
+# Mechanically different sections: every geometric and inertial parameter and the joints differ.
+DISTINCT_SECTIONS = (
+    dict(L0=0.15, r=0.0125, m=0.13, Kmin=2300.0, D=110.0, Ixx=None, joint_angle=math.pi / 3,
+         joint_offset=0.008),
+    dict(L0=0.12, r=0.010, m=0.10, Kmin=1700.0, D=90.0, Ixx=2.0e-5, joint_angle=-0.7, joint_offset=0.015),
+    dict(L0=0.09, r=0.015, m=0.07, Kmin=1500.0, D=80.0, Ixx=5.0e-6, joint_angle=1.9, joint_offset=0.0),
+    dict(L0=0.20, r=0.020, m=0.20, Kmin=2600.0, D=120.0, Ixx=1.0e-4, joint_angle=0.3, joint_offset=0.02),
+    dict(L0=0.10, r=0.008, m=0.05, Kmin=1200.0, D=60.0, Ixx=1.0e-6, joint_angle=2.5, joint_offset=0.005),
+)
+
+
+def _distinct_params(n: int, gravity=(0.8, -1.7, -9.6)) -> ArmParameters:
+    """n mechanically different sections (n <= 5) under a gravity vector off the Z axis."""
+    return ArmParameters(sections=[SectionParameters(**DISTINCT_SECTIONS[i]) for i in range(n)],
+                         gravity=gravity)
+
+
+def _identical_params(n: int) -> ArmParameters:
+    """n identical prototype-like sections (ArmParameters.uniform)."""
+    return ArmParameters.uniform(n)
+
+
+@pytest.fixture(scope="session")
+def arm_params():
+    """arm_params(kind, n, **arm_fields) -> ArmParameters; kind is "identical" or "distinct"."""
+    def build(kind: str, n: int, **arm_fields) -> ArmParameters:
+        params = {"identical": _identical_params, "distinct": _distinct_params}[kind](n)
+        return dataclasses.replace(params, **arm_fields) if arm_fields else params
+    return build
+
+
+def bend_range(params: ArmParameters) -> np.ndarray:
+    """Upper bound of l per actuator giving at most the prototype's ~200 degree bend (0.065 m at r=0.0125)."""
+    return np.repeat([0.065 * sec.r / 0.0125 for sec in params.sections], 3)
+
+
+@pytest.fixture(scope="session")
+def l_range():
+    """l_range(params) -> per-actuator upper bound of random poses (see `bend_range`)."""
+    return bend_range

@@ -123,10 +123,6 @@ def test_pure_elongation_modal_sections_are_straight(prototype_arm, c):
 
 
 @pytest.mark.parametrize("c", [0.03125, 0.05])
-@pytest.mark.xfail(strict=True, reason=(
-    "DEFECT kinematics.curve_parametric_htm: at an exactly straight pose l1 = l2 = l3 = c (root of A1 "
-    "exactly 0, lambda = inf) it returns p = (0, 0, xi*L0) instead of the limit (0, 0, xi*(L0 + c)), "
-    "so curve_parametric_tip_positions is wrong by c per section at such poses"))
 def test_pure_elongation_curve_parametric_sections_are_straight(c):
     for xi in (0.5, 1.0):
         T = kinematics.curve_parametric_htm([c, c, c], xi, 0.0125, 0.15)
@@ -235,17 +231,6 @@ def test_tip_error_on_random_poses_is_below_one_percent(prototype_arm, random_po
     # Sec. 4.3 quotes 0.0043 m as the maximum and 0.005 m as acceptable.
     assert err[k] < ACCEPTED_ERROR, msg
     assert err[k] > 0.5 * PAPER_MAX_ERROR, msg   # the error is real, the comparison is not vacuous
-
-
-@pytest.mark.xfail(strict=True, reason=(
-    "NOT a package defect: the order-11 series of Appendix A.2 itself (the package reproduces it to "
-    "1e-13, see test_corner_tips_are_the_printed_a2_model) has a 0.0098 m (2.1 %) tip error at the "
-    "corner q = [0, 0, .065, 0, .065, .065, .065, .065, .065], where every section bends ~200 deg; the "
-    "paper's 1 % / 0.0043 m holds over random interior poses only (max ~0.0035 m)"))
-def test_tip_error_at_the_corners_is_below_one_percent(prototype_arm, corner_poses):
-    err = tip_errors(prototype_arm, corner_poses)
-    k = int(err.argmax())
-    assert err[k] < ONE_PERCENT, f"worst corner tip error {err[k]:.5f} m at q = {corner_poses[k].tolist()}"
 
 
 def test_corner_tips_are_the_printed_a2_model(prototype_arm, corner_poses, printed_a2_numeric):

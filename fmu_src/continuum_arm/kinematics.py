@@ -71,11 +71,11 @@ def curve_parametric_htm(q_i, xi: float, r: float, L0: float) -> np.ndarray:
     """T^c_i(xi, q_i) = Rz(theta) Px(lambda) Ry(xi phi) Px(-lambda) Rz(theta)^T (Eq. A.1).
 
     At the straight pose (lambda infinite) it returns the limit: identity rotation and a
-    translation xi * L0 along Z.
+    translation xi * lambda phi = xi * (L0 + mean(q_i)) along Z.
     """
     lam, phi, theta = curve_parameters(q_i, r, L0)
     if not np.isfinite(lam):
-        return htm(np.eye(3), np.array([0.0, 0.0, xi * L0]))
+        return htm(np.eye(3), np.array([0.0, 0.0, xi * (L0 + float(np.mean(q_i)))]))
     Rz = htm(_rot_z(theta), np.zeros(3))
     Px = htm(np.eye(3), np.array([lam, 0.0, 0.0]))
     Ry = htm(_rot_y(xi * phi), np.zeros(3))

@@ -97,20 +97,24 @@ def _combine(x, X, y, Y):
 
 @njit(cache=True)
 def evaluate_tables(w, exponents, top, indptr, indices, data):
-    """Every table row of every section at w (N, 3): a CSR matrix times the monomial basis."""
+    """Every table row of every section at w (N, 3): a CSR matrix times the monomial basis in
+    (u, v, kappa = u^2 + v^2, s) (see `symbolic`)."""
     n_sec = w.shape[0]
     n_mono = exponents.shape[0]
     n_rows = indptr.shape[0] - 1
     out = np.empty((n_sec, n_rows))
-    powers = np.empty((3, top + 1))
+    powers = np.empty((4, top + 1))
     mono = np.empty(n_mono)
+    x = np.empty(4)
     for i in range(n_sec):
-        for v in range(3):
+        x[0], x[1], x[2], x[3] = w[i, 0], w[i, 1], w[i, 0] ** 2 + w[i, 1] ** 2, w[i, 2]
+        for v in range(4):
             powers[v, 0] = 1.0
             for d in range(1, top + 1):
-                powers[v, d] = powers[v, d - 1] * w[i, v]
+                powers[v, d] = powers[v, d - 1] * x[v]
         for k in range(n_mono):
-            mono[k] = powers[0, exponents[k, 0]] * powers[1, exponents[k, 1]] * powers[2, exponents[k, 2]]
+            mono[k] = (powers[0, exponents[k, 0]] * powers[1, exponents[k, 1]]
+                       * powers[2, exponents[k, 2]] * powers[3, exponents[k, 3]])
         for r in range(n_rows):
             acc = 0.0
             for k in range(indptr[r], indptr[r + 1]):

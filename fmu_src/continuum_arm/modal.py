@@ -41,7 +41,7 @@ class ModalTables:
 
     order: int
     header: dict
-    exponents: np.ndarray          # (n_mono, 3) exponents of u, v, s
+    exponents: np.ndarray          # (n_mono, 4) exponents of u, v, kappa = u^2 + v^2, s
     coeffs: sparse.csr_matrix      # (n_rows, n_mono) coefficients in w-coordinates
     slice_exponents: np.ndarray    # (n_slice_mono, 4) exponents of xi, u, v, s
     slice_coeffs: np.ndarray       # (12, n_slice_mono): the 9 entries of R then the 3 of p
@@ -49,10 +49,6 @@ class ModalTables:
     @property
     def layout(self) -> dict:
         return self.header["layout"]
-
-    def monomials(self, w: np.ndarray) -> np.ndarray:
-        """The monomial basis at w of shape (..., 3), as (..., n_mono); complex w is allowed."""
-        return _monomials(np.asarray(w), self.exponents)
 
     def offsets(self, names) -> np.ndarray:
         """Row offsets of the named tables, in the given order."""

@@ -18,8 +18,10 @@ of order n (DESIGN.md, "Modal order"):
 
 with F1 = (1 - C(x)) / x^2 and F2 = S(x) / x, both polynomials in x^2.
 
-The integrals and their derivatives in (u, v, s) are exact polynomials, stored as a sparse matrix of
-coefficients over a shared monomial basis; `continuum_arm.modal` evaluates them without sympy.
+The integrals and their derivatives in (u, v, s) are exact polynomials.  They are stored in the
+variables (u, v, kappa, s) with kappa = phi^2 = u^2 + v^2 kept whole (the series are polynomials in
+kappa), as a sparse matrix of coefficients over a shared monomial basis: about 4 times fewer terms
+than fully expanded in (u, v, s); `continuum_arm.modal` evaluates them without sympy.
 Run `continuum-arm derive --order N` to regenerate a table.
 """
 from __future__ import annotations
@@ -34,7 +36,9 @@ from tqdm import tqdm
 from .modal import TABLE_FORMAT, inputs_hash
 
 xi, u, v, s = sp.symbols("xi u v s", real=True)
+kappa = sp.Symbol("kappa", nonnegative=True)   # phi^2 = u^2 + v^2, kept whole in the tables
 W = (u, v, s)
+TABLE_VARIABLES = (u, v, kappa, s)
 
 # Base quantities and how many leading axes of each are derivative indices over w = (u, v, s):
 #   Ip   = int p dxi                     Ipp  = int p p^T dxi        Ippk = int p p_,k^T dxi
@@ -77,9 +81,9 @@ def _series_factors(order: int, x2: sp.Expr) -> tuple[sp.Expr, sp.Expr, sp.Expr]
     return tuple(sp.expand(f.subs(x, root)) for f in (cos_x, F1, F2))
 
 
-def modal_section_htm(order: int) -> tuple[sp.Matrix, sp.Matrix]:
-    """Modal R(xi, u, v, s) and p(xi, u, v, s) of one section at the given order (Appendix A.2)."""
-    C, F1, F2 = _series_factors(order, xi**2 * (u**2 + v**2))
+def _modal_htm(order: int, phi2: sp.Expr) -> tuple[sp.Matrix, sp.Matrix]:
+    """Modal R and p of one section with phi^2 given as `phi2` (Appendix A.2)."""
+    C, F1, F2 = _series_factors(order, xi**2 * phi2)
     R = sp.Matrix([
         [1 - u**2 * xi**2 * F1, -u * v * xi**2 * F1, u * xi * F2],
         [-u * v * xi**2 * F1, 1 - v**2 * xi**2 * F1, v * xi * F2],
@@ -89,29 +93,39 @@ def modal_section_htm(order: int) -> tuple[sp.Matrix, sp.Matrix]:
     return R, p
 
 
+def modal_section_htm(order: int) -> tuple[sp.Matrix, sp.Matrix]:
+    """Modal R(xi, u, v, s) and p(xi, u, v, s) of one section at the given order (Appendix A.2)."""
+    return _modal_htm(order, u**2 + v**2)
+
+
 def _integrate_xi(poly: sp.Poly) -> sp.Poly:
-    """int_0^1 dxi of a polynomial in (xi, u, v, s), as a polynomial in (u, v, s)."""
+    """int_0^1 dxi of a polynomial in (xi, u, v, kappa, s), as a polynomial in (u, v, kappa, s)."""
     terms = {}
     for (e_xi, *rest), coeff in poly.terms():
         key = tuple(rest)
         terms[key] = terms.get(key, 0) + coeff / (e_xi + 1)
-    return sp.Poly.from_dict(terms, *W, domain="QQ") if terms else sp.Poly(0, *W, domain="QQ")
+    return sp.Poly.from_dict(terms or {(0,) * 4: 0}, *TABLE_VARIABLES, domain="QQ")
+
+
+def _d(poly: sp.Poly, a: int) -> sp.Poly:
+    """d/dw_a with kappa = u^2 + v^2: d/du = D_u + 2 u D_kappa, d/dv = D_v + 2 v D_kappa."""
+    if a == 2:
+        return poly.diff(s)
+    w = (u, v)[a]
+    return poly.diff(w) + poly.diff(kappa) * sp.Poly(2 * w, *poly.gens, domain="QQ")
 
 
 def _base_quantities(order: int, progress: bool) -> dict[str, np.ndarray]:
-    """The integrals (and tip values) as object arrays of sympy Polys in (u, v, s)."""
-    R, p = modal_section_htm(order)
-    gens = (xi, *W)
+    """The integrals (and tip values) as object arrays of sympy Polys in (u, v, kappa, s)."""
+    R, p = _modal_htm(order, kappa)
+    gens = (xi, *TABLE_VARIABLES)
     Rp = [[sp.Poly(R[a, b], *gens, domain="QQ") for b in range(3)] for a in range(3)]
     pp = [sp.Poly(p[a], *gens, domain="QQ") for a in range(3)]
     zero = sp.Poly(0, *gens, domain="QQ")
     Rt_cols = [[Rp[a][b] if b < 2 else zero for b in range(3)] for a in range(3)]  # R~
 
-    def d(poly, a):
-        return poly.diff(W[a])
-
-    p_k = [[d(pp[x], k) for x in range(3)] for k in range(3)]
-    Rt_k = [[[d(Rt_cols[a][b], k) for b in range(3)] for a in range(3)] for k in range(3)]
+    p_k = [[_d(pp[x], k) for x in range(3)] for k in range(3)]
+    Rt_k = [[[_d(Rt_cols[a][b], k) for b in range(3)] for a in range(3)] for k in range(3)]
 
     def outer(a_vec, b_vec):
         return [[a_vec[x] * b_vec[y] for y in range(3)] for x in range(3)]
@@ -143,18 +157,18 @@ def _base_quantities(order: int, progress: bool) -> dict[str, np.ndarray]:
 
 
 def _at_tip(poly: sp.Poly) -> sp.Poly:
-    """A polynomial in (xi, u, v, s) evaluated at xi = 1, as a polynomial in (u, v, s)."""
+    """A polynomial in (xi, u, v, kappa, s) at xi = 1, as a polynomial in (u, v, kappa, s)."""
     terms = {}
     for (_, *rest), coeff in poly.terms():
         key = tuple(rest)
         terms[key] = terms.get(key, 0) + coeff
-    return sp.Poly.from_dict(terms, *W, domain="QQ") if terms else sp.Poly(0, *W, domain="QQ")
+    return sp.Poly.from_dict(terms or {(0,) * 4: 0}, *TABLE_VARIABLES, domain="QQ")
 
 
 def _with_derivatives(arr: np.ndarray, n_deriv: int, first_axis: int) -> np.ndarray:
     """Insert n_deriv derivative axes (over u, v, s) at first_axis, first_axis + 1, ..."""
     for d in range(n_deriv):
-        arr = np.stack([np.vectorize(lambda P, a=a: P.diff(W[a]), otypes=[object])(arr)
+        arr = np.stack([np.vectorize(lambda P, a=a: _d(P, a), otypes=[object])(arr)
                         for a in range(3)], axis=first_axis + d)
     return arr
 
@@ -188,11 +202,11 @@ def derive_tables(order: int, progress: bool = True) -> dict:
             "sympy": sp.__version__,
             "order": order,
             "inputs_hash": inputs_hash(order),
-            "variables": ["u", "v", "s"],
+            "variables": [str(x) for x in TABLE_VARIABLES],
             "n_rows": row,
             "layout": layout,
         },
-        "exponents": np.array(monomials, dtype=np.int64).reshape(-1, 3),
+        "exponents": np.array(monomials, dtype=np.int64).reshape(-1, 4),
         "rows": np.array(rows, dtype=np.int64),
         "cols": np.array(cols, dtype=np.int64),
         "vals": np.array(vals, dtype=np.float64),

@@ -91,17 +91,11 @@ class ContinuumArm:
     # dw = B dq and B = Diag(B_1, ..., B_N): exact, and the tables need no r or L0.
     def _recursion(self, q: np.ndarray, with_derivatives: bool):
         """(M, dM, G, P_g, tips) in w-coordinates (Algorithm 1), dM empty unless asked for."""
-        w = self._c + np.einsum("nab,nb->na", self._B, q.reshape(-1, 3))
+        w = kinematics.section_coordinates(self.params, q)
         C = self.tables.coeffs
         vals = dynamics.evaluate_tables(w, self.tables.exponents, self._top, C.indptr, C.indices, C.data)
         return dynamics.recursion(vals, self._offsets, self._m, self._Ixx, self._RJ, self._pJ, self._g,
                                   with_derivatives)
-
-    def _to_q(self, X: np.ndarray, axes: int) -> np.ndarray:
-        """Map the first `axes` axes of a w-coordinate tensor to q-coordinates."""
-        for axis in range(axes):
-            X = np.moveaxis(np.tensordot(self._Bq, X, axes=([0], [axis])), 0, axis)
-        return X
 
     def mass_matrix(self, q) -> np.ndarray:
         """M(q) (Eq. 8, 17, 39-51)."""
@@ -110,7 +104,8 @@ class ContinuumArm:
 
     def mass_matrix_derivatives(self, q) -> np.ndarray:
         """dM/dq, shape (3N, 3N, 3N), entry [j, k, s] = dM_jk / dq_s (Eq. 40-52)."""
-        return self._to_q(self._recursion(self._vector(q, "q"), True)[1], 3)
+        dMw = self._recursion(self._vector(q, "q"), True)[1]
+        return dynamics.derivatives_to_q(self._B, dMw)
 
     def coriolis_matrix(self, q, dq) -> np.ndarray:
         """C(q, dq) from the Christoffel symbols of M (Eq. 9)."""

@@ -348,7 +348,7 @@ def elastic_terms(q, Kmin, Kmax, mu, lmin, lmax):
 
 
 @njit(cache=True)
-def _to_q(B, X, axis):
+def to_q(B, X, axis):
     """Map one w-axis (0, 1 or 2) of X (n, n, n) to q with the block-diagonal B = Diag(B_i)."""
     n = X.shape[0]
     out = np.zeros((n, n, n))
@@ -365,6 +365,12 @@ def _to_q(B, X, axis):
                 else:
                     out[:, :, dst] += f * X[:, :, src]
     return out
+
+
+@njit(cache=True)
+def derivatives_to_q(B, dMw):
+    """dM/dq[j, k, s] from dM/dw: all three axes mapped with B = Diag(B_i) (w = B q + c)."""
+    return to_q(B, to_q(B, to_q(B, dMw, 0), 1), 2)
 
 
 @njit(cache=True)
@@ -398,7 +404,7 @@ def dynamics(q, dq, tau, B, c, exponents, top, indptr, indices, data, off, m, Ix
     ddq = np.linalg.solve(Mq, rhs)
     if not with_jacobian:
         return ddq, np.zeros((0, 0)), np.zeros((0, 0))
-    dMq = _to_q(B, _to_q(B, _to_q(B, dMw, 0), 1), 2)
+    dMq = derivatives_to_q(B, dMw)
     stiff = np.zeros((n, n))
     damp = np.zeros((n, n))
     for k in range(n):

@@ -6,13 +6,16 @@ about real time for 10 s of the prototype with ode15s.
 from __future__ import annotations
 
 import argparse
+import tempfile
 import time
+from pathlib import Path
 
 import numpy as np
 from scipy.integrate import solve_ivp
 
 from . import brute_force
 from .arm import ContinuumArm
+from .modal import load_tables
 from .parameters import ArmParameters
 from .simulation import DEFAULT_ATOL, DEFAULT_METHOD, DEFAULT_RTOL, simulate
 
@@ -85,7 +88,20 @@ def simulation_figures(quick: bool) -> None:
     print(f"  ratio:       {slow_per_second * sim_time / fast:8.0f}")
 
 
+def startup_figures() -> None:
+    """Cold derivation of the order-11 tables (sympy) and a warm start from the cache."""
+    with tempfile.TemporaryDirectory() as folder:
+        start = time.perf_counter()
+        load_tables(11, cache_dir=Path(folder), progress=False)
+        cold = time.perf_counter() - start
+        start = time.perf_counter()
+        ContinuumArm(ArmParameters.prototype(), cache_dir=Path(folder), progress=False)
+        warm = time.perf_counter() - start
+    print(f"order-11 tables: cold derivation {cold:.2f} s, warm start of ContinuumArm {warm:.3f} s\n")
+
+
 def main(quick: bool = False) -> None:
+    startup_figures()
     forward_dynamics_figures(quick)
     simulation_figures(quick)
 

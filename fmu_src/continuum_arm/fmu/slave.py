@@ -34,6 +34,10 @@ CONFIG_NAME = "continuum_arm_fmu.json"  # in the FMU's resources, written by the
 CONFIG_FORMAT = 1                       # layout version of that file
 STATE_FORMAT = 1                        # layout version of a saved FMU state
 TIME_RTOL = 1e-9                        # relative slack on currentCommunicationPoint (as fmpy's isclose)
+# Input changes smaller than this (relative) keep the held value and the running solver: hosts that
+# interpolate an input table, as fmpy does (w0 v0 + (1 - w0) v1), return a constant input with a last-bit
+# jitter, and restarting the solver at each would make the trajectory depend on the communication step.
+INPUT_RTOL = 1e-12
 PACKAGE_DIR = "continuum_arm"           # the package inside the resources; its tables are in generated/
 
 # Modes of an instance (FMI 2.0 CS state machine, the parts that matter here).
@@ -70,6 +74,11 @@ def check_table(cache_dir: Path, order: int) -> str | None:
         return (f"the modal table {path} was generated from other inputs (hash {found}, this code expects "
                 f"{expected}); rebuild the FMU")
     return None
+
+
+def _unless_rounding(new: np.ndarray, held: np.ndarray) -> np.ndarray:
+    """`new`, except where it differs from `held` by no more than rounding (INPUT_RTOL): there `held`."""
+    return np.where(np.abs(new - held) <= INPUT_RTOL * np.abs(held), held, new)
 
 
 class ContinuumArmSlave(Fmi2Slave):
@@ -261,9 +270,9 @@ class ContinuumArmSlave(Fmi2Slave):
                      Fmi2Status.error)
             return False
         n = self._arm.n_dof
-        tau = np.array([self._values[f"tau[{k + 1}]"] for k in range(n)])
-        p = np.array([self._values[f"p[{k + 1}]"] for k in range(n)])
-        sim.set_inputs(tau, p)
+        tau = _unless_rounding(np.array([self._values[f"tau[{k + 1}]"] for k in range(n)]), sim.inputs.tau_cmd)
+        p = _unless_rounding(np.array([self._values[f"p[{k + 1}]"] for k in range(n)]), sim.inputs.p_cmd)
+        sim.set_inputs(tau, p)  # restarts the solver only if an input changed
         try:
             sim.advance(max(t + h, sim.t))
         except IntegrationError as err:

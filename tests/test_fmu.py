@@ -1,0 +1,467 @@
+"""Tests of the FMI 2.0 co-simulation FMU, built once per session and driven through fmpy only.
+
+The FMU is run with `fmpy.simulate_fmu` (structured input arrays) and, for the FMI calls that
+simulate_fmu hides (FMU state, errors, reset, several instances), with fmpy's FMU2Slave.
+
+This process imports `continuum_arm` before it loads an FMU, so the FMU's slave runs this checkout's
+code (pythonfmu imports by module name, and the name is taken), with its compiled kernels cached.
+Tolerances: rtol 1e-6 / atol 1e-8 unless stated, to keep the file within a few minutes; what is compared
+is the FMU against the library or against itself, run on the same solver, not the solver's accuracy.
+"""
+from __future__ import annotations
+
+import ast
+import functools
+import json
+import math
+import subprocess
+import sys
+import zipfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+fmpy = pytest.importorskip("fmpy")
+pytest.importorskip("pythonfmu")
+
+from fmpy import extract, read_model_description, simulate_fmu  # noqa: E402
+from fmpy.fmi1 import FMICallException  # noqa: E402
+from fmpy.simulation import instantiate_fmu  # noqa: E402
+from fmpy.validation import validate_fmu  # noqa: E402
+
+import continuum_arm.simulation  # noqa: E402,F401  (before any FMU: see the module docstring)
+from continuum_arm import ArmParameters, modal  # noqa: E402
+from continuum_arm.fmu import variables as fmu_vars  # noqa: E402
+from continuum_arm.fmu.builder import build_fmu  # noqa: E402
+from continuum_arm.simulation import DEFAULT_ATOL, DEFAULT_RTOL, simulate  # noqa: E402
+
+FMI2_OK, FMI2_WARNING, FMI2_DISCARD, FMI2_ERROR, FMI2_FATAL = 0, 1, 2, 3, 4
+FMI2_LAST_SUCCESSFUL_TIME = 2  # fmi2StatusKind fmi2LastSuccessfulTime
+RTOL, ATOL = 1e-6, 1e-8        # solver tolerances of these tests (FMU parameters rtol, atol)
+H = 1.0 / 30.0                 # the paper's 30 Hz output rate (Sec. 4.1), the default step
+L_SLACK = 0.002                # m, how far beyond [lmin, lmax] the tanh limits may let l go (12 bar test)
+
+
+# ------------------------------------------------------------------------------------------- fixtures
+
+@pytest.fixture(scope="session")
+def fmu_dir(tmp_path_factory, table_cache):
+    """Where the FMUs of this session are built; the builder's table cache is the session's."""
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv(modal.CACHE_ENV, str(table_cache))  # never derive into fmu_src/
+        yield tmp_path_factory.mktemp("fmu")
+
+
+@pytest.fixture(scope="session")
+def proto_fmu(fmu_dir) -> Path:
+    path = build_fmu(fmu_dir / "nested" / "ContinuumArm.fmu", ArmParameters.prototype())
+    assert path.is_file()
+    return path
+
+
+@pytest.fixture(scope="session")
+def fmu_n1_n10(fmu_dir) -> dict[int, Path]:
+    return {n: build_fmu(fmu_dir / f"Arm{n}.fmu", ArmParameters.uniform(n)) for n in (1, 10)}
+
+
+@functools.lru_cache(maxsize=None)
+def _unpacked(fmu: str):
+    return read_model_description(fmu), extract(fmu)
+
+
+class Instance:
+    """One FMU2Slave instance with its log; `step` returns the FMI status instead of raising."""
+
+    def __init__(self, fmu: Path, start_values: dict[str, float] | None = None, initialize: bool = True):
+        self.md, unzipdir = _unpacked(str(fmu))
+        self.vr = {v.name: v.valueReference for v in self.md.modelVariables}
+        self.outputs = [v.name for v in self.md.modelVariables if v.causality == "output"]
+        self.logs: list[tuple[int, str]] = []
+        self.fmu = instantiate_fmu(unzipdir, self.md, "CoSimulation", debug_logging=True, logger=self._log)
+        self.t = 0.0
+        if initialize:
+            self.init(start_values or {})
+
+    def _log(self, component, instance_name, status, category, message):
+        self.logs.append((int(status), message.decode("utf-8", "replace")))
+
+    def init(self, start_values: dict[str, float], t0: float = 0.0) -> None:
+        self.fmu.setupExperiment(startTime=t0)
+        self.set(start_values)
+        self.fmu.enterInitializationMode()
+        self.fmu.exitInitializationMode()
+        self.t = t0
+
+    def set(self, values: dict[str, float]) -> None:
+        if values:
+            self.fmu.setReal([self.vr[k] for k in values], [float(x) for x in values.values()])
+
+    def get(self, names) -> np.ndarray:
+        return np.array(self.fmu.getReal([self.vr[k] for k in names]))
+
+    def all_outputs(self) -> np.ndarray:
+        return self.get(self.outputs)
+
+    def step(self, h: float = H) -> int:
+        try:
+            self.fmu.doStep(currentCommunicationPoint=self.t, communicationStepSize=h)
+        except FMICallException as err:
+            return err.status
+        self.t += h
+        return FMI2_OK
+
+    def run(self, n: int, inputs: dict[str, float] | None = None, h: float = H) -> np.ndarray:
+        """n steps with the inputs set before the first; the outputs after each step, (n, n_outputs)."""
+        self.set(inputs or {})
+        rows = []
+        for _ in range(n):
+            assert self.step(h) == FMI2_OK, self.errors()
+            rows.append(self.all_outputs())
+        return np.array(rows)
+
+    def errors(self) -> str:
+        return "\n".join(m for s, m in self.logs if s >= FMI2_WARNING)
+
+    def close(self) -> None:
+        self.fmu.terminate()
+        self.fmu.freeInstance()
+
+
+@pytest.fixture
+def instances():
+    """make(fmu, start_values) -> Instance; every instance is terminated and freed afterwards."""
+    made: list[Instance] = []
+
+    def make(fmu, start_values=None, initialize=True) -> Instance:
+        made.append(Instance(fmu, {"rtol": RTOL, "atol": ATOL, **(start_values or {})}, initialize))
+        return made[-1]
+
+    yield make
+    for inst in made:
+        inst.close()
+
+
+def _tip_names(n_sections: int) -> list[str]:
+    return [f"tip[{i + 1}].{a}" for i in range(n_sections) for a in fmu_vars.AXES]
+
+
+def _input_signal(times, columns: dict[str, list[float]]) -> np.ndarray:
+    """A structured fmpy input array: a 'time' column and one column per input."""
+    dtype = [("time", np.float64)] + [(name, np.float64) for name in columns]
+    rows = [(t, *(columns[name][k] for name in columns)) for k, t in enumerate(times)]
+    return np.array(rows, dtype=dtype)
+
+
+def _held_samples(t_eval, steps: list[tuple[float, int, float]], n_dof: int) -> np.ndarray:
+    """Input samples (len(t_eval), n_dof): value v on actuator k (0-based) from time t0 on."""
+    samples = np.zeros((len(t_eval), n_dof))
+    for t0, k, v in steps:
+        samples[np.asarray(t_eval) >= t0 - 1e-9, k] = v
+    return samples
+
+
+# ------------------------------------------------------------------------------- model description
+
+def test_model_description_validates_with_units_and_start_values(proto_fmu):
+    assert validate_fmu(str(proto_fmu)) == []
+    md = read_model_description(str(proto_fmu), validate=True)
+    assert md.coSimulation.modelIdentifier == "ContinuumArm"
+    assert md.coSimulation.canGetAndSetFMUstate and md.coSimulation.canSerializeFMUstate
+    assert md.coSimulation.canHandleVariableCommunicationStepSize
+    ex = md.defaultExperiment
+    assert (float(ex.startTime), float(ex.stopTime), float(ex.stepSize)) == (0.0, 10.0, 1.0 / 30.0)
+
+    table = fmu_vars.variables(3)
+    assert [v.name for v in md.modelVariables] == [v.name for v in table]
+    defined = {u.name for u in md.unitDefinitions}
+    for var, spec in zip(md.modelVariables, table):
+        assert var.unit == spec.unit and var.unit in defined, var.name
+        assert var.description and var.description.endswith(f"[{spec.unit}]"), var.name
+        assert var.causality == spec.causality and var.variability == spec.variability, var.name
+    # UnitDefinitions right after CoSimulation, InitialUnknowns listing every output.
+    root = ET_root(proto_fmu)
+    tags = [child.tag for child in root]
+    assert tags[tags.index("CoSimulation") + 1] == "UnitDefinitions"
+    unknowns = root.find("ModelStructure/InitialUnknowns")
+    assert len(unknowns) == sum(v.is_output for v in table) == 9 + 9 + 9 + 9
+
+    # The prototype's parameters are the start values (Sec. 4.1, 4.3, 5.1).
+    start = {v.name: float(v.start) for v in md.modelVariables if v.start is not None}
+    expected = {"section[1].Kmin": 2300.0, "section[2].Kmin": 1700.0, "section[1].D": 110.0,
+                "section[3].D": 90.0, "section[2].L0": 0.15, "section[3].r": 0.0125, "section[1].m": 0.13,
+                "section[1].lmax": 0.065, "section[2].lmin": 0.0, "joint[1].angle": math.pi / 3,
+                "joint[3].offset": 0.008, "Kmax": 1e6, "mu": 2000.0, "g[1]": 0.0, "g[3]": -9.81,
+                "pressure_rate": 12.5, "A[1]": 2.8e-4, "A[9]": 2.8e-4, "q0[4]": 0.0, "dq0[9]": 0.0,
+                "tau[1]": 0.0, "p[9]": 0.0, "rtol": DEFAULT_RTOL, "atol": DEFAULT_ATOL}
+    assert {k: start[k] for k in expected} == pytest.approx(expected, rel=1e-15)
+    assert start["section[1].Ixx"] == pytest.approx(0.13 * 0.0125**2 / 2)
+
+    # The shipped resources: the package (no __pycache__), its table, the config, the requirements.
+    with zipfile.ZipFile(proto_fmu) as z:
+        names = z.namelist()
+        config = json.loads(z.read("resources/continuum_arm_fmu.json"))
+    assert "resources/continuum_arm/generated/modal_order11.npz" in names
+    assert "resources/continuum_arm/fmu/slave.py" in names
+    assert not any("__pycache__" in n for n in names)
+    assert config["order"] == 11 and config["settings"]["arm"] == ArmParameters.prototype().to_dict()
+
+
+def ET_root(fmu: Path):
+    from xml.etree import ElementTree as ET
+
+    with zipfile.ZipFile(fmu) as z:
+        return ET.fromstring(z.read("modelDescription.xml"))
+
+
+def test_markdown_table_lists_every_variable():
+    text = fmu_vars.markdown_table(3)
+    rows = text.strip().splitlines()
+    assert len(rows) == 2 + len(fmu_vars.variables(3))
+    assert rows[0].startswith("| name | causality | start | unit |")
+    assert "| `tip[3].z` | output |  | m |" in text
+    assert "| `section[1].Kmin` | parameter | 2300 | N/m |" in text
+    assert "| `p[9]` | input | 0 | bar |" in text
+
+
+def test_requirements_cover_the_runtime_imports(proto_fmu):
+    """requirements.txt names every third-party package the slave imports (checked in a fresh Python)."""
+    code = ("import sys, continuum_arm.fmu.slave; "
+            "print('\\n'.join(m.__file__ for n, m in sys.modules.items() "
+            "if n.split('.')[0] == 'continuum_arm' and getattr(m, '__file__', None)))")
+    files = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
+                           timeout=120).stdout.split()
+    imported = set()
+    for file in files:
+        for node in ast.parse(Path(file).read_text(encoding="utf-8")).body:  # module-level imports only
+            if isinstance(node, ast.Import):
+                imported.update(alias.name.split(".")[0] for alias in node.names)
+            elif isinstance(node, ast.ImportFrom) and node.level == 0:
+                imported.add(node.module.split(".")[0])
+    third_party = imported - set(sys.stdlib_module_names) - {"continuum_arm", "pythonfmu", "__future__"}
+    with zipfile.ZipFile(proto_fmu) as z:
+        lines = z.read("resources/requirements.txt").decode().split()
+    listed = {line.split(">")[0].split("=")[0].split("<")[0] for line in lines}
+    assert third_party <= listed, f"missing from requirements.txt: {third_party - listed}"
+    assert {"numpy", "scipy"} <= listed
+
+
+# ------------------------------------------------------------------------------------- simulation
+
+def test_simulate_fmu_agrees_with_the_library(proto_fmu, make_arm):
+    """simulate_fmu with a structured input array against `simulate` on the same held inputs."""
+    stop = 0.8
+    inputs = _input_signal([0.0, 0.4, 0.4, stop], {"p[9]": [6.0, 6.0, 6.0, 6.0],
+                                                   "tau[1]": [0.0, 0.0, 20.0, 20.0]})
+    res = simulate_fmu(str(proto_fmu), stop_time=stop, output_interval=H, input=inputs,
+                       start_values={"rtol": RTOL, "atol": ATOL}, output=_tip_names(3) + ["p_limited[9]"])
+    t = res["time"]
+    assert t[-1] == pytest.approx(stop) and len(t) == 25
+    fmu_tips = np.stack([res[name] for name in _tip_names(3)], axis=1).reshape(len(t), 3, 3)
+
+    arm = make_arm(ArmParameters.prototype())
+    p = _held_samples(t, [(0.0, 8, 6.0)], arm.n_dof)
+    tau = _held_samples(t, [(0.4, 0, 20.0)], arm.n_dof)
+    lib = simulate(arm, t, np.zeros(9), np.zeros(9), tau=tau, p=p, rtol=RTOL, atol=ATOL)
+    assert np.max(np.abs(fmu_tips - lib.tips)) < 1e-6
+    assert np.max(np.abs(fmu_tips[-1] - fmu_tips[0])) > 0.05  # the arm did move
+    # The rate limiter: 12.5 bar/s toward 6 bar, as the library's.
+    np.testing.assert_allclose(res["p_limited[9]"], lib.p_limited[:, 8], rtol=0, atol=1e-12)
+    assert res["p_limited[9]"][-1] == 6.0
+
+
+def test_trajectory_does_not_depend_on_the_communication_step(proto_fmu):
+    """Sec. 5.4 planar scenario at h = 1/30 s and 1/300 s: tips agree to 1e-5 m at common times.
+
+    Pressure steps p[9] (l33) 6 bar at 0 s, p[5] (l22) 5 bar at 3.2 s, p[1] (l11) 5 bar at 7.55 s
+    (not a multiple of 1/30 s: fmpy splits the step there), 12.5 bar/s rate limit (the default), the
+    paper's 12 s. fmpy interpolates the input table, so a constant input comes with a last-bit jitter
+    from step to step; the FMU must not restart its solver for that (see slave.INPUT_RTOL).
+    """
+    stop = 12.0
+    inputs = _input_signal([0.0, 3.2, 3.2, 7.55, 7.55, stop],
+                           {"p[9]": [6.0] * 6, "p[5]": [0, 0, 5, 5, 5, 5], "p[1]": [0, 0, 0, 0, 5, 5]})
+    tips = {}
+    for h in (1.0 / 30.0, 1.0 / 300.0):
+        res = simulate_fmu(str(proto_fmu), stop_time=stop, output_interval=h, input=inputs,
+                           start_values={"rtol": RTOL, "atol": ATOL}, output=_tip_names(3))
+        tips[h] = res
+    coarse, fine = tips[1.0 / 30.0], tips[1.0 / 300.0]
+    assert coarse["time"][-1] == pytest.approx(stop) and fine["time"][-1] == pytest.approx(stop)
+    fine_at = {round(t * 300): k for k, t in enumerate(fine["time"])}
+    rows = [fine_at[round(t * 300)] for t in coarse["time"] if round(t * 300) in fine_at]
+    common = [k for k, t in enumerate(coarse["time"]) if round(t * 300) in fine_at]
+    assert len(common) == 361 + 1  # every coarse time, and 7.55 s where both runs split a step
+    worst = max(np.max(np.abs(coarse[name][common] - fine[name][rows])) for name in _tip_names(3))
+    assert worst < 1e-5
+    # The three steps moved the tip (Fig. 14: a planar motion in X-Z).
+    assert abs(coarse["tip[3].x"][-1] - coarse["tip[3].x"][0]) > 0.05
+
+
+def test_12_bar_pressures_are_taken_and_the_limits_hold(proto_fmu):
+    """12 bar (beyond the regulators' 9) on one actuator per section, then on all: l in [lmin, lmax] +- 2 mm."""
+    stop = 1.6
+    one = {"p[1]": 12.0, "p[5]": 12.0, "p[9]": 12.0}
+    others = {f"p[{k}]": 12.0 for k in (2, 3, 4, 6, 7, 8)}
+    columns = {name: [12.0] * 4 for name in one}
+    columns.update({name: [0.0, 0.0, 12.0, 12.0] for name in others})
+    inputs = _input_signal([0.0, 0.6, 0.6, stop], columns)
+    names = [f"q[{k}]" for k in range(1, 10)] + [f"p_limited[{k}]" for k in range(1, 10)]
+    res = simulate_fmu(str(proto_fmu), stop_time=stop, output_interval=H, input=inputs,
+                       start_values={"rtol": RTOL, "atol": ATOL}, output=names)
+    q = np.stack([res[f"q[{k}]"] for k in range(1, 10)], axis=1)
+    assert q.min() >= 0.0 - L_SLACK and q.max() <= 0.065 + L_SLACK
+    assert q[:, [0, 4, 8]].max() > 0.06  # pushed against lmax
+    assert res["p_limited[1]"][-1] == 12.0 and res["p_limited[2]"][-1] == 12.0  # not clipped to 9 bar
+
+
+# -------------------------------------------------------------------------------------- FMU state
+
+def test_state_rollback_is_bitwise_and_complete(proto_fmu, instances):
+    a = instances(proto_fmu, {"section[1].D": 150.0})
+    a.run(6, {"p[9]": 6.0})
+    state = a.fmu.getFMUstate()
+    t_saved = a.t
+    first = a.run(6, {"p[5]": 3.0})
+    # Restore, run the same inputs again: identical, bit for bit.
+    a.fmu.setFMUstate(state)
+    a.t = t_saved
+    assert a.get(["p[5]"])[0] == 0.0  # the inputs are part of the state
+    again = a.run(6, {"p[5]": 3.0})
+    assert np.array_equal(first, again)
+
+    # Serialized, deserialized, restored into another instance with other parameters: the same.
+    data = a.fmu.serializeFMUstate(state)
+    b = instances(proto_fmu)  # section[1].D = 110, the default
+    b.run(2, {"tau[2]": 5.0})
+    b.fmu.setFMUstate(b.fmu.deSerializeFMUstate(data))
+    b.t = t_saved
+    assert b.get(["section[1].D"])[0] == 150.0 and b.get(["tau[2]"])[0] == 0.0
+    assert np.array_equal(b.run(6, {"p[5]": 3.0}), first)
+    a.fmu.freeFMUstate(state)
+
+
+# ------------------------------------------------------------------------------------ bad input
+
+def _assert_refused(inst: Instance, status: int, *texts: str) -> None:
+    assert status in (FMI2_DISCARD, FMI2_ERROR), status
+    errors = [m for s, m in inst.logs if s >= FMI2_ERROR]
+    assert errors, "no error message logged"
+    for text in texts:
+        assert text in errors[-1], (text, errors[-1])
+
+
+def test_non_finite_input_is_refused_and_the_state_kept(proto_fmu, instances):
+    a = instances(proto_fmu)
+    good = a.run(3, {"p[9]": 6.0})[-1]
+    t_good = a.t
+    for name, value in (("tau[2]", math.nan), ("p[4]", math.inf)):
+        a.set({name: value})
+        _assert_refused(a, a.step(), name, repr(value), "expected a finite number")
+        assert np.array_equal(a.all_outputs(), good)
+        assert a.fmu.getRealStatus(FMI2_LAST_SUCCESSFUL_TIME) == pytest.approx(t_good)
+        a.set({name: 0.0})
+    # The same instance runs on from where it was.
+    assert a.t == t_good
+    a.run(1)
+    assert not np.array_equal(a.all_outputs(), good)
+
+
+def test_step_size_not_positive_is_refused(proto_fmu, instances):
+    a = instances(proto_fmu)
+    good = a.run(2, {"p[9]": 6.0})[-1]
+    for h in (0.0, -0.1, math.nan):
+        _assert_refused(a, a.step(h), f"step size h = {h!r} s")
+        assert np.array_equal(a.all_outputs(), good)
+    a.run(1)
+
+
+def test_setting_outputs_or_fixed_parameters_after_init_is_logged_not_fatal(proto_fmu, instances):
+    a = instances(proto_fmu)
+    a.run(1)
+    a.set({"Kmax": 5.0, "q[1]": 1.0})  # no exception: status OK, an error message each
+    assert a.get(["Kmax"])[0] == 1e6 and a.get(["q[1]"])[0] != 1.0
+    errors = " ".join(m for s, m in a.logs if s >= FMI2_ERROR)
+    assert "Kmax is a fixed parameter" in errors and "q[1] is an output" in errors
+    a.run(1)
+
+
+@pytest.mark.filterwarnings("ignore::UserWarning")  # the solver's own complaint on the way to failing
+def test_failed_integration_is_discarded(proto_fmu, instances):
+    """An absurd (but valid) mass makes the mass matrix singular: the solver fails at once."""
+    a = instances(proto_fmu, {"section[3].m": 1e-300})
+    start = a.all_outputs()
+    a.set({"p[9]": 6.0})
+    _assert_refused(a, a.step(), "integration failed", "p = [")
+    assert np.array_equal(a.all_outputs(), start)
+    assert a.fmu.getRealStatus(FMI2_LAST_SUCCESSFUL_TIME) == 0.0
+
+
+def test_infinite_parameter_is_refused_at_the_end_of_initialization(proto_fmu, instances):
+    a = instances(proto_fmu, {"section[2].L0": math.inf})
+    errors = [m for s, m in a.logs if s >= FMI2_ERROR]
+    assert any("section[2].L0 = inf" in m for m in errors), errors
+    start = a.all_outputs()
+    for _ in range(2):  # every step of the instance is discarded with the message
+        _assert_refused(a, a.step(), "parameters refused", "section[2].L0 = inf")
+    assert np.array_equal(a.all_outputs(), start, equal_nan=True)
+
+
+def test_invalid_parameters_are_all_reported(proto_fmu, instances):
+    a = instances(proto_fmu, {"section[1].lmin": 0.1, "A[2]": -1.0, "rtol": 0.0, "q0[3]": math.nan})
+    message = "\n".join(m for s, m in a.logs if s >= FMI2_ERROR)
+    assert "4 problems" in message
+    for text in ("section[1].lmin = 0.1", "A[2] = -1.0", "rtol = 0.0", "q0[3] = nan"):
+        assert text in message, text
+    _assert_refused(a, a.step(), "A[2] = -1.0")
+
+
+# ----------------------------------------------------------------------- instances and reset
+
+def test_two_instances_are_independent(proto_fmu, instances):
+    a = instances(proto_fmu)
+    b = instances(proto_fmu, {"section[3].D": 40.0})
+    a.set({"p[9]": 6.0})
+    b.set({"p[5]": 5.0})
+    rows_a, rows_b = [], []
+    for _ in range(8):  # interleaved
+        assert a.step() == FMI2_OK and b.step() == FMI2_OK
+        rows_a.append(a.all_outputs())
+        rows_b.append(b.all_outputs())
+    solo = instances(proto_fmu).run(8, {"p[9]": 6.0})
+    assert np.array_equal(np.array(rows_a), solo)
+    assert not np.allclose(np.array(rows_b), solo)
+
+
+def test_reset_returns_to_the_start_values(proto_fmu, instances):
+    a = instances(proto_fmu, {"section[1].D": 150.0})
+    first = a.run(5, {"p[9]": 6.0})
+    a.fmu.reset()
+    assert a.get(["section[1].D", "p[9]", "q[9]"]).tolist() == [110.0, 0.0, 0.0]
+    a.init({"rtol": RTOL, "atol": ATOL, "section[1].D": 150.0})
+    assert np.array_equal(a.run(5, {"p[9]": 6.0}), first)
+
+
+def test_fmus_of_1_and_10_sections_run_in_one_process(fmu_n1_n10, instances, make_arm):
+    """Both FMUs share the slave module (pythonfmu imports it by name) but not their configuration."""
+    runs = {}
+    for n, fmu in fmu_n1_n10.items():
+        assert validate_fmu(str(fmu)) == []
+        inst = instances(fmu)
+        assert inst.outputs[-1] == f"p_limited[{3 * n}]" and f"tip[{n}].z" in inst.outputs
+        runs[n] = inst
+    steps = 3
+    tips = {n: [] for n in runs}
+    for n, inst in runs.items():
+        inst.set({"p[1]": 4.0})
+    for _ in range(steps):  # interleaved
+        for n, inst in runs.items():
+            assert inst.step() == FMI2_OK, inst.errors()
+            tips[n].append(inst.get(_tip_names(n)))
+    for n in runs:
+        arm = make_arm(ArmParameters.uniform(n))
+        t = np.arange(steps + 1) * H
+        lib = simulate(arm, t, np.zeros(arm.n_dof), np.zeros(arm.n_dof),
+                       p=_held_samples(t, [(0.0, 0, 4.0)], arm.n_dof), rtol=RTOL, atol=ATOL)
+        assert np.max(np.abs(np.array(tips[n]) - lib.tips[1:].reshape(steps, -1))) < 1e-6
+        assert lib.tips[0, -1, 2] == pytest.approx(n * (0.15 + 0.008))  # straight start

@@ -14,6 +14,7 @@ import ast
 import functools
 import json
 import math
+import os
 import subprocess
 import sys
 import zipfile
@@ -197,13 +198,13 @@ def test_model_description_validates_with_units_and_start_values(proto_fmu):
     assert {k: start[k] for k in expected} == pytest.approx(expected, rel=1e-15)
     assert start["section[1].Ixx"] == pytest.approx(0.13 * 0.0125**2 / 2)
 
-    # The shipped resources: the package (no __pycache__), its table, the config, the requirements.
+    # The shipped resources: the package (no bytecode; numba's cache only), its table, the config.
     with zipfile.ZipFile(proto_fmu) as z:
         names = z.namelist()
         config = json.loads(z.read("resources/continuum_arm_fmu.json"))
     assert "resources/continuum_arm/generated/modal_order11.npz" in names
     assert "resources/continuum_arm/fmu/slave.py" in names
-    assert not any("__pycache__" in n for n in names)
+    assert not [n for n in names if "__pycache__" in n and not n.endswith((".nbi", ".nbc"))]
     assert config["order"] == 11 and config["settings"]["arm"] == ArmParameters.prototype().to_dict()
 
 
@@ -244,6 +245,25 @@ def test_requirements_cover_the_runtime_imports(proto_fmu):
     listed = {line.split(">")[0].split("=")[0].split("<")[0] for line in lines}
     assert third_party <= listed, f"missing from requirements.txt: {third_party - listed}"
     assert {"numpy", "scipy"} <= listed
+
+
+def test_a_fresh_python_runs_the_fmu_with_the_shipped_compiled_kernels(proto_fmu):
+    """In a process that has not imported continuum_arm (as any other host), the FMU's own copy runs,
+    and numba loads the kernels compiled at build time instead of compiling them (tens of seconds)."""
+    pytest.importorskip("numba")
+    code = ("import sys; from fmpy import simulate_fmu; "
+            f"res = simulate_fmu({str(proto_fmu)!r}, stop_time=0.1, output_interval=0.05, output=['tip[3].z']); "
+            "print('RESULT', res['tip[3].z'][-1]); print('PACKAGE', sys.modules['continuum_arm'].__file__)")
+    env = {**os.environ, "NUMBA_DEBUG_CACHE": "1"}
+    env.pop("NUMBA_CACHE_DIR", None)
+    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=300,
+                         cwd=proto_fmu.parent)
+    assert run.returncode == 0, run.stderr
+    lines = run.stdout.splitlines()
+    package = next(line for line in lines if line.startswith("PACKAGE")).split()[1]
+    assert Path(package).parent.parent.name == "resources"  # the FMU's copy, not this checkout
+    assert 0.47 < float(next(line for line in lines if line.startswith("RESULT")).split()[1]) < 0.475
+    assert not [line for line in lines if "data saved" in line], "numba compiled at run time"
 
 
 # ------------------------------------------------------------------------------------- simulation

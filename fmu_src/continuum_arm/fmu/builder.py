@@ -6,16 +6,20 @@
 2. stages, in a temporary folder, the slave's entry module, a copy of the whole `continuum_arm`
    package (no ``__pycache__``, only the table of `order`), the JSON configuration (model identifier,
    order, sections, the settings whose values become the start values) and a requirements.txt,
-3. builds with pythonfmu's `FmuBuilder` (FMU state get/set and serialization enabled),
-4. post-processes modelDescription.xml, which pythonfmu 0.7.0 cannot complete: the ``unit`` of every
+3. runs the staged slave for one step in a fresh Python, which also leaves numba's compiled kernels
+   in the stage, to be shipped (see `_warm_up`),
+4. builds with pythonfmu's `FmuBuilder` (FMU state get/set and serialization enabled),
+5. post-processes modelDescription.xml, which pythonfmu 0.7.0 cannot complete: the ``unit`` of every
    variable and the UnitDefinitions (right after <CoSimulation>, as the schema orders them), and
    ModelStructure/InitialUnknowns for the calculated outputs (without them `fmpy validate` fails),
-5. writes the .fmu to `output` (parent folders created).
+6. writes the .fmu to `output` (parent folders created).
 """
 from __future__ import annotations
 
 import json
+import os
 import shutil
+import subprocess
 import sys
 import tempfile
 import zipfile
@@ -124,6 +128,7 @@ def _build(output: Path, params: ArmParameters, order: int, model_identifier: st
         (stage / "requirements.txt").write_text("\n".join(REQUIREMENTS) + "\n", encoding="utf-8")
         script = stage / f"{ENTRY_MODULE}.py"
         script.write_text(ENTRY_SOURCE, encoding="utf-8")
+        compiled = _warm_up(package, stage)
 
         built_dir = Path(tmp) / "built"
         saved_path = list(sys.path)
@@ -135,8 +140,82 @@ def _build(output: Path, params: ArmParameters, order: int, model_identifier: st
             # FmuBuilder puts the staging folder on sys.path and imports the entry module by name.
             sys.path[:] = saved_path
             sys.modules.pop(ENTRY_MODULE, None)
-        _postprocess(Path(built), output, params.n_sections)
+        _postprocess(Path(built), output, params.n_sections, {f"resources/{p.relative_to(stage).as_posix()}": p
+                                                             for p in compiled})
     return output
+
+
+def _warm_up(package: Path, stage: Path) -> list[Path]:
+    """Run the staged slave once in a fresh Python; return the fresh numba cache files it leaves.
+
+    The kernels are compiled with numba (`cache=True`), which caches next to the sources, keyed by a
+    hash of the source file: shipped in the FMU, the cache spares every host process the compilation
+    (tens of seconds) as long as its machine and numba version match; otherwise numba compiles as
+    usual. The stage's cache is seeded from the package's, so only what changed is compiled here; only
+    the entries of the current sources are shipped. The run is also a smoke test of the staged FMU code.
+    """
+    for cached in package.rglob("__pycache__/*.nb[ic]"):
+        target = stage / PACKAGE_DIR / cached.relative_to(package)
+        target.parent.mkdir(parents=True, exist_ok=True)
+        shutil.copy2(cached, target)
+    env = {k: v for k, v in os.environ.items() if k not in ("NUMBA_CACHE_DIR", "NUMBA_DISABLE_JIT")}
+    run = subprocess.run([sys.executable, "-c", WARM_UP_SOURCE, str(stage)], capture_output=True, text=True,
+                         env=env, timeout=WARM_UP_TIMEOUT)
+    if run.returncode != 0:
+        raise RuntimeError(f"the staged FMU code failed its trial step in {sys.executable}:\n"
+                           f"{run.stdout}{run.stderr}")
+    return _fresh_numba_cache(stage / PACKAGE_DIR)
+
+
+WARM_UP_TIMEOUT = 900  # s, a cold numba compilation of every kernel takes well under this
+WARM_UP_SOURCE = """
+import sys
+from pathlib import Path
+stage = Path(sys.argv[1])
+sys.path.insert(0, str(stage))
+import continuum_arm
+if Path(continuum_arm.__file__).resolve().parent != (stage / "continuum_arm").resolve():
+    sys.exit(f"imported {continuum_arm.__file__} instead of the staged package")
+from continuum_arm.fmu.slave import ContinuumArmSlave
+slave = ContinuumArmSlave(instance_name="warm-up", resources=str(stage))
+slave.setup_experiment(0.0)
+slave.enter_initialization_mode()
+slave.set_real([v.value_reference for v in slave.vars.values() if v.name == "p[1]"], [1.0])
+slave.exit_initialization_mode()
+ok = slave.do_step(0.0, 1e-3)
+errors = [m.msg for m in slave.log_queue if m.status >= 2]
+if not ok or errors:
+    sys.exit("\\n".join(errors) or "do_step returned False")
+"""
+
+
+def _fresh_numba_cache(package: Path) -> list[Path]:
+    """The numba cache files (index .nbi and the data .nbc it names) that match the current sources.
+
+    Reads numba's index format (a pickled numba version, then a pickled (source stamp, {key: data
+    file})); anything unexpected leaves the entry out, which only costs a compilation at run time.
+    """
+    import hashlib
+    import pickle
+
+    import numba
+
+    fresh: list[Path] = []
+    for index in package.rglob("__pycache__/*.nbi"):
+        source = index.parent.parent / f"{index.name.split('.')[0]}.py"
+        try:
+            with open(index, "rb") as f:
+                version = pickle.load(f)
+                stamp, overloads = pickle.loads(f.read())
+            if version != numba.__version__ or not source.exists() \
+                    or stamp != hashlib.sha256(source.read_bytes()).digest():
+                continue
+            data = [index.parent / name for name in overloads.values()]
+        except Exception:  # noqa: BLE001 - another numba layout: ship nothing for this index
+            continue
+        if all(p.exists() for p in data):
+            fresh += [index, *data]
+    return fresh
 
 
 def _config(params: ArmParameters, order: int, model_identifier: str) -> dict:
@@ -155,8 +234,12 @@ def _config(params: ArmParameters, order: int, model_identifier: str) -> dict:
     }
 
 
-def _postprocess(fmu: Path, output: Path, n_sections: int) -> None:
-    """Copy `fmu` to `output` with units, UnitDefinitions and InitialUnknowns in its modelDescription."""
+def _postprocess(fmu: Path, output: Path, n_sections: int, extra: dict[str, Path]) -> None:
+    """Copy `fmu` to `output` with units, UnitDefinitions and InitialUnknowns in its modelDescription.
+
+    `extra` maps archive names to files added as they are (the numba cache: pythonfmu leaves out
+    everything in __pycache__ folders).
+    """
     with zipfile.ZipFile(fmu) as z:
         root = ET.fromstring(z.read(MODEL_DESCRIPTION))
         entries = [(info, z.read(info.filename)) for info in z.infolist() if info.filename != MODEL_DESCRIPTION]
@@ -204,4 +287,6 @@ def _postprocess(fmu: Path, output: Path, n_sections: int) -> None:
         z.writestr(MODEL_DESCRIPTION, xml)
         for info, data in entries:
             z.writestr(info, data)
+        for name, path in sorted(extra.items()):
+            z.write(path, arcname=name)
     partial.replace(output)

@@ -190,13 +190,11 @@ class ContinuumArmSlave(Fmi2Slave):
 
     # -- FMI callbacks -----------------------------------------------------------------------
     def setup_experiment(self, start_time, stop_time=None, tolerance=None):
+        # pythonfmu 0.7.0 passes the start time only; the solver's tolerances are the parameters rtol, atol.
         try:
             self._t0 = float(start_time)
-            if tolerance is not None:
-                self.log(f"setupExperiment tolerance {tolerance!r} is not used; the solver's are the "
-                         f"parameters rtol and atol", Fmi2Status.ok)
         except Exception as err:
-            self.log(f"setupExperiment: {type(err).__name__}: {err}", Fmi2Status.error)
+            self.log(f"setupExperiment: start time {start_time!r}: {type(err).__name__}: {err}", Fmi2Status.error)
 
     def enter_initialization_mode(self):
         self._mode = INITIALIZATION

@@ -47,23 +47,27 @@ L_SLACK = 0.002                # m, how far beyond [lmin, lmax] the tanh limits 
 # ------------------------------------------------------------------------------------------- fixtures
 
 @pytest.fixture(scope="session")
-def fmu_dir(tmp_path_factory, table_cache):
-    """Where the FMUs of this session are built; the builder's table cache is the session's."""
-    with pytest.MonkeyPatch.context() as mp:
-        mp.setenv(modal.CACHE_ENV, str(table_cache))  # never derive into fmu_src/
-        yield tmp_path_factory.mktemp("fmu")
+def build(tmp_path_factory, table_cache):
+    """build(name, params) -> the FMU built into this session's folder, tables from the session cache."""
+    folder = tmp_path_factory.mktemp("fmu")
+
+    def make(name: str, params: ArmParameters) -> Path:
+        with pytest.MonkeyPatch.context() as mp:
+            mp.setenv(modal.CACHE_ENV, str(table_cache))  # a missing table is derived there, not in fmu_src/
+            return build_fmu(folder / name, params)
+    return make
 
 
 @pytest.fixture(scope="session")
-def proto_fmu(fmu_dir) -> Path:
-    path = build_fmu(fmu_dir / "nested" / "ContinuumArm.fmu", ArmParameters.prototype())
+def proto_fmu(build) -> Path:
+    path = build("nested/ContinuumArm.fmu", ArmParameters.prototype())  # parent folders are created
     assert path.is_file()
     return path
 
 
 @pytest.fixture(scope="session")
-def fmu_n1_n10(fmu_dir) -> dict[int, Path]:
-    return {n: build_fmu(fmu_dir / f"Arm{n}.fmu", ArmParameters.uniform(n)) for n in (1, 10)}
+def fmu_n1_n10(build) -> dict[int, Path]:
+    return {n: build(f"Arm{n}.fmu", ArmParameters.uniform(n)) for n in (1, 10)}
 
 
 @functools.lru_cache(maxsize=None)

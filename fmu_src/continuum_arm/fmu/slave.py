@@ -273,9 +273,10 @@ class ContinuumArmSlave(Fmi2Slave):
         sim.set_inputs(tau, p)  # restarts the solver only if an input changed
         try:
             sim.advance(max(t + h, sim.t))
-        except IntegrationError as err:
+        except Exception as err:  # IntegrationError, or e.g. a singular matrix inside the solver
             self._restart_solver()
-            self.log(f"{where} discarded: integration failed: {err}; {kept} (the inputs held since then: "
+            cause = str(err) if isinstance(err, IntegrationError) else f"{type(err).__name__}: {err}"
+            self.log(f"{where} discarded: integration failed: {cause}; {kept} (the inputs held since then: "
                      f"tau = {tau.tolist()} N, p = {p.tolist()} bar)", Fmi2Status.error)
             return False
         self._outputs = self._outputs_of(sim, self._arm)

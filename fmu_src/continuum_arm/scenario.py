@@ -29,6 +29,7 @@ Naming: FMI names are 1-based (``p[9]`` is actuator 3 of section 3, the paper's 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib.util
 import json
 import math
@@ -81,6 +82,7 @@ GIF_FPS = 15                  # frames per second of the animations (played at r
 GIF_DPI = 96                  # dots per inch of the animation frames (480 px square)
 GIF_MAX_BYTES = 5_000_000     # the animation is redrawn smaller (fewer dots) until it fits
 FIGURE_DPI = 120              # dots per inch of the PNG figures
+STALE_EXTRACTION_AGE = 3600.0 # s, age after which the unpacked folder of an older build is removed
 
 _INPUT_NAME = re.compile(r"^(tau|p)\[([0-9]+)\]$")
 
@@ -233,22 +235,39 @@ def _newest_source() -> float:
     return max(p.stat().st_mtime for p in files)
 
 
+@contextlib.contextmanager
+def _locked(fmu: Path):
+    """An exclusive lock beside `fmu` (a lock file), so that concurrent runs neither build the same FMU
+    twice at once nor unpack or clean up each other's folders."""
+    import fcntl
+
+    lock = fmu.parent / f".{fmu.name}.lock"
+    lock.parent.mkdir(parents=True, exist_ok=True)
+    with open(lock, "a") as handle:
+        fcntl.flock(handle, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(handle, fcntl.LOCK_UN)
+
+
 def ensure_fmu(scenario: Scenario, fmu: Path | None = None, progress: bool = True) -> Path:
     """The FMU to run: `fmu` as given, else the scenario's default, built when missing or older than the
-    package's sources (the FMU runs this process's copy of the package, see `simulate`)."""
+    package's sources that an FMU runs (a stale FMU would run old code)."""
     if fmu is not None:
         fmu = Path(fmu)
         if not fmu.is_file():
             raise ValueError(f"fmu = {str(fmu)!r}: no such file")
         return fmu
     path = scenario.default_fmu
-    if not path.is_file() or path.stat().st_mtime < _newest_source():
-        from .fmu.builder import build_fmu
+    with _locked(path):
+        if not path.is_file() or path.stat().st_mtime < _newest_source():
+            from .fmu.builder import build_fmu
 
-        why = "missing" if not path.is_file() else "older than the package sources"
-        if progress:
-            print(f"building {path} ({why}; {scenario.n_sections} sections)", flush=True)
-        build_fmu(path, scenario.params())
+            why = "missing" if not path.is_file() else "older than the package sources"
+            if progress:
+                print(f"building {path} ({why}; {scenario.n_sections} sections)", flush=True)
+            build_fmu(path, scenario.params())
     return path
 
 
@@ -348,7 +367,8 @@ def extracted(fmu: Path) -> Path:
     """The FMU unpacked once into a folder beside it, named after its content hash.
 
     fmpy simulates an unpacked folder as it does the .fmu; keeping the folder keeps the numba cache the
-    FMU's kernels write into its resources, so only the first run of a build compiles them.
+    FMU's kernels write into its resources, so only the first run of a build compiles them. Folders of
+    other builds are removed once they are STALE_EXTRACTION_AGE old (a run may still be using them).
     """
     import hashlib
     import shutil
@@ -359,20 +379,18 @@ def extracted(fmu: Path) -> Path:
     fmu = Path(fmu).resolve()
     digest = hashlib.sha1(fmu.read_bytes()).hexdigest()[:12]
     target = fmu.parent / f".{fmu.name}.{digest}"
-    if (target / "modelDescription.xml").is_file():
-        return target
     try:
-        staging = Path(tempfile.mkdtemp(prefix=f"{target.name}.partial", dir=fmu.parent))
+        with _locked(fmu):
+            if not (target / "modelDescription.xml").is_file():
+                staging = Path(tempfile.mkdtemp(prefix=f".{fmu.name}.partial-", dir=fmu.parent))
+                extract(str(fmu), unzipdir=str(staging))
+                staging.rename(target)
+            now = wallclock.time()
+            for old in fmu.parent.glob(f".{fmu.name}.*"):
+                if old != target and old.is_dir() and now - old.stat().st_mtime > STALE_EXTRACTION_AGE:
+                    shutil.rmtree(old, ignore_errors=True)
     except OSError:  # a folder we cannot write into: unpack for this run only
         return Path(extract(str(fmu)))
-    extract(str(fmu), unzipdir=str(staging))
-    try:
-        staging.rename(target)
-    except OSError:  # another process was first
-        shutil.rmtree(staging, ignore_errors=True)
-    for old in fmu.parent.glob(f".{fmu.name}.*"):
-        if old != target and old.is_dir() and ".partial" not in old.name:
-            shutil.rmtree(old, ignore_errors=True)
     return target
 
 

@@ -763,10 +763,12 @@ def plot_snapshots(scenario: Scenario, result: np.ndarray, arm, path: Path) -> P
         _draw_arm(ax, ls, colors, centre, half, legend=(m == 0), view=scenario.view)
         ax.set_title(f"t = {t[k]:.2f} s", fontsize=9, pad=0)
         if m == 0:
-            ax.legend(loc="upper left", fontsize=6, ncol=1 + scenario.n_sections // 6)
+            handles, labels = ax.get_legend_handles_labels()
     fig.suptitle(f"{scenario.name}: the arm at {len(frames)} instants (backbone from the FMU's q, "
                  f"base at the origin)", fontsize=10)
-    fig.tight_layout()
+    fig.legend(handles, labels, loc="lower center", ncol=min(len(labels), 11), fontsize=8, frameon=False)
+    fig.tight_layout(rect=(0.0, 0.04, 1.0, 0.97))
+    fig.subplots_adjust(hspace=0.18)  # room for the titles below the x labels of the row above
     fig.savefig(path, dpi=FIGURE_DPI)
     plt.close(fig)
     return path
@@ -1024,7 +1026,10 @@ def check_scenarios(names: list[str] | None = None, fmu: Path | None = None, pro
     """Check every scenario (or `names`) against its reference; prints a table; True when all pass."""
     checks: list[VariableCheck] = []
     for name in names or scenario_names():
-        checks += check_scenario(name, fmu=fmu, progress=progress)
+        try:
+            checks += check_scenario(name, fmu=fmu, progress=progress)
+        except (ValueError, FMUSimulationError) as err:  # reported in the table, the others still run
+            checks.append(VariableCheck(name, "(run)", 0, 0, math.nan, str(err).splitlines()[0]))
     print_checks(checks)
     passed = all(c.passed for c in checks)
     print(f"{sum(c.passed for c in checks)}/{len(checks)} checks passed")

@@ -23,10 +23,16 @@ GENERATED_DIR = Path(__file__).with_name("generated")
 CACHE_ENV = "CONTINUUM_ARM_CACHE"
 
 
+# The generator's source, read once, when this module is imported. Inside an FMU this package is
+# imported from the resources folder of the first instance; a host may delete that folder and then
+# instantiate the FMU again in the same process (fmpy's simulate_fmu, twice), where the imported modules
+# stay in use: reading the file at each call would then fail, and every doStep be discarded.
+_GENERATOR_SOURCE = Path(__file__).with_name("symbolic.py").read_text(encoding="utf-8")
+
+
 def inputs_hash(order: int) -> str:
     """Hash of what a table is generated from: the generator's source, the table format, the order."""
-    text = Path(__file__).with_name("symbolic.py").read_text(encoding="utf-8")
-    return hashlib.sha256(f"{TABLE_FORMAT}|{order}|{text}".encode()).hexdigest()[:16]
+    return hashlib.sha256(f"{TABLE_FORMAT}|{order}|{_GENERATOR_SOURCE}".encode()).hexdigest()[:16]
 
 
 def table_path(order: int, cache_dir: Path | None = None) -> Path:

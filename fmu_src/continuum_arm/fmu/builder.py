@@ -55,6 +55,27 @@ try:
 except Exception:  # noqa: BLE001 - no ctypes access to the interpreter: hold many references instead
     globals().setdefault("_GLOBALS_REFERENCES", []).extend([globals()] * 10000)
 
+# Opt-in for native hosts (the `ecos` program of Ecos): pythonfmu finalizes the Python it embedded when
+# the host frees the last instance, and that final garbage collection can corrupt the heap and segfault
+# (seen in about half the runs, after the host's work and its CSV are done). With
+# CONTINUUM_ARM_FMU_HARD_EXIT=1 the process ends with exit code 0 at the start of that finalization.
+# Never in a Python host (sys.orig_argv is empty only in an embedded interpreter): there it would replace
+# the program's own exit code.
+import os as _os
+import sys as _sys
+
+if (_os.environ.get("CONTINUUM_ARM_FMU_HARD_EXIT") == "1" and not _sys.orig_argv
+        and not globals().get("_HARD_EXIT_REGISTERED")):
+    import atexit as _atexit
+
+    def _hard_exit():
+        _sys.stdout.flush()
+        _sys.stderr.flush()
+        _os._exit(0)
+
+    _atexit.register(_hard_exit)
+    globals()["_HARD_EXIT_REGISTERED"] = True  # this file runs again at every instantiation
+
 try:
     from continuum_arm.fmu.slave import ContinuumArmSlave
 except Exception as _error:  # noqa: BLE001 - reported through the FMI logger instead

@@ -63,6 +63,9 @@ extra = {"workdir": workdir} if host == "ecos_cli" else {}
 start = time.perf_counter()
 run = getattr(hosts, "run_" + host)(fmu, events, float(stop), float(step), **extra)
 np.savez(out, t=run.t, q=run.q, tips=run.tips, p_limited=run.p_limited, wall=time.perf_counter() - start)
+# Skip the interpreter's finalization: pythonfmu 0.7.0 can corrupt the heap there, rarely, after the
+# work is done (README, "Known issues"); what this test is about is written above.
+import os; os._exit(0)
 """
 
 
@@ -238,7 +241,8 @@ observer = CosimObserver.create_last_value()
 ex.add_observer(observer=observer)
 steps = [ex.step() for _ in range(8)]
 tips.append(observer.last_real_values(index, [vr["tip[3].x"], vr["tip[3].z"]]) + [sum(steps) + 1])
-print("TIPS", json.dumps(tips))
+print("TIPS", json.dumps(tips), flush=True)
+import os; os._exit(0)  # skip finalization (README, "Known issues")
 """
 
 

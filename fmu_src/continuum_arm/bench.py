@@ -21,7 +21,7 @@ from .simulation import DEFAULT_ATOL, DEFAULT_METHOD, DEFAULT_RTOL, simulate
 
 STEP_FORCE = 150.0        # N on actuator l33 from t = 0: bends the distal section near its limit
 SIM_TIME = 10.0           # s of prototype simulation
-BRUTE_SIM_TIME = 0.05     # s simulated on the brute-force path (its wall time is scaled to SIM_TIME)
+BRUTE_SIM_TIME = 0.05     # s simulated by both paths for their ratio (the brute force is slow)
 
 
 def _time_per_call(f, min_time: float) -> float:
@@ -71,33 +71,25 @@ def simulation_figures(quick: bool) -> None:
     result = simulate(arm, t_eval, np.zeros(arm.n_dof), np.zeros(arm.n_dof), lambda t: tau)
     fast = time.perf_counter() - start
 
-    def rhs(t, x):
+    def brute_rhs(t, x):
         n = arm.n_dof
         return np.concatenate([x[n:], brute_force.forward_dynamics(arm, x[:n], x[n:], tau)])
 
+    window = np.array([0.0, BRUTE_SIM_TIME])
     start = time.perf_counter()
-    brute = solve_ivp(rhs, (0.0, BRUTE_SIM_TIME), np.zeros(2 * arm.n_dof), method=DEFAULT_METHOD,
+    simulate(arm, window, np.zeros(arm.n_dof), np.zeros(arm.n_dof), lambda t: tau)
+    fast_window = time.perf_counter() - start
+    start = time.perf_counter()
+    brute = solve_ivp(brute_rhs, (0.0, BRUTE_SIM_TIME), np.zeros(2 * arm.n_dof), method=DEFAULT_METHOD,
                       rtol=DEFAULT_RTOL, atol=DEFAULT_ATOL)
-    slow_per_second = (time.perf_counter() - start) / BRUTE_SIM_TIME
-    print(f"\nsimulation of the prototype, {sim_time:g} s, step force {STEP_FORCE:g} N on l33, "
+    slow_window = time.perf_counter() - start
+    print(f"\nsimulation of the prototype under a step force of {STEP_FORCE:g} N on l33, "
           f"{DEFAULT_METHOD} rtol {DEFAULT_RTOL:g} atol {DEFAULT_ATOL:g}")
-    print(f"  recursive:   {fast:8.2f} s wall ({sim_time / fast:6.2f} x real time), "
-          f"{result.nfev / sim_time:8.0f} evaluations per simulated second")
-    print(f"  brute force: {slow_per_second * sim_time:8.2f} s wall (scaled from {BRUTE_SIM_TIME:g} s "
-          f"simulated, {brute.nfev / BRUTE_SIM_TIME:8.0f} evaluations per simulated second)")
-    print(f"  ratio:       {slow_per_second * sim_time / fast:8.0f}")
-
-
-def startup_figures() -> None:
-    """Cold derivation of the order-11 tables (sympy) and a warm start from the cache."""
-    with tempfile.TemporaryDirectory() as folder:
-        start = time.perf_counter()
-        load_tables(11, cache_dir=Path(folder), progress=False)
-        cold = time.perf_counter() - start
-        start = time.perf_counter()
-        ContinuumArm(ArmParameters.prototype(), cache_dir=Path(folder), progress=False)
-        warm = time.perf_counter() - start
-    print(f"order-11 tables: cold derivation {cold:.2f} s, warm start of ContinuumArm {warm:.3f} s\n")
+    print(f"  {sim_time:g} s, recursive:  {fast:8.2f} s wall ({sim_time / fast:5.2f} x real time, "
+          f"{result.nfev / sim_time:6.0f} evaluations per simulated second)")
+    print(f"  first {BRUTE_SIM_TIME:g} s (the stiffest part), recursive {fast_window:.3f} s wall, "
+          f"brute force {slow_window:.1f} s wall ({brute.nfev} evaluations), "
+          f"ratio {slow_window / fast_window:.0f}")
 
 
 def main(quick: bool = False) -> None:

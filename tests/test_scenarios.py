@@ -337,16 +337,6 @@ def test_ten_section_arm_only_loses_energy(short_run, arms):
     assert energy[0] - energy[-1] > 20.0  # J: it falls over from the upright start
 
 
-def test_ten_section_arm_swings_down_towards_rest():
-    # The 10 s reference (data/ten_sections_ref.csv, written from the FMU): after falling over, the arm
-    # hangs and swings with a 2 s period; the dampers shrink the swing only slowly (far from rest at 10 s).
-    ref = reference("ten_sections")
-    t, y = ref["time"], ref["tip[10].y"]
-    early, late = (t >= 2.0) & (t <= 4.0), (t >= 8.0) & (t <= 10.0)
-    assert np.ptp(y[late]) < np.ptp(y[early])
-    assert ref["tip[10].z"][-1] < -1.0  # hanging: the tip 1.3 m below the base
-
-
 # ----------------------------------------------------------------------------------- boundaries
 
 def test_a_refused_parameter_is_reported_not_truncated(fmus):

@@ -8,7 +8,9 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 import shutil
+import sys
 
 import numpy as np
 import pytest
@@ -172,3 +174,22 @@ def bend_range(params: ArmParameters) -> np.ndarray:
 def l_range():
     """l_range(params) -> per-actuator upper bound of random poses (see `bend_range`)."""
     return bend_range
+
+
+# pythonfmu 0.7.0 can corrupt the heap when a Python process that ran FMUs finalizes (README, "Known
+# issues"): seen as an abort at exit after every test had passed. The suite tests the FMU, not the
+# interpreter's teardown, so once pytest has printed its summary the process leaves with pytest's own
+# exit status and without finalization.
+def pytest_sessionfinish(session, exitstatus):
+    session.config.stash[_EXIT_STATUS] = int(exitstatus)
+
+
+@pytest.hookimpl(trylast=True)
+def pytest_unconfigure(config):
+    if _EXIT_STATUS in config.stash:
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(config.stash[_EXIT_STATUS])
+
+
+_EXIT_STATUS = pytest.StashKey[int]()

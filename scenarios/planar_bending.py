@@ -5,7 +5,7 @@ held to the end; the FMU rate limits them to 12.5 bar/s (Sec. 5.1). With the joi
 these three actuators all lie in the x-z plane, so the arm stays in y = 0. Run:
 ``continuum-arm scenario planar_bending`` or ``python scenarios/planar_bending.py``.
 """
-from continuum_arm.scenario import Event, Scenario, main
+from continuum_arm.scenarios import Event, Scenario, main
 
 SCENARIO = Scenario(
     name="planar_bending",

@@ -7,7 +7,7 @@ above l = 0 (the tanh limit law, Sec. 4.3) that a force must pass to extend it, 
 leave their actuator near l = 0, the others extend it and bend the section towards the shorter side:
 the arm bends in every direction, with the decaying oscillations of its passive compliance.
 """
-from continuum_arm.scenario import Scenario, main, random_force_events
+from continuum_arm.scenarios import Scenario, main, random_force_events
 
 SEED = 2016               # numpy default_rng seed of the force table
 STOP_TIME = 10.0          # s

@@ -3,7 +3,7 @@
 Pressure steps to l33 (p[9], 5 bar at 0 s), l23 (p[6], 3 bar at 2.55 s) and l11 (p[1], 3 bar at
 5.05 s), held to the end of the 10 s record (Fig. 14).
 """
-from continuum_arm.scenario import Event, Scenario, main
+from continuum_arm.scenarios import Event, Scenario, main
 
 SCENARIO = Scenario(
     name="spatial_three_sections",

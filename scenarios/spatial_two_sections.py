@@ -4,7 +4,7 @@ Pressure steps to l23 (p[6], 5 bar at 0 s) and l33 (p[9], 3 bar at 3.3 s), held;
 unactuated and bends only under the loads of the others. The paper does not give the length of the
 record; 8 s (4.7 s after the last step) is chosen here, enough for the arm to settle.
 """
-from continuum_arm.scenario import Event, Scenario, main
+from continuum_arm.scenarios import Event, Scenario, main
 
 SCENARIO = Scenario(
     name="spatial_two_sections",

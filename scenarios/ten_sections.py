@@ -7,7 +7,7 @@ default g = (0, 0, -9.81) m/s^2, against the arm's Z axis: the arm starts uprigh
 more than its elastic moments can hold, so it folds over under its own weight and then swings, the
 damping of the actuators slowly taking out the energy. 10 s are simulated.
 """
-from continuum_arm.scenario import Scenario, main, random_start_pose
+from continuum_arm.scenarios import Scenario, main, random_start_pose
 
 SEED = 6                       # numpy default_rng seed of the start pose
 N_SECTIONS = 10

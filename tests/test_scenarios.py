@@ -1,4 +1,4 @@
-"""The paper's experiments through the FMU with fmpy (continuum_arm.scenario, scenarios/*.py).
+"""The paper's experiments through the FMU with fmpy (continuum_arm.scenarios, scenarios/*.py).
 
 Integration tier: the FMUs are built into a temporary folder and driven by fmpy exactly as
 `continuum-arm scenario NAME` does. planar_bending runs in full (12 s, through `run_scenario`, with its
@@ -21,8 +21,8 @@ import numpy as np
 import pytest
 
 from continuum_arm import ArmParameters
-from continuum_arm import scenario as sc
 from continuum_arm.fmu import variables as fmu_vars
+from continuum_arm.scenarios import analysis, crosscheck, definitions, figures, runner, runs
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 # Shortened horizons (s) of the scenarios that do not run in full here; each covers at least one step.
@@ -48,10 +48,10 @@ def fmus(tmp_path_factory):
 def planar(fmus, tmp_path_factory):
     """The full planar_bending run through run_scenario: (folder, result, summary, scenario)."""
     results = tmp_path_factory.mktemp("results")
-    folder = sc.run_scenario("planar_bending", fmu=fmus[3], results_dir=results, progress=False)
-    result = sc.read_csv(folder / "planar_bending.csv")
+    folder = runs.run_scenario("planar_bending", fmu=fmus[3], results_dir=results, progress=False)
+    result = runner.read_csv(folder / "planar_bending.csv")
     summary = json.loads((folder / "planar_bending_summary.json").read_text())
-    return folder, result, summary, sc.load_scenario("planar_bending")
+    return folder, result, summary, definitions.load_scenario("planar_bending")
 
 
 _SHORT_RUNS: dict[str, np.ndarray] = {}
@@ -62,8 +62,8 @@ def short_run(fmus):
     """short_run(name) -> fmpy result of the scenario over SHORT[name] (cached for the module)."""
     def run(name: str) -> np.ndarray:
         if name not in _SHORT_RUNS:
-            scenario = sc.load_scenario(name)
-            _SHORT_RUNS[name] = sc.simulate(scenario, fmus[scenario.n_sections], stop_time=SHORT[name],
+            scenario = definitions.load_scenario(name)
+            _SHORT_RUNS[name] = runner.simulate(scenario, fmus[scenario.n_sections], stop_time=SHORT[name],
                                             progress=False, output_interval=OUTPUT_INTERVALS.get(name, 1 / 30))
         return _SHORT_RUNS[name]
     return run
@@ -72,12 +72,12 @@ def short_run(fmus):
 @pytest.fixture(scope="module")
 def arms(fmus):
     """{name: (ContinuumArm, ArmParameters)} for post-processing, read from the FMUs' start values."""
-    return {name: sc.arm_of(sc.load_scenario(name), fmus[sc.load_scenario(name).n_sections])
-            for name in sc.scenario_names()}
+    return {name: analysis.arm_of(definitions.load_scenario(name), fmus[definitions.load_scenario(name).n_sections])
+            for name in definitions.scenario_names()}
 
 
 def reference(name: str) -> np.ndarray:
-    return sc.read_csv(sc.DATA_DIR / f"{name}_ref.csv")
+    return runner.read_csv(crosscheck.DATA_DIR / f"{name}_ref.csv")
 
 
 def row_at(result: np.ndarray, t: float) -> int:
@@ -86,7 +86,7 @@ def row_at(result: np.ndarray, t: float) -> int:
 
 
 def assert_matches_reference(result: np.ndarray, name: str, stop_time: float | None = None) -> None:
-    checks = sc.compare(result, reference(name), name, stop_time=stop_time)
+    checks = crosscheck.compare(result, reference(name), name, stop_time=stop_time)
     assert checks, f"{name}: nothing compared"
     failed = [(c.variable, c.outside, c.samples, c.max_error, c.note) for c in checks if not c.passed]
     assert not failed, f"{name}: outside fmpy's cross-check band: {failed}"
@@ -95,13 +95,13 @@ def assert_matches_reference(result: np.ndarray, name: str, stop_time: float | N
 def assert_static_equilibrium(arm, params, result: np.ndarray, k: int, tau=None, q_tol=1e-6, tip_tol=1e-5):
     """The pose at row k is the static equilibrium q* of the library's statics (Eq. 58 with ddq = dq = 0)."""
     n = arm.n_dof
-    q = sc.columns(result, "q[{}]", n)[k]
-    p_limited = sc.columns(result, "p_limited[{}]", n)[k]
+    q = analysis.columns(result, "q[{}]", n)[k]
+    p_limited = analysis.columns(result, "p_limited[{}]", n)[k]
     tau = np.zeros(n) if tau is None else tau
-    q_star = sc.static_equilibrium(arm, params, q, p_limited, tau)
+    q_star = analysis.static_equilibrium(arm, params, q, p_limited, tau)
     assert q_star is not None, f"t = {result['time'][k]}: no static equilibrium near the FMU's pose"
     # q* solves G(q*) + K(q*) q* = tau + A p_limited within 1e-4 N ...
-    assert np.abs(sc.equilibrium_residual(arm, params, q_star, p_limited, tau)).max() < 1e-4
+    assert np.abs(analysis.equilibrium_residual(arm, params, q_star, p_limited, tau)).max() < 1e-4
     # ... and the FMU's pose is q*: within q_tol per actuator and tip_tol at every section tip.
     assert np.abs(q - q_star).max() < q_tol, f"t = {result['time'][k]}: |q - q*| = {np.abs(q - q_star).max()}"
     tip_error = np.linalg.norm(arm.tip_positions(q) - arm.tip_positions(q_star), axis=1).max()
@@ -112,58 +112,58 @@ def assert_static_equilibrium(arm, params, result: np.ndarray, k: int, tau=None,
 # ------------------------------------------------------------------------------------------ definitions
 
 def test_every_scenario_is_defined_as_the_paper_says():
-    assert sc.scenario_names() == ["planar_bending", "random_forces", "spatial_three_sections",
+    assert definitions.scenario_names() == ["planar_bending", "random_forces", "spatial_three_sections",
                                    "spatial_two_sections", "ten_sections"]
-    steps = {name: [(e.time, e.input, e.value) for e in sc.load_scenario(name).events]
+    steps = {name: [(e.time, e.input, e.value) for e in definitions.load_scenario(name).events]
              for name in ("planar_bending", "spatial_two_sections", "spatial_three_sections")}
     # Sec. 5.4-5.6; l_ij is p[3(i-1)+j].
     assert steps["planar_bending"] == [(0.0, "p[9]", 6.0), (3.2, "p[5]", 5.0), (7.55, "p[1]", 5.0)]
     assert steps["spatial_two_sections"] == [(0.0, "p[6]", 5.0), (3.3, "p[9]", 3.0)]
     assert steps["spatial_three_sections"] == [(0.0, "p[9]", 5.0), (2.55, "p[6]", 3.0), (5.05, "p[1]", 3.0)]
-    ten = sc.load_scenario("ten_sections")
+    ten = definitions.load_scenario("ten_sections")
     q0 = np.array([ten.start_values[f"q0[{k + 1}]"] for k in range(30)]).reshape(10, 3)
     random_sections = [i + 1 for i in range(10) if np.any(q0[i] != 0.0)]
     assert random_sections == [1, 3, 6, 7, 10] and q0.min() >= 0.0 and q0.max() <= 0.065  # Sec. 4.4
-    for name in sc.scenario_names():
-        s = sc.load_scenario(name)
+    for name in definitions.scenario_names():
+        s = definitions.load_scenario(name)
         outputs = {v.name for v in fmu_vars.variables(s.n_sections) if v.is_output}
-        assert 0 < len(s.reference) <= sc.MAX_REF_VARIABLES and set(s.reference) <= outputs, name
+        assert 0 < len(s.reference) <= definitions.MAX_REF_VARIABLES and set(s.reference) <= outputs, name
 
 
 def test_random_forces_are_piecewise_constant_in_range():
-    s = sc.load_scenario("random_forces")
+    s = definitions.load_scenario("random_forces")
     times = s.event_times()
     holds = np.diff(times)
     assert times[0] == 0.0 and holds.min() >= 0.5 - 1e-6 and holds.max() <= 1.0 + 1e-6
     assert len(s.events) == 9 * len(times)  # all nine forces change together
     values = np.array([e.value for e in s.events])
     assert values.min() >= 0.0 and values.max() <= 200.0 and np.ptp(values) > 150.0
-    assert s.events == sc.load_scenario("random_forces").events  # seeded: the same table every time
+    assert s.events == definitions.load_scenario("random_forces").events  # seeded: the same table every time
 
 
 def test_input_table_repeats_the_time_of_every_step():
-    s = sc.load_scenario("planar_bending")
+    s = definitions.load_scenario("planar_bending")
     names = [v.name for v in fmu_vars.variables(3) if v.causality == fmu_vars.INPUT]
-    table = sc.input_table(s, names)
+    table = runner.input_table(s, names)
     assert table.dtype.names == ("time", *names)
     assert table["time"].tolist() == [0.0, 3.2, 3.2, 7.55, 7.55, 12.0]
     assert table["p[9]"].tolist() == [6.0] * 6
     assert table["p[5]"].tolist() == [0.0, 0.0, 5.0, 5.0, 5.0, 5.0]
     assert table["p[1]"].tolist() == [0.0, 0.0, 0.0, 0.0, 5.0, 5.0]
     assert all(table[n].tolist() == [0.0] * 6 for n in names if n not in ("p[1]", "p[5]", "p[9]"))
-    short = sc.input_table(s, names, stop_time=5.0)  # a shortened run drops the later steps
+    short = runner.input_table(s, names, stop_time=5.0)  # a shortened run drops the later steps
     assert short["time"].tolist() == [0.0, 3.2, 3.2, 5.0]
 
 
 def test_a_scenario_with_problems_is_refused_with_all_of_them():
     with pytest.raises(ValueError) as info:
-        sc.Scenario(name="bad", description="", stop_time=1.0, events=(sc.Event(2.0, "p[10]", 1.0),),
+        definitions.Scenario(name="bad", description="", stop_time=1.0, events=(definitions.Event(2.0, "p[10]", 1.0),),
                     reference=tuple(f"q[{k}]" for k in range(1, 12)))
     message = str(info.value)
     assert "events[0].input = 'p[10]'" in message and "events[0].time = 2.0" in message
     assert "11 variables" in message
     with pytest.raises(ValueError, match="expected one of planar_bending"):
-        sc.load_scenario("no_such_scenario")
+        definitions.load_scenario("no_such_scenario")
 
 
 # ---------------------------------------------------------------------------------- planar (Sec. 5.4)
@@ -184,15 +184,15 @@ def test_planar_bending_writes_csv_figures_and_animation(planar, fmus):
         assert image.shape[0] > 600 and image.shape[1] > 800
         assert (image < 128).mean() > 0.01  # lines, labels and text drawn, not a blank page
     gif = folder / "planar_bending.gif"
-    assert gif.read_bytes()[:6] in (b"GIF87a", b"GIF89a") and 0 < gif.stat().st_size <= sc.GIF_MAX_BYTES
+    assert gif.read_bytes()[:6] in (b"GIF87a", b"GIF89a") and 0 < gif.stat().st_size <= figures.GIF_MAX_BYTES
     with Image.open(gif) as animation:
-        assert animation.n_frames == 12 * sc.GIF_FPS + 1
+        assert animation.n_frames == 12 * figures.GIF_FPS + 1
     assert summary["stop_time"] == 12.0 and len(summary["segments"]) == 3
 
 
 def test_planar_bending_stays_in_the_y0_plane(planar):
     _, result, _, _ = planar
-    tips = sc.tips_of(result, 3)
+    tips = analysis.tips_of(result, 3)
     assert np.abs(tips[:, :, 1]).max() < 1e-9
     assert np.abs(tips[:, :, 0]).max() > 0.2  # and it does bend (x of the distal tip to -0.3 m)
 
@@ -200,8 +200,8 @@ def test_planar_bending_stays_in_the_y0_plane(planar):
 def test_fmu_tips_are_the_kinematics_of_its_q(planar, arms):
     _, result, _, _ = planar
     arm, _ = arms["planar_bending"]
-    q = sc.columns(result, "q[{}]", 9)
-    tips = sc.tips_of(result, 3)
+    q = analysis.columns(result, "q[{}]", 9)
+    tips = analysis.tips_of(result, 3)
     for k in range(0, result.size, 40):
         assert np.abs(arm.tip_positions(q[k]) - tips[k]).max() < 1e-12
 
@@ -220,8 +220,8 @@ def test_pressure_is_rate_limited_to_12_5_bar_per_second(planar):
 def test_planar_bending_settles_after_every_step(planar):
     _, result, summary, _ = planar
     t = result["time"]
-    tips = sc.tips_of(result, 3)
-    dq = sc.columns(result, "dq[{}]", 9)
+    tips = analysis.tips_of(result, 3)
+    dq = analysis.columns(result, "dq[{}]", 9)
     segments = summary["segments"]
     # After the l22 and l11 steps the arm comes to rest well before the next event: every tip within
     # 1 mm of its end value for the last 1 s, every |dq| below 1e-4 m/s over the last 0.5 s.
@@ -245,8 +245,9 @@ def test_planar_bending_ends_each_step_in_static_equilibrium(planar, arms):
         assert_static_equilibrium(arm, params, result, k)
         # The force residual of the FMU's own pose is small beside the actuator force A p (140 N): the
         # last 1e-8 m of the approach to rest sit on the ~5e5 N/m stiffness at l = 0.
-        p_limited = sc.columns(result, "p_limited[{}]", 9)[k]
-        residual = sc.equilibrium_residual(arm, params, sc.columns(result, "q[{}]", 9)[k], p_limited, np.zeros(9))
+        p_limited = analysis.columns(result, "p_limited[{}]", 9)[k]
+        residual = analysis.equilibrium_residual(arm, params, analysis.columns(result, "q[{}]", 9)[k], p_limited,
+                                                 np.zeros(9))
         assert np.abs(residual).max() < 0.05
     # The first stretch ends with the base still rocking: its pose is within 0.1 mm of q*.
     assert_static_equilibrium(arm, params, result, row_at(result, 3.2), q_tol=1e-4, tip_tol=1e-3)
@@ -264,7 +265,7 @@ def test_the_band_check_catches_a_different_result(planar):
     # The band is 10 % of the signal's range wide (tip[3].x spans 0.5 m: 5 cm) and 20 of 1000 band samples
     # long: 15 cm off is outside it.
     shifted["tip[3].x"] = shifted["tip[3].x"] + 0.15
-    checks = {c.variable: c for c in sc.compare(shifted, reference("planar_bending"))}
+    checks = {c.variable: c for c in crosscheck.compare(shifted, reference("planar_bending"))}
     assert not checks["tip[3].x"].passed and checks["tip[3].x"].outside > 0
     assert checks["tip[3].z"].passed
 
@@ -276,14 +277,14 @@ def test_spatial_two_sections_bends_in_the_plane_of_l23_then_leaves_it(short_run
     arm, params = arms["spatial_two_sections"]
     assert_matches_reference(result, "spatial_two_sections", SHORT["spatial_two_sections"])
     k = row_at(result, 3.3)
-    tips = sc.tips_of(result, 3)
+    tips = analysis.tips_of(result, 3)
     # Actuator 3 of section 2 sits at pi/3 + 4 pi/3 = 300 degrees in {O}; extending it bends section 2
     # towards 120 degrees, and the straight sections keep that plane: every tip at azimuth 120 degrees.
     azimuth = np.degrees(np.arctan2(tips[k, :, 1], tips[k, :, 0]))
     assert np.allclose(azimuth, 120.0, atol=1e-3)
     assert_static_equilibrium(arm, params, result, k)
     # The unactuated base section bends only passively: visibly during the transients, back to straight.
-    q = sc.columns(result, "q[{}]", 9)
+    q = analysis.columns(result, "q[{}]", 9)
     assert 0.005 < np.abs(q[: k + 1, :3]).max() < 0.02 and np.abs(q[k, :3]).max() < 1e-4
     # After the l33 step (actuator 3 of section 3 at 2 pi/3 + 4 pi/3 = 0 degrees) the tip leaves that plane.
     end = np.degrees(np.arctan2(tips[-1, 2, 1], tips[-1, 2, 0]))
@@ -295,7 +296,7 @@ def test_spatial_three_sections_settles_in_equilibrium_after_each_step(short_run
     arm, params = arms["spatial_three_sections"]
     assert_matches_reference(result, "spatial_three_sections", SHORT["spatial_three_sections"])
     assert_static_equilibrium(arm, params, result, row_at(result, 5.05))
-    tips = sc.tips_of(result, 3)
+    tips = analysis.tips_of(result, 3)
     assert np.abs(tips[row_at(result, 5.05), 1:, 1]).min() > 0.01  # out of plane: y of tips 2, 3 non-zero
 
 
@@ -303,7 +304,7 @@ def test_spatial_three_sections_settles_in_equilibrium_after_each_step(short_run
 
 def test_random_forces_bend_the_arm_in_every_direction(short_run):
     result = short_run("random_forces")
-    tips = sc.tips_of(result, 3)
+    tips = analysis.tips_of(result, 3)
     horizontal = np.linalg.norm(tips[:, 2, :2], axis=1)
     assert horizontal[0] < 1e-12 and horizontal.max() > 0.2  # from the straight pose to large bends
     azimuth = np.arctan2(tips[:, 2, 1], tips[:, 2, 0])[horizontal > 0.05]
@@ -311,9 +312,9 @@ def test_random_forces_bend_the_arm_in_every_direction(short_run):
 
 
 def test_random_forces_check_from_the_data_files(fmus):
-    checks = sc.check_scenario("random_forces", fmu=fmus[3], stop_time=SHORT["random_forces"], progress=False)
+    checks = crosscheck.check_scenario("random_forces", fmu=fmus[3], stop_time=SHORT["random_forces"], progress=False)
     assert checks[0].variable == "(inputs)" and checks[0].passed  # the seeded definition gives _in.csv
-    assert len(checks) == 1 + len(sc.load_scenario("random_forces").reference)
+    assert len(checks) == 1 + len(definitions.load_scenario("random_forces").reference)
     assert all(c.passed for c in checks), [(c.variable, c.outside, c.note) for c in checks if not c.passed]
 
 
@@ -322,8 +323,9 @@ def test_ten_section_arm_only_loses_energy(short_run, arms):
     arm, params = arms["ten_sections"]
     assert_matches_reference(result, "ten_sections", SHORT["ten_sections"])
     t = result["time"]
-    q, dq = sc.columns(result, "q[{}]", 30), sc.columns(result, "dq[{}]", 30)
-    assert np.array_equal(q[0], [sc.load_scenario("ten_sections").start_values[f"q0[{k + 1}]"] for k in range(30)])
+    q, dq = analysis.columns(result, "q[{}]", 30), analysis.columns(result, "dq[{}]", 30)
+    assert np.array_equal(q[0], [definitions.load_scenario("ten_sections").start_values[f"q0[{k + 1}]"]
+                                 for k in range(30)])
     energy = np.array([arm.kinetic_energy(q[k], dq[k]) + arm.gravity_energy(q[k]) + arm.elastic_energy(q[k])
                        for k in range(t.size)])
     # Passive and damped: E never rises (beyond the solver's tolerance) ...
@@ -340,23 +342,23 @@ def test_ten_section_arm_only_loses_energy(short_run, arms):
 # ----------------------------------------------------------------------------------- boundaries
 
 def test_a_refused_parameter_is_reported_not_truncated(fmus):
-    s = sc.load_scenario("planar_bending")
-    with pytest.raises(sc.FMUSimulationError, match=r"section\[1\]\.m") as info:
-        sc.simulate(s, fmus[3], stop_time=0.2, start_values={"section[1].m": -1.0}, progress=False)
+    s = definitions.load_scenario("planar_bending")
+    with pytest.raises(runner.FMUSimulationError, match=r"section\[1\]\.m") as info:
+        runner.simulate(s, fmus[3], stop_time=0.2, start_values={"section[1].m": -1.0}, progress=False)
     assert "stopped at t = 0 s" in str(info.value) and info.value.messages
 
 
 def test_a_scenario_needs_an_fmu_of_its_arm(fmus):
     with pytest.raises(ValueError, match="models 3 sections; scenario 'ten_sections' needs 10"):
-        sc.simulate(sc.load_scenario("ten_sections"), fmus[3], stop_time=0.1, progress=False)
+        runner.simulate(definitions.load_scenario("ten_sections"), fmus[3], stop_time=0.1, progress=False)
 
 
 def test_scenario_file_runs_as_a_script(fmus, tmp_path):
-    script = sc.SCENARIO_DIR / "spatial_two_sections.py"
+    script = definitions.SCENARIO_DIR / "spatial_two_sections.py"
     run = subprocess.run([sys.executable, str(script), "--fmu", str(fmus[3]), "--results", str(tmp_path),
                           "--stop-time", "0.5"], capture_output=True, text=True, timeout=300)
     assert run.returncode == 0, run.stderr[-2000:]
     folder = tmp_path / "spatial_two_sections"
     for name in ("spatial_two_sections.csv", "spatial_two_sections_tips.png", "spatial_two_sections_arm.png"):
         assert (folder / name).stat().st_size > 1000 and str(folder / name) in run.stdout
-    assert sc.read_csv(folder / "spatial_two_sections.csv")["time"][-1] == pytest.approx(0.5)
+    assert runner.read_csv(folder / "spatial_two_sections.csv")["time"][-1] == pytest.approx(0.5)

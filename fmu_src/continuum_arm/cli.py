@@ -49,7 +49,7 @@ def _bench(args: argparse.Namespace) -> int:
 
 
 def _scenario(args: argparse.Namespace) -> int:
-    from .scenario import run_scenario
+    from .scenarios import run_scenario
 
     out = run_scenario(args.name, fmu=args.fmu, results_dir=args.results)
     print(f"results of {args.name} in {out}")
@@ -61,7 +61,7 @@ def _demo(args: argparse.Namespace) -> int:
 
 
 def _check(args: argparse.Namespace) -> int:
-    from .scenario import check_scenarios
+    from .scenarios import check_scenarios
 
     return 0 if check_scenarios(args.names or None, fmu=args.fmu) else 1
 

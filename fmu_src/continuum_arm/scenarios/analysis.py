@@ -1,0 +1,141 @@
+"""Post-processing of FMU results with the library: the arm of an FMU, result columns, section tips, and
+the static equilibrium at the end of every held stretch of the inputs."""
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..parameters import ArmParameters
+from .definitions import TIME_EPS, Scenario
+from .runner import _fmu_sections
+
+SETTLE_BAND = 1e-3            # m, a tip has settled when it stays within 1 mm of its value at the step end
+SETTLE_HOLD = 0.25            # s, ... and has done so for at least this long before the end of the step
+EQUILIBRIUM_FD_STEP = 1e-7    # m, central-difference step of dG/dq in the static equilibrium solve
+
+
+def arm_of(scenario: Scenario, fmu: Path):
+    """(ContinuumArm, ArmParameters) of the FMU's parameter start values with the scenario's overrides,
+    for post-processing its results (kinematics, statics). Modal order 11 (the builder's default)."""
+    from fmpy import read_model_description
+
+    from ..arm import ContinuumArm
+    from ..fmu import variables as fmu_vars
+
+    md = read_model_description(str(fmu))
+    n = _fmu_sections(md)
+    values = {v.name: float(v.start) for v in md.modelVariables
+              if v.causality in ("input", "parameter") and v.start is not None}
+    values.update(scenario.start_values)
+    settings = fmu_vars.settings_from_values(values, fmu_vars.default_settings(ArmParameters.uniform(n)), n)
+    params = ArmParameters.from_dict(settings["arm"])
+    return ContinuumArm(params, progress=False), params
+
+
+def columns(result: np.ndarray, fmt: str, count: int) -> np.ndarray:
+    """(n_t, count) array of the result columns fmt.format(k) for k = 1..count."""
+    return np.stack([np.asarray(result[fmt.format(k + 1)], dtype=float) for k in range(count)], axis=1)
+
+
+def tips_of(result: np.ndarray, n_sections: int) -> np.ndarray:
+    """(n_t, N, 3) section tips (m) from the tip[i].x/.y/.z outputs."""
+    return np.stack([np.stack([np.asarray(result[f"tip[{i + 1}].{a}"], dtype=float) for a in "xyz"], axis=1)
+                     for i in range(n_sections)], axis=1)
+
+
+def held_forces(inputs: np.ndarray, n_dof: int, t: float) -> np.ndarray:
+    """The tau inputs (N) held at time t (the value after any step at t)."""
+    rows = np.flatnonzero(inputs["time"] <= t + TIME_EPS)
+    row = inputs[rows[-1]]
+    return np.array([row[f"tau[{k + 1}]"] if f"tau[{k + 1}]" in inputs.dtype.names else 0.0
+                     for k in range(n_dof)])
+
+
+def equilibrium_residual(arm, params: ArmParameters, q: np.ndarray, p_limited: np.ndarray,
+                         tau: np.ndarray) -> np.ndarray:
+    """G(q) + K(q) q - tau_e per actuator (N), tau_e = tau + A p_limited: zero at rest (Eq. 58)."""
+    from ..actuation import pressure_to_force
+
+    tau_e = tau + pressure_to_force(p_limited, params.per_actuator("area"))
+    return arm.gravity_force(q) + arm.elastic_force(q) - tau_e
+
+
+def static_equilibrium(arm, params: ArmParameters, q_start: np.ndarray, p_limited: np.ndarray,
+                       tau: np.ndarray) -> np.ndarray | None:
+    """The pose q* nearest `q_start` with G(q*) + K(q*) q* = tau + A p_limited (Newton, scipy hybr).
+
+    The Jacobian is the elastic tangent stiffness plus dG/dq by central differences. Near l = 0 the
+    tangent stiffness of the tanh limit law is ~5e5 N/m, so a pose 1e-8 m from q* already leaves a
+    force residual of ~5e-3 N: the distance |q - q*| is the better measure of "at rest".
+    None when the solver finds none (far from rest, the elastic law has several equilibria).
+    """
+    from scipy.optimize import root
+
+    from ..actuation import elastic_stiffness
+
+    law = (params.per_actuator("Kmin"), params.Kmax, params.mu, params.per_actuator("lmin"),
+           params.per_actuator("lmax"))
+    n = q_start.size
+
+    def residual(q):
+        return equilibrium_residual(arm, params, q, p_limited, tau)
+
+    def jacobian(q):
+        J = np.diag(elastic_stiffness(q, *law))
+        for j in range(n):
+            e = np.zeros(n)
+            e[j] = EQUILIBRIUM_FD_STEP
+            J[:, j] += (arm.gravity_force(q + e) - arm.gravity_force(q - e)) / (2.0 * EQUILIBRIUM_FD_STEP)
+        return J
+
+    solution = root(residual, np.asarray(q_start, dtype=float), jac=jacobian, method="hybr",
+                    options={"xtol": 1e-13})
+    return solution.x if solution.success else None
+
+
+def segments(scenario: Scenario, stop_time: float) -> list[tuple[float, float]]:
+    """The stretches of time (start, end) over which the inputs are held."""
+    times = [t for t in scenario.event_times() if t < stop_time - TIME_EPS]
+    starts = [0.0] + [t for t in times if t > 0.0]
+    return list(zip(starts, starts[1:] + [stop_time]))
+
+
+def analyse(scenario: Scenario, result: np.ndarray, inputs: np.ndarray, arm, params: ArmParameters) -> dict:
+    """Final tips, and for every held stretch of the inputs: settling time, |dq| and the equilibrium
+    residual at its end."""
+    t = np.asarray(result["time"], dtype=float)
+    n, ndof = scenario.n_sections, scenario.n_dof
+    tips = tips_of(result, n)
+    q, dq = columns(result, "q[{}]", ndof), columns(result, "dq[{}]", ndof)
+    p_lim = columns(result, "p_limited[{}]", ndof)
+    out: dict[str, Any] = {
+        "final_time": float(t[-1]),
+        "final_tips": {f"tip[{i + 1}]": tips[-1, i].round(6).tolist() for i in range(n)},
+        "max_abs_tip_y": float(np.abs(tips[:, :, 1]).max()),
+        "segments": [],
+    }
+    for start, end in segments(scenario, float(t[-1])):
+        inside = np.flatnonzero((t >= start - TIME_EPS) & (t <= end + TIME_EPS))
+        last = inside[-1]
+        deviation = np.abs(tips[inside] - tips[last]).max(axis=(1, 2))
+        outside = np.flatnonzero(deviation > SETTLE_BAND)
+        settle = 0.0 if outside.size == 0 else float(t[inside[min(outside[-1] + 1, inside.size - 1)]] - start)
+        if t[last] - start - settle < SETTLE_HOLD and settle > 0.0:
+            settle = None  # not (yet) within the band for SETTLE_HOLD before the end
+        tau = held_forces(inputs, ndof, start)
+        residual = equilibrium_residual(arm, params, q[last], p_lim[last], tau)
+        q_star = static_equilibrium(arm, params, q[last], p_lim[last], tau)
+        out["segments"].append({
+            "start": start, "end": float(t[last]),
+            "settling_time": settle,  # s after the step until every tip stays within SETTLE_BAND
+            "max_abs_dq_at_end": float(np.abs(dq[last]).max()),
+            "equilibrium_residual_at_end": float(np.abs(residual).max()),  # N, max |G + K q - tau_e|
+            # m, max |q - q*| and the largest tip distance to the static equilibrium q* (None: not found)
+            "distance_to_equilibrium_q": None if q_star is None else float(np.abs(q[last] - q_star).max()),
+            "distance_to_equilibrium_tips": None if q_star is None else float(
+                np.linalg.norm(arm.tip_positions(q[last]) - arm.tip_positions(q_star), axis=1).max()),
+            "tips_at_end": tips[last].round(6).tolist(),
+        })
+    return out

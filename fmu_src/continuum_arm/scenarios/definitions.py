@@ -1,0 +1,158 @@
+"""Scenarios as data: `Event`, `Scenario`, the random inputs and start poses of some scenarios, and the
+lookup of the scenario files ``scenarios/NAME.py`` at the repository root."""
+from __future__ import annotations
+
+import importlib.util
+import math
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Mapping, Sequence
+
+import numpy as np
+
+import continuum_arm
+
+from ..parameters import N_ACTUATORS, ArmParameters
+
+REPO_ROOT = Path(continuum_arm.__file__).resolve().parents[2]  # fmu_src/continuum_arm/__init__.py
+SCENARIO_DIR = REPO_ROOT / "scenarios"   # scenarios/NAME.py, each defining SCENARIO
+BUILD_DIR = REPO_ROOT / "build"          # where the scenarios' FMUs are built
+
+MAX_REF_VARIABLES = 10        # FMI cross-check rules: at most 10 variables in a _ref.csv
+TIME_EPS = 1e-9               # s, slack when comparing times
+
+_INPUT_NAME = re.compile(r"^(tau|p)\[([0-9]+)\]$")
+
+
+@dataclass(frozen=True)
+class Event:
+    """An input step: from `time` (s) on, the FMU input `input` holds `value` (bar for p[k], N for tau[k])."""
+
+    time: float
+    input: str
+    value: float
+    label: str = ""  # shown in the figures, e.g. "l33: 6 bar"
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """One experiment, as data. Inputs not named by an event stay 0 (unpressurised, no force).
+
+    `uniform_sections` None is the paper's prototype (`ArmParameters.prototype()`, FMU
+    build/ContinuumArm.fmu); an integer n is `ArmParameters.uniform(n)` (build/ContinuumArm<n>.fmu).
+    """
+
+    name: str
+    description: str                          # one line, with the paper's section
+    stop_time: float                          # s
+    events: tuple[Event, ...] = ()
+    uniform_sections: int | None = None
+    start_values: Mapping[str, float] = field(default_factory=dict)  # FMI parameter name -> value
+    reference: tuple[str, ...] = ()           # variables of data/NAME_ref.csv (at most 10)
+    snapshots: tuple[float, ...] = ()         # instants (s) at which the arm is drawn in 3D
+    animate: bool = False                     # also write a GIF
+    view: tuple[float, float] = (25.0, 30.0)  # (elevation, azimuth) in degrees of the 3D figures
+    notes: str = ""                           # choices made where the paper is silent
+
+    def __post_init__(self) -> None:
+        problems = []
+        if not self.name.isidentifier():
+            problems.append(f"name = {self.name!r}: expected a Python identifier (the file scenarios/NAME.py)")
+        if not (math.isfinite(self.stop_time) and self.stop_time > 0.0):
+            problems.append(f"stop_time = {self.stop_time!r}: expected a finite number > 0 (s)")
+        n = self.n_dof
+        for k, e in enumerate(self.events):
+            match = _INPUT_NAME.match(e.input)
+            if not match or not 1 <= int(match.group(2)) <= n:
+                problems.append(f"events[{k}].input = {e.input!r}: expected tau[k] or p[k] with k in 1..{n}")
+            if not (math.isfinite(e.time) and 0.0 <= e.time < self.stop_time):
+                problems.append(f"events[{k}].time = {e.time!r}: expected a time in [0, {self.stop_time}) s")
+            if not math.isfinite(e.value):
+                problems.append(f"events[{k}].value = {e.value!r}: expected a finite number")
+        if len(self.reference) > MAX_REF_VARIABLES:
+            problems.append(f"reference: {len(self.reference)} variables, the cross-check rules allow at "
+                            f"most {MAX_REF_VARIABLES}")
+        for t in self.snapshots:
+            if not 0.0 <= t <= self.stop_time:
+                problems.append(f"snapshots: {t!r} s is outside [0, {self.stop_time}] s")
+        for name, value in self.start_values.items():
+            if not math.isfinite(value):
+                problems.append(f"start_values[{name!r}] = {value!r}: expected a finite number")
+        if self.uniform_sections is not None and not (isinstance(self.uniform_sections, int)
+                                                      and self.uniform_sections >= 1):
+            problems.append(f"uniform_sections = {self.uniform_sections!r}: expected None or an integer >= 1")
+        if problems:
+            raise ValueError(f"scenario {self.name!r}:\n  " + "\n  ".join(problems))
+
+    @property
+    def n_sections(self) -> int:
+        return 3 if self.uniform_sections is None else self.uniform_sections
+
+    @property
+    def n_dof(self) -> int:
+        return N_ACTUATORS * self.n_sections
+
+    def params(self) -> ArmParameters:
+        """The arm the scenario's default FMU is built from."""
+        if self.uniform_sections is None:
+            return ArmParameters.prototype()
+        return ArmParameters.uniform(self.uniform_sections)
+
+    @property
+    def default_fmu(self) -> Path:
+        suffix = "" if self.uniform_sections is None else str(self.uniform_sections)
+        return BUILD_DIR / f"ContinuumArm{suffix}.fmu"
+
+    def event_times(self) -> list[float]:
+        """The distinct times (s) at which an input changes, 0 included when an event is there."""
+        return sorted({e.time for e in self.events})
+
+
+def random_force_events(seed: int, n_dof: int, stop_time: float, hold: tuple[float, float],
+                        force: tuple[float, float]) -> tuple[Event, ...]:
+    """Piecewise-constant random actuator forces: every `hold` (min, max) s, uniformly drawn, all
+    tau[k] take new values drawn uniformly from `force` (min, max) N. Reproducible from `seed`."""
+    rng = np.random.default_rng(seed)
+    events: list[Event] = []
+    t = 0.0
+    while t < stop_time - TIME_EPS:
+        values = rng.uniform(force[0], force[1], size=n_dof)
+        events.extend(Event(round(t, 6), f"tau[{k + 1}]", round(float(v), 3)) for k, v in enumerate(values))
+        t += float(rng.uniform(hold[0], hold[1]))
+    return tuple(events)
+
+
+def random_start_pose(seed: int, n_sections: int, sections: Sequence[int], low: float,
+                      high: float) -> dict[str, float]:
+    """Start values q0[k] drawn uniformly in [low, high] m for the (1-based) `sections`, 0 elsewhere."""
+    rng = np.random.default_rng(seed)
+    values = {f"q0[{k + 1}]": 0.0 for k in range(N_ACTUATORS * n_sections)}
+    for i in sections:
+        if not 1 <= i <= n_sections:
+            raise ValueError(f"sections: {i} is not a section of a {n_sections}-section arm (1..{n_sections})")
+        for j in range(N_ACTUATORS):
+            values[f"q0[{N_ACTUATORS * (i - 1) + j + 1}]"] = round(float(rng.uniform(low, high)), 6)
+    return values
+
+
+def scenario_names() -> list[str]:
+    """The scenarios in scenarios/, sorted."""
+    return sorted(p.stem for p in SCENARIO_DIR.glob("*.py") if not p.stem.startswith("_"))
+
+
+def load_scenario(name: str) -> Scenario:
+    """The SCENARIO defined by scenarios/NAME.py."""
+    path = SCENARIO_DIR / f"{name}.py"
+    if not name.isidentifier() or not path.is_file():
+        raise ValueError(f"scenario {name!r}: no file {path}; expected one of {', '.join(scenario_names())}")
+    spec = importlib.util.spec_from_file_location(f"continuum_arm_scenarios.{name}", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    scenario = getattr(module, "SCENARIO", None)
+    if not isinstance(scenario, Scenario):
+        raise ValueError(f"{path}: expected a module-level SCENARIO of type Scenario, "
+                         f"got {type(scenario).__name__}")
+    if scenario.name != name:
+        raise ValueError(f"{path}: SCENARIO.name = {scenario.name!r}, expected {name!r} (the file name)")
+    return scenario

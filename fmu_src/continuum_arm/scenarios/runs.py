@@ -1,0 +1,86 @@
+"""Runs of a scenario: simulate it through its FMU, write its result, figures and summary, and the command
+line of a scenario file."""
+from __future__ import annotations
+
+import argparse
+import json
+import time as wallclock
+from pathlib import Path
+from typing import Sequence
+
+from .analysis import analyse, arm_of
+from .definitions import Scenario, load_scenario
+from .figures import animate, plot_snapshots, plot_tips
+from .runner import _fmu_inputs, ensure_fmu, input_table, simulate, write_csv
+
+
+def run(scenario: Scenario, fmu: Path | None = None, results_dir: Path = Path("results"),
+        stop_time: float | None = None, progress: bool = True, figures: bool = True) -> Path:
+    """Simulate `scenario` through its FMU with fmpy and write its results to results_dir/NAME/.
+
+    `stop_time` shortens the run (default: the scenario's horizon). Returns the folder.
+    """
+    fmu = ensure_fmu(scenario, fmu, progress=progress)
+    out = Path(results_dir) / scenario.name
+    out.mkdir(parents=True, exist_ok=True)
+    from fmpy import read_model_description
+
+    stop = scenario.stop_time if stop_time is None else float(stop_time)
+    inputs = input_table(scenario, _fmu_inputs(read_model_description(str(fmu))), stop)
+    started = wallclock.perf_counter()
+    result = simulate(scenario, fmu, stop_time=stop, inputs=inputs, progress=progress)
+    wall = wallclock.perf_counter() - started
+    written = [write_csv(out / f"{scenario.name}.csv", result)]
+    arm, params = arm_of(scenario, fmu)
+    summary = {"scenario": scenario.name, "description": scenario.description, "notes": scenario.notes,
+               "fmu": str(fmu), "stop_time": stop, "wall_time_s": round(wall, 2),
+               "wall_per_simulated_s": round(wall / stop, 3), **analyse(scenario, result, inputs, arm, params)}
+    if figures:
+        written.append(plot_tips(scenario, result, inputs, out / f"{scenario.name}_tips.png"))
+        written.append(plot_snapshots(scenario, result, arm, out / f"{scenario.name}_arm.png"))
+        if scenario.animate:
+            written.append(animate(scenario, result, arm, out / f"{scenario.name}.gif", progress=progress))
+    summary_path = out / f"{scenario.name}_summary.json"
+    summary_path.write_text(json.dumps(summary, indent=1) + "\n", encoding="utf-8")
+    written.append(summary_path)
+    if progress:
+        _print_summary(summary)
+        for p in written:
+            print(f"wrote {p}")
+    return out
+
+
+def _print_summary(s: dict) -> None:
+    print(f"{s['scenario']}: {s['stop_time']:g} s simulated in {s['wall_time_s']:.1f} s of wall time "
+          f"({s['wall_per_simulated_s']:.2f} s per simulated s)")
+    for name, tip in s["final_tips"].items():
+        print(f"  final {name} = ({tip[0]:+.4f}, {tip[1]:+.4f}, {tip[2]:+.4f}) m")
+    if len(s["segments"]) > 6:
+        print(f"  {len(s['segments'])} stretches of held inputs: settling times and residuals in the summary JSON")
+        return
+    for seg in s["segments"]:
+        settle = "not settled" if seg["settling_time"] is None else f"settled in {seg['settling_time']:.2f} s"
+        print(f"  inputs held {seg['start']:6.2f}-{seg['end']:6.2f} s: {settle} (1 mm band), "
+              f"at the end max|dq| {seg['max_abs_dq_at_end']:.1e} m/s, "
+              f"max|G + K q - tau| {seg['equilibrium_residual_at_end']:.1e} N, "
+              + ("no static equilibrium found nearby" if seg["distance_to_equilibrium_q"] is None else
+                 f"|q - q*| {seg['distance_to_equilibrium_q']:.1e} m "
+                 f"(tips {seg['distance_to_equilibrium_tips']:.1e} m from the static equilibrium q*)"))
+
+
+def run_scenario(name: str, fmu: Path | None = None, results_dir: Path = Path("results"),
+                 stop_time: float | None = None, progress: bool = True) -> Path:
+    """Run scenarios/NAME.py (see `run`); returns the folder it wrote."""
+    return run(load_scenario(name), fmu=fmu, results_dir=results_dir, stop_time=stop_time, progress=progress)
+
+
+def main(scenario: Scenario, argv: Sequence[str] | None = None) -> int:
+    """Command line of a scenario file: ``python scenarios/NAME.py [--fmu F] [--results DIR]``."""
+    parser = argparse.ArgumentParser(description=f"{scenario.name}: {scenario.description}")
+    parser.add_argument("--fmu", type=Path, help="FMU to use (default: the scenario's, built when missing)")
+    parser.add_argument("--results", type=Path, default=Path("results"), help="output folder (default results/)")
+    parser.add_argument("--stop-time", type=float, help=f"shorten the run (default {scenario.stop_time:g} s)")
+    args = parser.parse_args(argv)
+    out = run(scenario, fmu=args.fmu, results_dir=args.results, stop_time=args.stop_time)
+    print(f"results of {scenario.name} in {out}")
+    return 0

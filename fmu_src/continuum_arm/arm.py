@@ -4,7 +4,6 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-import scipy.linalg
 from scipy.integrate import quad
 
 from . import actuation, dynamics, kinematics
@@ -28,7 +27,6 @@ class ContinuumArm:
         maps = [kinematics.section_map(sec.r, sec.L0) for sec in params.sections]
         self._B = np.array([B for B, _ in maps])
         self._c = np.array([c for _, c in maps])
-        self._Bq = scipy.linalg.block_diag(*self._B)          # dw/dq of the whole arm
         TJ = kinematics.joint_transforms(params)
         self._RJ = np.array([T[:3, :3] for T in TJ])
         self._pJ = np.array([T[:3, 3] for T in TJ])
@@ -100,7 +98,7 @@ class ContinuumArm:
     def mass_matrix(self, q) -> np.ndarray:
         """M(q) (Eq. 8, 17, 39-51)."""
         Mw = self._recursion(self._vector(q, "q"), False)[0]
-        return self._Bq.T @ Mw @ self._Bq
+        return dynamics.inertia_to_q(self._B, Mw)
 
     def mass_matrix_derivatives(self, q) -> np.ndarray:
         """dM/dq, shape (3N, 3N, 3N), entry [j, k, s] = dM_jk / dq_s (Eq. 40-52)."""
@@ -113,7 +111,7 @@ class ContinuumArm:
 
     def gravity_force(self, q) -> np.ndarray:
         """G^g(q) = dP_g/dq (Eq. 55)."""
-        return self._Bq.T @ self._recursion(self._vector(q, "q"), False)[2]
+        return dynamics.force_to_q(self._B, self._recursion(self._vector(q, "q"), False)[2])
 
     def elastic_force(self, q) -> np.ndarray:
         """G^e(q) = K(l) l with the tanh stiffness law (Eq. 56, Sec. 4.3)."""

@@ -368,6 +368,31 @@ def to_q(B, X, axis):
 
 
 @njit(cache=True)
+def force_to_q(B, fw):
+    """A generalized force in q-coordinates, B^T f_w with B = Diag(B_i) (w = B q + c)."""
+    out = np.empty(fw.shape[0])
+    for i in range(B.shape[0]):
+        for a in range(3):
+            out[3 * i + a] = B[i, 0, a] * fw[3 * i] + B[i, 1, a] * fw[3 * i + 1] + B[i, 2, a] * fw[3 * i + 2]
+    return out
+
+
+@njit(cache=True)
+def inertia_to_q(B, Mw):
+    """M_q = B^T M_w B with B = Diag(B_i), block by block."""
+    n = Mw.shape[0]
+    Mq = np.empty((n, n))
+    blk = np.empty((3, 3))
+    tmp = np.empty((3, 3))
+    for i in range(B.shape[0]):
+        for j in range(B.shape[0]):
+            _mtm(B[i], np.ascontiguousarray(Mw[3 * i:3 * i + 3, 3 * j:3 * j + 3]), tmp)
+            _mm(tmp, B[j], blk)
+            Mq[3 * i:3 * i + 3, 3 * j:3 * j + 3] = blk
+    return Mq
+
+
+@njit(cache=True)
 def derivatives_to_q(B, dMw):
     """dM/dq[j, k, s] from dM/dw: all three axes mapped with B = Diag(B_i) (w = B q + c)."""
     return to_q(B, to_q(B, to_q(B, dMw, 0), 1), 2)
@@ -388,19 +413,9 @@ def dynamics(q, dq, tau, B, c, exponents, top, indptr, indices, data, off, m, Ix
         _mv(B[i], dq[3 * i:3 * i + 3], dw[3 * i:3 * i + 3])
     vals = evaluate_tables(w, exponents, top, indptr, indices, data)
     Mw, dMw, Gw, _, _ = recursion(vals, off, m, Ixx, RJ, pJ, g, True)
-    fw = coriolis_force(dMw, dw) + Gw
-    Mq = np.empty((n, n))
     elastic, tangent = elastic_terms(q, Kmin, Kmax, mu, lmin, lmax)
-    rhs = tau - D * dq - elastic
-    blk = np.empty((3, 3))
-    tmp = np.empty((3, 3))
-    for i in range(N):
-        for a in range(3):
-            rhs[3 * i + a] -= B[i, 0, a] * fw[3 * i] + B[i, 1, a] * fw[3 * i + 1] + B[i, 2, a] * fw[3 * i + 2]
-        for j in range(N):
-            _mtm(B[i], np.ascontiguousarray(Mw[3 * i:3 * i + 3, 3 * j:3 * j + 3]), tmp)
-            _mm(tmp, B[j], blk)
-            Mq[3 * i:3 * i + 3, 3 * j:3 * j + 3] = blk
+    rhs = tau - D * dq - elastic - force_to_q(B, coriolis_force(dMw, dw) + Gw)
+    Mq = inertia_to_q(B, Mw)
     ddq = np.linalg.solve(Mq, rhs)
     if not with_jacobian:
         return ddq, np.zeros((0, 0)), np.zeros((0, 0))

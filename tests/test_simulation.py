@@ -57,6 +57,27 @@ def test_held_constant_force_reaches_static_equilibrium(one_section):
     assert np.all((q > 0.001) & (q < 0.064)), q          # inside the actuation range, off the limits
 
 
+def test_an_input_step_from_an_exact_rest_integrates(prototype_arm):
+    """At an exact rest f(x) = 0, and LSODA left to size its first step from |f| takes ~1e6 s and fails
+    its convergence tests (seen after a long hold). The step must integrate and move the arm."""
+    from continuum_arm.actuation import pressure_to_force
+    from continuum_arm.scenarios.analysis import static_equilibrium
+    from continuum_arm.simulation import ArmSimulator
+
+    arm, n = prototype_arm, prototype_arm.n_dof
+    p = np.zeros(n)
+    p[8] = 6.0
+    q_rest = static_equilibrium(arm, arm.params, np.where(np.arange(n) == 8, 0.063, 0.0), p, np.zeros(n))
+    tau_rest = pressure_to_force(p, arm.params.per_actuator("area"))
+    assert np.abs(arm.forward_dynamics(q_rest, np.zeros(n), tau_rest)).max() < 1e-8  # at rest: ddq = 0
+    sim = ArmSimulator(arm, 0.0, q_rest, np.zeros(n))
+    sim.restore({**sim.state(), "p_cmd": p.tolist(), "p_ref": p.tolist()})  # held long before t = 0
+    sim.set_inputs(np.zeros(n), np.where(np.arange(n) == 0, 5.0, p))    # l11: 5 bar from rest
+    sim.advance(0.5)
+    assert sim.t == 0.5 and np.all(np.isfinite(sim.q))
+    assert sim.q[0] - q_rest[0] > 0.01                                  # l11 extends
+
+
 def test_sampled_constant_force_equals_callable_force(one_section):
     tau = np.array([25.0, 5.0, 15.0])
     t = np.linspace(0.0, 0.3, 16)

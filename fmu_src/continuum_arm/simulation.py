@@ -23,6 +23,10 @@ DEFAULT_METHOD = "LSODA"
 DEFAULT_RTOL = 1e-6   # relative tolerance of the stiff solver
 DEFAULT_ATOL = 1e-9   # absolute tolerance (m, m/s)
 HORIZON = 1e9         # s, t_bound handed to the solver: far beyond any simulation
+# s, the first step of every solver start. Left to itself, LSODA sizes it from |f| and the distance to
+# t_bound: at an exact rest (f = 0) that is ~1e6 s, and it fails on its convergence tests before it has
+# shrunk the step enough. 1e-6 s is below the fastest time constant (~3e-5 s); the solver grows it.
+FIRST_STEP = 1e-6
 
 Force = Callable[[float], np.ndarray]
 
@@ -78,7 +82,7 @@ class Integrator:
             return self.x
         if self._solver is None:
             self._solver = SOLVERS[self.method](self._rhs, self.t, self.x, HORIZON, rtol=self.rtol,
-                                                atol=self.atol, jac=self._jac)
+                                                atol=self.atol, jac=self._jac, first_step=FIRST_STEP)
         solver = self._solver
         while solver.t < t1:
             message = solver.step()

@@ -166,6 +166,22 @@ def test_a_scenario_with_problems_is_refused_with_all_of_them():
         definitions.load_scenario("no_such_scenario")
 
 
+def test_held_re_times_the_steps_and_keeps_them():
+    paper = definitions.load_scenario("planar_bending")
+    s = definitions.held(paper, 20.0)
+    assert [(e.time, e.input, e.value) for e in s.events] == [(0.0, "p[9]", 6.0), (20.0, "p[5]", 5.0),
+                                                              (40.0, "p[1]", 5.0)]
+    assert s.stop_time == 60.0 and s.snapshots == (20.0, 40.0, 60.0) and s.name == "planar_bending_held"
+    assert s.start_values == definitions.HELD_TOLERANCES and s.params() == paper.params()
+    spatial = definitions.held(definitions.load_scenario("spatial_two_sections"), 5.0)
+    assert [e.time for e in spatial.events] == [0.0, 5.0] and spatial.stop_time == 10.0
+    for bad in (0.0, -1.0, float("nan"), float("inf")):
+        with pytest.raises(ValueError, match=rf"hold = {bad!r}: expected a finite number of seconds > 0"):
+            definitions.held(paper, bad)
+    with pytest.raises(ValueError, match="'ten_sections' has no steps to hold"):
+        definitions.held(definitions.load_scenario("ten_sections"), 5.0)
+
+
 # ---------------------------------------------------------------------------------- planar (Sec. 5.4)
 
 def test_planar_bending_writes_csv_figures_and_animation(planar, fmus):
@@ -223,18 +239,20 @@ def test_planar_bending_settles_after_every_step(planar):
     tips = analysis.tips_of(result, 3)
     dq = analysis.columns(result, "dq[{}]", 9)
     segments = summary["segments"]
-    # After the l22 and l11 steps the arm comes to rest well before the next event: every tip within
-    # 1 mm of its end value for the last 1 s, every |dq| below 1e-4 m/s over the last 0.5 s.
+    # Every step settles before the next: each tip within 2 % of the step's tip travel (4-11 mm) of its
+    # static-equilibrium position. The first only at 1.9 s of 3.2 s: the straight base sections rock on the
+    # stiff end of the elastic law at l = 0 (K ~5e5 N/m against Kmin within 1 mm), lightly damped.
+    assert [seg["settling_time"] is not None and seg["settling_time"] < seg["end"] - seg["start"]
+            for seg in segments] == [True, True, True], segments
+    assert 0.003 < segments[0]["settling_band"] < 0.005 and segments[0]["settling_time"] > 1.0
+    # After the l22 and l11 steps it comes to rest well before the next: every tip within 1 mm of its end
+    # value for the last 1 s, every |dq| below 1e-4 m/s over the last 0.5 s.
     for seg in segments[1:]:
         end = seg["end"]
         last_second = (t >= end - 1.0 - 1e-9) & (t <= end + 1e-9)
         assert np.abs(tips[last_second] - tips[last_second][-1]).max() < 1e-3
         assert np.abs(dq[(t >= end - 0.5 - 1e-9) & (t <= end + 1e-9)]).max() < 1e-4
-        assert seg["settling_time"] is not None and seg["settling_time"] < end - seg["start"] - 1.0
-    # After the first step (l33 only) the straight base sections rock on the kink of the elastic law at
-    # l = 0 (K from ~5e5 N/m to Kmin within 1 mm) and are still decaying at 3.2 s: within 5 mm, 0.02 m/s.
-    first = (t >= 2.2 - 1e-9) & (t <= 3.2 + 1e-9)
-    assert np.abs(tips[first] - tips[first][-1]).max() < 5e-3 and np.abs(dq[first]).max() < 0.02
+        assert seg["settling_time"] < end - seg["start"] - 2.0
 
 
 def test_planar_bending_ends_each_step_in_static_equilibrium(planar, arms):
@@ -252,6 +270,31 @@ def test_planar_bending_ends_each_step_in_static_equilibrium(planar, arms):
     # The first stretch ends with the base still rocking: its pose is within 0.1 mm of q*.
     assert_static_equilibrium(arm, params, result, row_at(result, 3.2), q_tol=1e-4, tip_tol=1e-3)
     assert [seg["distance_to_equilibrium_q"] < 1e-6 for seg in summary["segments"]] == [False, True, True]
+
+
+# Seconds each step is held in the `held` runs: enough for the slowest bending decay (~0.4 1/s after the
+# first planar step, ~0.9 1/s after the first spatial_three_sections step) to bring |G + K q - tau| under
+# 1e-4 N; measured at 2e-5 N or less.
+HOLDS = {"planar_bending": 25.0, "spatial_two_sections": 10.0, "spatial_three_sections": 20.0}
+
+
+@pytest.mark.parametrize("name", sorted(HOLDS))
+def test_each_step_held_to_rest_ends_in_static_equilibrium(name, fmus, arms):
+    """The paper's steps, each held HOLDS[name] s (definitions.held): at the end of every step the FMU's
+    pose is a static equilibrium, G(q) + K(q) q = tau within 1e-4 N (Eq. 58 with dq = ddq = 0), at rest."""
+    scenario = definitions.held(definitions.load_scenario(name), HOLDS[name])
+    result = runner.simulate(scenario, fmus[3], progress=False)
+    arm, params = arms[name]
+    inputs = runner.input_table(scenario, [v.name for v in fmu_vars.variables(3) if v.causality == fmu_vars.INPUT])
+    segments = analysis.analyse(scenario, result, inputs, arm, params)["segments"]
+    assert len(segments) == len(definitions.load_scenario(name).event_times())
+    q, p_limited = analysis.columns(result, "q[{}]", 9), analysis.columns(result, "p_limited[{}]", 9)
+    for seg in segments:
+        k = row_at(result, seg["end"])
+        residual = analysis.equilibrium_residual(arm, params, q[k], p_limited[k], np.zeros(9))
+        assert np.abs(residual).max() < 1e-4, f"t = {seg['end']}: G + K q - tau = {residual} N"
+        assert seg["max_abs_dq_at_end"] < 1e-6 and seg["distance_to_equilibrium_tips"] < 1e-6, seg
+        assert seg["settling_time"] is not None and seg["settling_time"] < HOLDS[name] / 2, seg
 
 
 def test_planar_bending_agrees_with_its_reference(planar):

@@ -49,15 +49,15 @@ def _bench(args: argparse.Namespace) -> int:
 
 
 def _scenario(args: argparse.Namespace) -> int:
-    from .scenarios import run_scenario
+    from .scenarios import load_scenario, run_with_options
 
-    out = run_scenario(args.name, fmu=args.fmu, results_dir=args.results)
-    print(f"results of {args.name} in {out}")
+    run_with_options(load_scenario(args.name), args)
     return 0
 
 
 def _demo(args: argparse.Namespace) -> int:
-    return _scenario(argparse.Namespace(name="planar_bending", fmu=None, results=Path("results")))
+    return _scenario(argparse.Namespace(name="planar_bending", fmu=None, results=Path("results"), stop_time=None,
+                                        hold=None))
 
 
 def _check(args: argparse.Namespace) -> int:
@@ -86,8 +86,9 @@ def main(argv: list[str] | None = None) -> int:
     p = sub.add_parser("scenario", help="run a paper experiment (scenarios/NAME.py) through the FMU")
     p.add_argument("name", help="planar_bending, spatial_two_sections, spatial_three_sections, "
                                 "random_forces or ten_sections")
-    p.add_argument("--fmu", type=Path, help="FMU to use (default: the scenario's, built when missing)")
-    p.add_argument("--results", type=Path, default=Path("results"), help="output folder (default results/)")
+    from .scenarios.runs import add_run_options  # the options a scenario file takes too
+
+    add_run_options(p)
     p.set_defaults(func=_scenario)
 
     p = sub.add_parser("check", help="re-simulate scenarios and compare with data/NAME_ref.csv")

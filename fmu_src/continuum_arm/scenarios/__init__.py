@@ -25,9 +25,10 @@ Naming: FMI names are 1-based (``p[9]`` is actuator 3 of section 3, the paper's 
 0-based (DESIGN.md).
 """
 from .crosscheck import VariableCheck, check_scenario, check_scenarios, compare, write_references
-from .definitions import Event, Scenario, load_scenario, random_force_events, random_start_pose, scenario_names
+from .definitions import (Event, Scenario, held, load_scenario, random_force_events, random_start_pose,
+                          scenario_names)
 from .runner import FMUSimulationError, input_table, simulate
-from .runs import main, run, run_scenario
+from .runs import main, run, run_scenario, run_with_options
 
 __all__ = [
     "Event",
@@ -37,6 +38,7 @@ __all__ = [
     "check_scenario",
     "check_scenarios",
     "compare",
+    "held",
     "input_table",
     "load_scenario",
     "main",
@@ -44,6 +46,7 @@ __all__ = [
     "random_start_pose",
     "run",
     "run_scenario",
+    "run_with_options",
     "scenario_names",
     "simulate",
     "write_references",

@@ -11,9 +11,9 @@ from ..parameters import ArmParameters
 from .definitions import TIME_EPS, Scenario
 from .runner import _fmu_sections
 
-SETTLE_BAND = 1e-3            # m, a tip has settled when it stays within 1 mm of its value at the step end
-SETTLE_HOLD = 0.25            # s, ... and has done so for at least this long before the end of the step
+SETTLE_FRACTION = 0.02        # settled: every tip within 2 % of the step's tip travel of its final value
 EQUILIBRIUM_FD_STEP = 1e-7    # m, central-difference step of dG/dq in the static equilibrium solve
+EQUILIBRIUM_FORCE_TOL = 1e-9  # N, q* is accepted where |G + K q - tau| is below this
 
 
 def arm_of(scenario: Scenario, fmu: Path):
@@ -69,7 +69,8 @@ def static_equilibrium(arm, params: ArmParameters, q_start: np.ndarray, p_limite
     The Jacobian is the elastic tangent stiffness plus dG/dq by central differences. Near l = 0 the
     tangent stiffness of the tanh limit law is ~5e5 N/m, so a pose 1e-8 m from q* already leaves a
     force residual of ~5e-3 N: the distance |q - q*| is the better measure of "at rest".
-    None when the solver finds none (far from rest, the elastic law has several equilibria).
+    None when the solver finds none within EQUILIBRIUM_FORCE_TOL (far from rest, the elastic law has
+    several equilibria).
     """
     from scipy.optimize import root
 
@@ -92,7 +93,8 @@ def static_equilibrium(arm, params: ArmParameters, q_start: np.ndarray, p_limite
 
     solution = root(residual, np.asarray(q_start, dtype=float), jac=jacobian, method="hybr",
                     options={"xtol": 1e-13})
-    return solution.x if solution.success else None
+    # hybr's own step test can fail at a start already at rest (no progress left to make below round-off)
+    return solution.x if np.abs(solution.fun).max() < EQUILIBRIUM_FORCE_TOL else None
 
 
 def segments(scenario: Scenario, stop_time: float) -> list[tuple[float, float]]:
@@ -103,8 +105,8 @@ def segments(scenario: Scenario, stop_time: float) -> list[tuple[float, float]]:
 
 
 def analyse(scenario: Scenario, result: np.ndarray, inputs: np.ndarray, arm, params: ArmParameters) -> dict:
-    """Final tips, and for every held stretch of the inputs: settling time, |dq| and the equilibrium
-    residual at its end."""
+    """Final tips, and for every held stretch of the inputs: its static equilibrium q*, the settling
+    time towards it, and |dq|, |q - q*| and the force residual at its end."""
     t = np.asarray(result["time"], dtype=float)
     n, ndof = scenario.n_sections, scenario.n_dof
     tips = tips_of(result, n)
@@ -119,23 +121,31 @@ def analyse(scenario: Scenario, result: np.ndarray, inputs: np.ndarray, arm, par
     for start, end in segments(scenario, float(t[-1])):
         inside = np.flatnonzero((t >= start - TIME_EPS) & (t <= end + TIME_EPS))
         last = inside[-1]
-        deviation = np.abs(tips[inside] - tips[last]).max(axis=(1, 2))
-        outside = np.flatnonzero(deviation > SETTLE_BAND)
-        settle = 0.0 if outside.size == 0 else float(t[inside[min(outside[-1] + 1, inside.size - 1)]] - start)
-        if t[last] - start - settle < SETTLE_HOLD and settle > 0.0:
-            settle = None  # not (yet) within the band for SETTLE_HOLD before the end
         tau = held_forces(inputs, ndof, start)
         residual = equilibrium_residual(arm, params, q[last], p_lim[last], tau)
         q_star = static_equilibrium(arm, params, q[last], p_lim[last], tau)
-        out["segments"].append({
-            "start": start, "end": float(t[last]),
-            "settling_time": settle,  # s after the step until every tip stays within SETTLE_BAND
+        segment: dict[str, Any] = {"start": start, "end": float(t[last]), "settling_time": None,
+                                   "settling_band": None, "distance_to_equilibrium_q": None,
+                                   "distance_to_equilibrium_tips": None}
+        if q_star is not None:
+            tips_star = arm.tip_positions(q_star)
+            deviation = np.linalg.norm(tips[inside] - tips_star, axis=2).max(axis=1)
+            band = SETTLE_FRACTION * np.linalg.norm(tips_star - tips[inside[0]], axis=1).max()
+            outside = np.flatnonzero(deviation > band)
+            segment.update({
+                # s after the step from which on every tip stays within `band` (m) of its position in the
+                # static equilibrium q* of the held inputs (the textbook 2 % settling time; None: not yet)
+                "settling_time": (0.0 if outside.size == 0 else None if outside[-1] == inside.size - 1
+                                  else float(t[inside[outside[-1] + 1]] - start)),
+                "settling_band": float(band),
+                # m, max |q - q*| and the largest tip distance to q* at the end of the stretch
+                "distance_to_equilibrium_q": float(np.abs(q[last] - q_star).max()),
+                "distance_to_equilibrium_tips": float(deviation[-1]),
+            })
+        segment.update({
             "max_abs_dq_at_end": float(np.abs(dq[last]).max()),
             "equilibrium_residual_at_end": float(np.abs(residual).max()),  # N, max |G + K q - tau_e|
-            # m, max |q - q*| and the largest tip distance to the static equilibrium q* (None: not found)
-            "distance_to_equilibrium_q": None if q_star is None else float(np.abs(q[last] - q_star).max()),
-            "distance_to_equilibrium_tips": None if q_star is None else float(
-                np.linalg.norm(arm.tip_positions(q[last]) - arm.tip_positions(q_star), axis=1).max()),
             "tips_at_end": tips[last].round(6).tolist(),
         })
+        out["segments"].append(segment)
     return out

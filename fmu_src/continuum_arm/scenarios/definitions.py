@@ -2,6 +2,7 @@
 lookup of the scenario files ``scenarios/NAME.py`` at the repository root."""
 from __future__ import annotations
 
+import dataclasses
 import importlib.util
 import math
 import re
@@ -21,6 +22,9 @@ BUILD_DIR = REPO_ROOT / "build"          # where the scenarios' FMUs are built
 
 MAX_REF_VARIABLES = 10        # FMI cross-check rules: at most 10 variables in a _ref.csv
 TIME_EPS = 1e-9               # s, slack when comparing times
+# FMU solver tolerances of a `held` run: its rest is only as exact as they are. At the defaults (1e-6,
+# 1e-9 m) the ~5e5 N/m stiffness at l = 0 leaves a force residual of up to ~3e-4 N; these give < 2e-5 N.
+HELD_TOLERANCES = {"rtol": 1e-7, "atol": 1e-10}
 
 _INPUT_NAME = re.compile(r"^(tau|p)\[([0-9]+)\]$")
 
@@ -107,6 +111,30 @@ class Scenario:
     def event_times(self) -> list[float]:
         """The distinct times (s) at which an input changes, 0 included when an event is there."""
         return sorted({e.time for e in self.events})
+
+
+def held(scenario: Scenario, hold: float) -> Scenario:
+    """`scenario` with each of its steps held `hold` s: the same steps in the same order, re-timed
+    first_time, first_time + hold, ..., and the run ending `hold` s after the last, so that the arm
+    comes to rest before the next step. The paper's timing leaves too little time for that after some
+    steps: the bending of straight sections on the stiff end of the elastic law (Sec. 4.3) decays at
+    only ~0.4-0.8 1/s. The FMU runs at `HELD_TOLERANCES` unless the scenario sets rtol/atol. The arm is
+    drawn at the end of every hold; the result goes to results/NAME_held/.
+    """
+    if not (isinstance(hold, (int, float)) and math.isfinite(hold) and hold > 0.0):
+        raise ValueError(f"hold = {hold!r}: expected a finite number of seconds > 0")
+    times = scenario.event_times()
+    if not times:
+        raise ValueError(f"scenario {scenario.name!r} has no steps to hold")
+    new_time = {t: times[0] + k * hold for k, t in enumerate(times)}
+    stop = new_time[times[-1]] + hold
+    return dataclasses.replace(
+        scenario, name=f"{scenario.name}_held", stop_time=stop,
+        description=f"{scenario.description}; each step held {hold:g} s",
+        events=tuple(dataclasses.replace(e, time=new_time[e.time]) for e in scenario.events),
+        start_values={**HELD_TOLERANCES, **scenario.start_values},
+        snapshots=tuple(new_time[t] + hold for t in times),
+        notes=" ".join(filter(None, [scenario.notes, f"steps re-timed {hold:g} s apart (held)"])))
 
 
 def random_force_events(seed: int, n_dof: int, stop_time: float, hold: tuple[float, float],

@@ -9,7 +9,7 @@ from pathlib import Path
 from typing import Sequence
 
 from .analysis import analyse, arm_of
-from .definitions import Scenario, load_scenario
+from .definitions import Scenario, held, load_scenario
 from .figures import animate, plot_snapshots, plot_tips
 from .runner import _fmu_inputs, ensure_fmu, input_table, simulate, write_csv
 
@@ -59,8 +59,9 @@ def _print_summary(s: dict) -> None:
         print(f"  {len(s['segments'])} stretches of held inputs: settling times and residuals in the summary JSON")
         return
     for seg in s["segments"]:
-        settle = "not settled" if seg["settling_time"] is None else f"settled in {seg['settling_time']:.2f} s"
-        print(f"  inputs held {seg['start']:6.2f}-{seg['end']:6.2f} s: {settle} (1 mm band), "
+        settle = ("not settled" if seg["settling_time"] is None else
+                  f"settled in {seg['settling_time']:.2f} s ({1e3 * seg['settling_band']:.1f} mm, 2 % band)")
+        print(f"  inputs held {seg['start']:6.2f}-{seg['end']:6.2f} s: {settle}, "
               f"at the end max|dq| {seg['max_abs_dq_at_end']:.1e} m/s, "
               f"max|G + K q - tau| {seg['equilibrium_residual_at_end']:.1e} N, "
               + ("no static equilibrium found nearby" if seg["distance_to_equilibrium_q"] is None else
@@ -74,13 +75,27 @@ def run_scenario(name: str, fmu: Path | None = None, results_dir: Path = Path("r
     return run(load_scenario(name), fmu=fmu, results_dir=results_dir, stop_time=stop_time, progress=progress)
 
 
-def main(scenario: Scenario, argv: Sequence[str] | None = None) -> int:
-    """Command line of a scenario file: ``python scenarios/NAME.py [--fmu F] [--results DIR]``."""
-    parser = argparse.ArgumentParser(description=f"{scenario.name}: {scenario.description}")
+def add_run_options(parser: argparse.ArgumentParser) -> None:
+    """The options of a scenario run, shared by ``continuum-arm scenario`` and the scenario files."""
     parser.add_argument("--fmu", type=Path, help="FMU to use (default: the scenario's, built when missing)")
     parser.add_argument("--results", type=Path, default=Path("results"), help="output folder (default results/)")
-    parser.add_argument("--stop-time", type=float, help=f"shorten the run (default {scenario.stop_time:g} s)")
-    args = parser.parse_args(argv)
+    parser.add_argument("--stop-time", type=float, help="simulate this long, s (default: the scenario's horizon)")
+    parser.add_argument("--hold", type=float, help="hold each step this long, s, re-timing the steps so that the "
+                                                   "arm comes to rest before the next (results in NAME_held/)")
+
+
+def run_with_options(scenario: Scenario, args: argparse.Namespace) -> Path:
+    """`run` with the options of `add_run_options`; says where the results are."""
+    if args.hold is not None:
+        scenario = held(scenario, args.hold)
     out = run(scenario, fmu=args.fmu, results_dir=args.results, stop_time=args.stop_time)
     print(f"results of {scenario.name} in {out}")
+    return out
+
+
+def main(scenario: Scenario, argv: Sequence[str] | None = None) -> int:
+    """Command line of a scenario file: ``python scenarios/NAME.py [options]`` (see `add_run_options`)."""
+    parser = argparse.ArgumentParser(description=f"{scenario.name}: {scenario.description}")
+    add_run_options(parser)
+    run_with_options(scenario, parser.parse_args(argv))
     return 0

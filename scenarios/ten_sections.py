@@ -5,7 +5,8 @@ start pose gives sections 1, 3, 6, 7 and 10 random length changes in [0, 0.065] 
 the others straight (singular for curve-parametric models), at rest; no input acts. Gravity is the
 default g = (0, 0, -9.81) m/s^2, against the arm's Z axis: the arm starts upright, its 1.3 kg are far
 more than its elastic moments can hold, so it folds over under its own weight and then swings, the
-damping of the actuators slowly taking out the energy. 10 s are simulated.
+damping of the actuators slowly taking out the energy. 10 s are simulated; it comes to rest only after
+minutes (within 2 % of its travel from ~195 s, 1 mm from ~460 s): ``--stop-time 600`` shows that.
 """
 from continuum_arm.scenarios import Scenario, main, random_start_pose
 

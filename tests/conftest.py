@@ -11,11 +11,14 @@ import math
 import os
 import shutil
 import sys
+import tempfile
+from pathlib import Path
 
 import numpy as np
 import pytest
 import sympy as sp
 
+import ten_sections_rest
 from continuum_arm import ArmParameters, ContinuumArm, SectionParameters, modal, symbolic
 
 A1, A2, A3, A4, R_SYM = sp.symbols("A1 A2 A3 A4 r", positive=True)
@@ -176,6 +179,17 @@ def l_range():
     return bend_range
 
 
+# ------------------------------------------------------------------------------------ background runs
+
+def pytest_collection_finish(session):
+    """Start the long 10-section rest run now, beside the rest of the suite, when its test is selected."""
+    if session.config.option.collectonly:
+        return
+    if any(getattr(item, "originalname", item.name) == ten_sections_rest.TEST_NAME for item in session.items):
+        folder = Path(tempfile.mkdtemp(prefix="continuum_arm_rest_"))
+        session.config.stash[ten_sections_rest.JOB] = ten_sections_rest.Job(folder)
+
+
 # pythonfmu 0.7.0 can corrupt the heap when a Python process that ran FMUs finalizes (README, "Known
 # issues"): seen as an abort at exit after every test had passed. The suite tests the FMU, not the
 # interpreter's teardown, so once pytest has printed its summary the process leaves with pytest's own
@@ -186,6 +200,10 @@ def pytest_sessionfinish(session, exitstatus):
 
 @pytest.hookimpl(trylast=True)
 def pytest_unconfigure(config):
+    job = config.stash.get(ten_sections_rest.JOB, None)
+    if job is not None:
+        job.stop()
+        shutil.rmtree(job.folder, ignore_errors=True)
     if _EXIT_STATUS in config.stash:
         sys.stdout.flush()
         sys.stderr.flush()

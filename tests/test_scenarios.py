@@ -3,11 +3,13 @@
 Integration tier: the FMUs are built into a temporary folder and driven by fmpy exactly as
 `continuum-arm scenario NAME` does. planar_bending runs in full (12 s, through `run_scenario`, with its
 figures and GIF); the other scenarios run shortened and are compared with the head of their
-data/NAME_ref.csv in fmpy's cross-check band. The physics asserted: the planar motion stays in y = 0,
-the arm settles after each step, its pose is then the static equilibrium G(q) + K(q) q = tau (solved
-independently with the library's statics), the FMU's tips equal the library's kinematics of its q, the
-rate limiter ramps at 12.5 bar/s, bending planes follow the actuator angles, random forces bend the
-arm in every direction, and the passive 10-section arm only loses energy (dE/dt = -dq^T D dq).
+data/NAME_ref.csv in fmpy's cross-check band. The physics asserted: the planar motion stays in y = 0;
+every step settles (2 % band) around the static equilibrium of its inputs, solved independently with
+the library's statics; with each step held to rest (`definitions.held`) the pose at its end is that
+equilibrium, G(q) + K(q) q = tau within 1e-4 N; the FMU's tips equal the library's kinematics of its q;
+the rate limiter ramps at 12.5 bar/s; bending planes follow the actuator angles; random forces bend the
+arm in every direction; the passive 10-section arm only loses energy (dE/dt = -dq^T D dq) and comes to
+rest, at the decay rate of its linearized dynamics (a 240 s run, in the background: ten_sections_rest.py).
 """
 from __future__ import annotations
 
@@ -19,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import ten_sections_rest
 
 from continuum_arm import ArmParameters
 from continuum_arm.fmu import variables as fmu_vars
@@ -380,6 +383,59 @@ def test_ten_section_arm_only_loses_energy(short_run, arms):
     dissipated = np.trapezoid(power[late], t[late])
     assert energy[late][0] - energy[-1] == pytest.approx(dissipated, rel=0.02)
     assert energy[0] - energy[-1] > 20.0  # J: it falls over from the upright start
+
+
+def linearized_decay_rate(arm, q_star: np.ndarray) -> tuple[float, float]:
+    """(sigma, omega) of the slowest mode of Eq. 58 linearized at the rest pose q* (dq = 0): the
+    eigenvalue -sigma +- i omega of [[0, I], [d ddq/dq, d ddq/d dq]] with the largest real part. The
+    library's solver Jacobian leaves out dG/dq; it is added here by central differences."""
+    n = arm.n_dof
+    J_q, J_dq = arm.state_jacobian(q_star, np.zeros(n), arm.gravity_force(q_star) + arm.elastic_force(q_star))
+    dG = np.empty((n, n))
+    for j in range(n):
+        e = np.zeros(n)
+        e[j] = 1e-7
+        dG[:, j] = (arm.gravity_force(q_star + e) - arm.gravity_force(q_star - e)) / 2e-7
+    J_q = J_q - np.linalg.solve(arm.mass_matrix(q_star), dG)
+    eigenvalues = np.linalg.eigvals(np.block([[np.zeros((n, n)), np.eye(n)], [J_q, J_dq]]))
+    slowest = eigenvalues[np.argmax(eigenvalues.real)]
+    return -slowest.real, abs(slowest.imag)
+
+
+@pytest.fixture(scope="module")
+def ten_sections_at_rest(request):
+    """The fmpy result of ten_sections over REST_HORIZON s, run in the background (conftest.py)."""
+    job = request.config.stash.get(ten_sections_rest.JOB, None)
+    assert job is not None, "the background run starts when the suite collects " + ten_sections_rest.TEST_NAME
+    return job.result(timeout=3600.0)
+
+
+def test_ten_section_arm_comes_to_rest(ten_sections_at_rest, arms):
+    result = ten_sections_at_rest
+    arm, params = arms["ten_sections"]
+    scenario = definitions.load_scenario("ten_sections")
+    t = result["time"]
+    assert t[-1] == pytest.approx(ten_sections_rest.REST_HORIZON)
+    inputs = runner.input_table(scenario, [v.name for v in fmu_vars.variables(10) if v.causality == fmu_vars.INPUT],
+                                ten_sections_rest.REST_HORIZON)
+    (segment,) = analysis.analyse(scenario, result, inputs, arm, params)["segments"]
+    # It settles: from ~195 s on every tip stays within 2 % of its travel (~33 mm) of the rest pose q*.
+    assert segment["settling_time"] is not None and segment["settling_time"] < t[-1] - 20.0, segment
+    q, dq = analysis.columns(result, "q[{}]", 30), analysis.columns(result, "dq[{}]", 30)
+    q_star = analysis.static_equilibrium(arm, params, q[-1], np.zeros(30), np.zeros(30))
+    energy = np.array([arm.kinetic_energy(q[k], dq[k]) + arm.gravity_energy(q[k]) + arm.elastic_energy(q[k])
+                       for k in range(t.size)]) - arm.gravity_energy(q_star) - arm.elastic_energy(q_star)
+    assert energy.min() > -1e-9 and np.diff(energy).max() < 1e-6  # above the rest energy, never rising
+    # From 100 s on it is a small swing about q*: the energy above rest decays at twice the slowest
+    # decay rate of the linearized Eq. 58 at q* (~0.0134 1/s: D q_dot at r = 12.5 mm damps the 1.3 kg,
+    # 1.6 m arm's 1.9 s swing only weakly), and it has fallen by more than 40 times by the end.
+    sigma, omega = linearized_decay_rate(arm, q_star)
+    assert 0.005 < sigma < 0.05 and 2.5 < omega < 4.0
+    late = t >= 100.0 - 1e-9
+    rate = np.polyfit(t[late], np.log(energy[late]), 1)[0]
+    assert -rate == pytest.approx(2.0 * sigma, rel=0.05), (rate, sigma)
+    assert energy[-1] < energy[row_at(result, 10.0)] / 40.0
+    assert np.abs(dq[-1]).max() < 1e-3
 
 
 # ----------------------------------------------------------------------------------- boundaries

@@ -175,7 +175,7 @@ def test_held_re_times_the_steps_and_keeps_them():
     assert [(e.time, e.input, e.value) for e in s.events] == [(0.0, "p[9]", 6.0), (20.0, "p[5]", 5.0),
                                                               (40.0, "p[1]", 5.0)]
     assert s.stop_time == 60.0 and s.snapshots == (20.0, 40.0, 60.0) and s.name == "planar_bending_held"
-    assert s.start_values == definitions.HELD_TOLERANCES and s.params() == paper.params()
+    assert s.start_values == definitions.HELD_TOLERANCES and s.params() == paper.params() and not s.animate
     spatial = definitions.held(definitions.load_scenario("spatial_two_sections"), 5.0)
     assert [e.time for e in spatial.events] == [0.0, 5.0] and spatial.stop_time == 10.0
     for bad in (0.0, -1.0, float("nan"), float("inf")):

@@ -119,7 +119,7 @@ def held(scenario: Scenario, hold: float) -> Scenario:
     comes to rest before the next step. The paper's timing leaves too little time for that after some
     steps: the bending of straight sections on the stiff end of the elastic law (Sec. 4.3) decays at
     only ~0.4-0.8 1/s. The FMU runs at `HELD_TOLERANCES` unless the scenario sets rtol/atol. The arm is
-    drawn at the end of every hold; the result goes to results/NAME_held/.
+    drawn at the end of every hold, without an animation; the result goes to results/NAME_held/.
     """
     if not (isinstance(hold, (int, float)) and math.isfinite(hold) and hold > 0.0):
         raise ValueError(f"hold = {hold!r}: expected a finite number of seconds > 0")
@@ -134,6 +134,7 @@ def held(scenario: Scenario, hold: float) -> Scenario:
         events=tuple(dataclasses.replace(e, time=new_time[e.time]) for e in scenario.events),
         start_values={**HELD_TOLERANCES, **scenario.start_values},
         snapshots=tuple(new_time[t] + hold for t in times),
+        animate=False,  # the rests are what it shows; a GIF of minutes would take minutes to draw
         notes=" ".join(filter(None, [scenario.notes, f"steps re-timed {hold:g} s apart (held)"])))
 
 

@@ -134,6 +134,15 @@ def test_forward_dynamics_equals_brute_force(case, kind, n, pose):
     assert err < TOL, f"ddq relative error {err:.2e} at q = {c.q.tolist()}"
 
 
+@pytest.mark.parametrize("kind, n, pose", ALL_CASES, ids=map(case_id, ALL_CASES))
+def test_contracted_coriolis_force_equals_the_christoffel_form(case, kind, n, pose):
+    """C dq as forward_dynamics computes it (contracted with dq inside the recursion) against C(q, dq) dq
+    from the Christoffel symbols of the full dM/dq (Eq. 9): the same sums, regrouped."""
+    c = case(kind, n, pose)
+    err = rel_err(c.arm.coriolis_force(c.q, c.dq), c.arm.coriolis_matrix(c.q, c.dq) @ c.dq)
+    assert err < 1e-12, f"C dq relative error {err:.2e} at q = {c.q.tolist()}"
+
+
 def test_mass_matrix_derivatives_layout(prototype_arm):
     """[j, k, s] = dM_jk / dq_s: check one slice against a central difference in q_4."""
     q = np.random.default_rng(SEED).uniform(0, 0.065, 9)

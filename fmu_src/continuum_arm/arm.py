@@ -87,13 +87,15 @@ class ContinuumArm:
     # The recursion runs in the section coordinates w = (u, v, s) of every section, which are affine
     # in q (w_i = B_i q_i + c_i), so M_q = B^T M_w B, G_q = B^T G_w and (C dq)_q = B^T (C_w dw) with
     # dw = B dq and B = Diag(B_1, ..., B_N): exact, and the tables need no r or L0.
-    def _recursion(self, q: np.ndarray, with_derivatives: bool):
-        """(M, dM, G, P_g, tips) in w-coordinates (Algorithm 1), dM empty unless asked for."""
+    def _recursion(self, q: np.ndarray, with_derivatives: bool, dq: np.ndarray | None = None):
+        """(M, dM, G, P_g, tips, C_w dw) in w-coordinates (Algorithm 1); dM empty unless asked for,
+        C_w dw empty unless a velocity dq is given."""
         w = kinematics.section_coordinates(self.params, q)
+        dw = np.zeros(0) if dq is None else np.einsum("iab,ib->ia", self._B, dq.reshape(-1, 3)).ravel()
         C = self.tables.coeffs
         vals = dynamics.evaluate_tables(w, self.tables.exponents, self._top, C.indptr, C.indices, C.data)
         return dynamics.recursion(vals, self._offsets, self._m, self._Ixx, self._RJ, self._pJ, self._g,
-                                  with_derivatives)
+                                  with_derivatives, dw)
 
     def mass_matrix(self, q) -> np.ndarray:
         """M(q) (Eq. 8, 17, 39-51)."""
@@ -108,6 +110,11 @@ class ContinuumArm:
     def coriolis_matrix(self, q, dq) -> np.ndarray:
         """C(q, dq) from the Christoffel symbols of M (Eq. 9)."""
         return dynamics.coriolis_matrix(self.mass_matrix_derivatives(q), self._vector(dq, "dq"))
+
+    def coriolis_force(self, q, dq) -> np.ndarray:
+        """C(q, dq) dq (Eq. 9), contracted section by section without forming dM/dq."""
+        q, dq = self._vector(q, "q"), self._vector(dq, "dq")
+        return dynamics.force_to_q(self._B, self._recursion(q, False, dq)[5])
 
     def gravity_force(self, q) -> np.ndarray:
         """G^g(q) = dP_g/dq (Eq. 55)."""

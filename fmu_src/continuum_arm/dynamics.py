@@ -124,12 +124,19 @@ def evaluate_tables(w, exponents, top, indptr, indices, data):
 
 
 @njit(cache=True)
-def recursion(vals, off, m, Ixx, RJ, pJ, g, with_derivatives):
-    """Algorithm 1 in w-coordinates: (M, dM or an empty array, G, P_g, tips)."""
+def recursion(vals, off, m, Ixx, RJ, pJ, g, with_derivatives, dw):
+    """Algorithm 1 in w-coordinates: (M, dM or an empty array, G, P_g, tips, C dw or an empty array).
+
+    With a velocity dw (n,) it also returns the Coriolis force C(w, dw) dw of Eq. 9, contracted with dw
+    section by section (`_coriolis_terms`) instead of through the (n, n, n) array dM: O(n^2) per
+    section in place of O(n^3)."""
     N = m.shape[0]
     n = 3 * N
     M = np.zeros((n, n))
     dM = np.zeros((n, n, n)) if with_derivatives else np.zeros((0, 0, 0))
+    with_coriolis = dw.shape[0] == n
+    Md = np.zeros(n)     # (dM/dt) dw = sum_jh dM_kj/dw_h dw_j dw_h
+    grad = np.zeros(n)   # d(dw^T M dw)/dw_k = sum_jh dM_jh/dw_k dw_j dw_h
     G = np.zeros(n)
     P_g = 0.0
     tips = np.zeros((N, 3))
@@ -207,6 +214,9 @@ def recursion(vals, off, m, Ixx, RJ, pJ, g, with_derivatives):
             if P > 0:
                 _prior_derivatives(dM, P, mi, Ii, Th, a, A, ha, hA, Ip, Ipk, Ipks, Ippk, Ippks,
                                    IRRk, IRRks, X, Y, Z, b, U, AX, c)
+        if with_coriolis:
+            _coriolis_terms(Md, grad, dw, P, mi, Ii, Th, gram, a, A, ha, hA, Ip, Ipk, Ipks, Ipp, IRR, Ippk,
+                            IRRk, Ippks, IRRks, Iqqs, ISSs, Z, c)
         # Carry the base frame across the section and its joint (Eq. 28-33, 57)
         E = np.empty((3, 3))
         _mm(Rt, RJ[i], E)
@@ -254,7 +264,8 @@ def recursion(vals, off, m, Ixx, RJ, pJ, g, with_derivatives):
         _mm(Th, E, Th2)
         Th = Th2
         tips[i] = Psi
-    return M, dM, G, P_g, tips
+    cw = Md - 0.5 * grad if with_coriolis else np.zeros(0)
+    return M, dM, G, P_g, tips, cw
 
 
 @njit(cache=True)
@@ -319,6 +330,136 @@ def _prior_derivatives(dM, P, mi, Ii, Th, a, A, ha, hA, Ip, Ipk, Ipks, Ippk, Ipp
             Zsym = Z[j, k] + Z[j, k].T
             for s in range(P):
                 dM[P + j, P + k, s] += _frob(Zsym, U[s])
+
+
+@njit(cache=True)
+def _coriolis_terms(Md, grad, d, P, mi, Ii, Th, gram, a, A, ha, hA, Ip, Ipk, Ipks, Ipp, IRR, Ippk, IRRk,
+                    Ippks, IRRks, Iqqs, ISSs, Z, c):
+    """Section i's share of (dM/dt) d and d(d^T M d)/dw, the two halves of C d (Eq. 9).
+
+    Every entry dM[x, y, z] that `_prior_derivatives` and the local Case 3 add is contracted here with
+    d_y d_z (into Md[x]) and with d_x d_y (into grad[z]) before it is formed; ha and hA are symmetric
+    in their two indices. Checked against `coriolis_force` of the full dM (tests/test_dynamics.py).
+    """
+    dl = d[P:P + 3]
+    Zs = _combine(mi, Iqqs, Ii, ISSs).reshape((3, 3, 3, 3, 3))
+    for j in range(3):                                   # Case 3, local s
+        for k in range(3):
+            for s in range(3):
+                v = _frob(Zs[j, k, s], gram)
+                Md[P + j] += v * dl[k] * dl[s]
+                grad[P + s] += v * dl[j] * dl[k]
+    if P == 0:
+        return
+    # d contracted over the prior variables ...
+    beta = np.zeros(3)                                   # sum_j d_j a_j
+    Ad = np.zeros((3, 3))                                # sum_j d_j A_j
+    had = np.zeros((P, 3))                               # sum_s ha_js d_s
+    hAd = np.zeros((P, 3, 3))                            # sum_s hA_js d_s
+    for j in range(P):
+        beta += d[j] * a[j]
+        Ad += d[j] * A[j]
+        for s in range(P):                               # scalar loops: no temporaries in the O(P^2) part
+            ds = d[s]
+            for r in range(3):
+                had[j, r] += ds * ha[j, s, r]
+                for q in range(3):
+                    hAd[j, r, q] += ds * hA[j, s, r, q]
+    hdd = np.zeros(3)                                    # sum_js d_j d_s ha_js
+    Hdd = np.zeros((3, 3))
+    for j in range(P):
+        hdd += d[j] * had[j]
+        Hdd += d[j] * hAd[j]
+    Ud = np.empty((3, 3))                                # sum_j d_j U_j, U_j = A_j^T Theta
+    _mtm(Ad, Th, Ud)
+    # ... and over the local ones
+    X = _combine(mi, Ipp, Ii, IRR).reshape((3, 3))
+    Y = _combine(mi, Ippk, Ii, IRRk).reshape((3, 3, 3))
+    Yks = _combine(mi, Ippks, Ii, IRRks).reshape((3, 3, 3, 3))
+    ipd = np.zeros(3)                                    # sum_s dl_s Ip_s
+    Xs = np.zeros((3, 3, 3))                             # dX/dw_s
+    Xd = np.zeros((3, 3))
+    Yd = np.zeros((3, 3))
+    ipdd = np.zeros(3)
+    Ydd = np.zeros((3, 3))
+    ipk_d = np.zeros((3, 3))                             # [k] sum_s dl_s Ip_ks
+    Yk_d = np.zeros((3, 3, 3))                           # [k] sum_s dl_s Y_ks
+    Yd_s = np.zeros((3, 3, 3))                           # [s] sum_k dl_k Y_ks (Y_ks is not symmetric in k, s)
+    Zdd = np.zeros((3, 3))                               # sum_jk dl_j dl_k (Z_jk + Z_jk^T)
+    for s in range(3):
+        ipd += dl[s] * Ipk[s]
+        Xs[s] = mi * (Ippk[s] + Ippk[s].T) + Ii * (IRRk[s] + IRRk[s].T)
+        Xd += dl[s] * Xs[s]
+        Yd += dl[s] * Y[s]
+        for k in range(3):
+            ipk_d[k] += dl[s] * Ipks[k, s]
+            Yk_d[k] += dl[s] * Yks[k, s]
+            Yd_s[s] += dl[k] * Yks[k, s]
+            Zdd += dl[s] * dl[k] * (Z[s, k] + Z[s, k].T)
+    for k in range(3):
+        ipdd += dl[k] * ipk_d[k]
+        Ydd += dl[k] * Yk_d[k]
+    alpha = np.empty(3)                                  # sum_j d_j (a_j + A_j Ip)
+    _mv(Ad, Ip, alpha)
+    alpha += beta
+    Gam = np.empty((3, 3))                               # sum_j d_j A_j X^T
+    _mmt(Ad, X, Gam)
+    AdXd = np.empty((3, 3))
+    _mm(Ad, Xd, AdXd)
+    ThYd = np.empty((3, 3))
+    _mmt(Th, Yd, ThYd)
+    AdYd = np.empty((3, 3))
+    _mmt(Ad, Yd, AdYd)
+    Ad_ipd = np.empty(3)
+    _mv(Ad, ipd, Ad_ipd)
+    cd = np.empty(3)
+    _mv(Th, ipd, cd)
+    Th_ipdd = np.empty(3)
+    _mv(Th, ipdd, Th_ipdd)
+    Hdd_Ip = np.empty(3)
+    _mv(Hdd, Ip, Hdd_Ip)
+    v3 = np.empty(3)
+    m33 = np.empty((3, 3))
+    for j in range(P):
+        # Case 1, prior s
+        _mv(hAd[j], Ip, v3)
+        tau1 = mi * (_dot(had[j], alpha) + _dot(v3, beta)) + _frob(hAd[j], Gam)
+        _mv(A[j], Ip, v3)
+        v3 += a[j]
+        _mmt(A[j], X, m33)
+        u = mi * (_dot(hdd, v3) + _dot(Hdd_Ip, a[j])) + _frob(Hdd, m33)
+        Md[j] += tau1 + u
+        grad[j] += 2.0 * tau1
+        # Case 1, local s
+        _mv(A[j], ipd, v3)
+        Md[j] += mi * (_dot(a[j], Ad_ipd) + _dot(beta, v3)) + _frob(A[j], AdXd)
+        # Case 2, prior s: the entries dM[j, P+k, s] (into Md[j]) and both into grad[s]
+        v = mi * (_dot(had[j], cd) + _dot(a[j], Ad_ipd)) + _frob(hAd[j], ThYd) + _frob(A[j], AdYd)
+        Md[j] += v
+        _mmt(A[j], Yd, m33)
+        grad[j] += 2.0 * (mi * (_dot(had[j], cd) + _dot(beta, v3)) + _frob(hAd[j], ThYd) + _frob(Ad, m33))
+        # Case 2, local s
+        _mtm(A[j], Th, m33)
+        Md[j] += mi * _dot(a[j], Th_ipdd) + _frob(m33, Ydd)
+        # Case 3, prior s
+        grad[j] += _frob(Zdd, m33)
+    for k in range(3):
+        # Case 1, local s
+        _mv(Ad, Ipk[k], v3)
+        _mm(Ad, Xs[k], m33)
+        grad[P + k] += 2.0 * mi * _dot(beta, v3) + _frob(Ad, m33)
+        # Case 2, prior s: the entries dM[P+k, j, s]
+        _mmt(Th, Y[k], m33)
+        Md[P + k] += mi * (_dot(hdd, c[k]) + _dot(beta, v3)) + _frob(Hdd, m33)
+        _mmt(Ad, Y[k], m33)
+        Md[P + k] += _frob(Ad, m33)
+        # Case 2, local s (Ip_ks is symmetric in k, s: a second derivative)
+        _mv(Th, ipk_d[k], v3)
+        Md[P + k] += mi * _dot(beta, v3) + _frob(Ud, Yk_d[k])
+        grad[P + k] += 2.0 * (mi * _dot(beta, v3) + _frob(Ud, Yd_s[k]))
+        # Case 3, prior s
+        for s in range(3):
+            Md[P + k] += dl[s] * _frob(Z[k, s] + Z[k, s].T, Ud)
 
 
 @njit(cache=True)
@@ -412,9 +553,13 @@ def dynamics(q, dq, tau, B, c, exponents, top, indptr, indices, data, off, m, Ix
         w[i] += c[i]
         _mv(B[i], dq[3 * i:3 * i + 3], dw[3 * i:3 * i + 3])
     vals = evaluate_tables(w, exponents, top, indptr, indices, data)
-    Mw, dMw, Gw, _, _ = recursion(vals, off, m, Ixx, RJ, pJ, g, True)
+    if with_jacobian:
+        Mw, dMw, Gw, _, _, _ = recursion(vals, off, m, Ixx, RJ, pJ, g, True, np.zeros(0))
+        cw = coriolis_force(dMw, dw)
+    else:
+        Mw, dMw, Gw, _, _, cw = recursion(vals, off, m, Ixx, RJ, pJ, g, False, dw)
     elastic, tangent = elastic_terms(q, Kmin, Kmax, mu, lmin, lmax)
-    rhs = tau - D * dq - elastic - force_to_q(B, coriolis_force(dMw, dw) + Gw)
+    rhs = tau - D * dq - elastic - force_to_q(B, cw + Gw)
     Mq = inertia_to_q(B, Mw)
     ddq = np.linalg.solve(Mq, rhs)
     if not with_jacobian:

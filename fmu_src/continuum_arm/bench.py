@@ -92,6 +92,18 @@ def simulation_figures(quick: bool) -> None:
           f"ratio {slow_window / fast_window:.0f}")
 
 
+def startup_figures() -> None:
+    """Cold derivation of the order-11 tables (sympy) and a warm start from the cache."""
+    with tempfile.TemporaryDirectory() as folder:
+        start = time.perf_counter()
+        load_tables(11, cache_dir=Path(folder), progress=False)
+        cold = time.perf_counter() - start
+        start = time.perf_counter()
+        ContinuumArm(ArmParameters.prototype(), cache_dir=Path(folder), progress=False)
+        warm = time.perf_counter() - start
+    print(f"order-11 tables: cold derivation {cold:.2f} s, warm start of ContinuumArm {warm:.3f} s\n")
+
+
 def main(quick: bool = False) -> None:
     startup_figures()
     forward_dynamics_figures(quick)

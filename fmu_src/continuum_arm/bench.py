@@ -22,6 +22,8 @@ from .simulation import DEFAULT_ATOL, DEFAULT_METHOD, DEFAULT_RTOL, simulate
 STEP_FORCE = 150.0        # N on actuator l33 from t = 0: bends the distal section near its limit
 SIM_TIME = 10.0           # s of prototype simulation
 BRUTE_SIM_TIME = 0.05     # s simulated by both paths for their ratio (the brute force is slow)
+# (rtol, atol) of the simulations, the first the reference of the tips' deviation; the default among them
+TOLERANCES = ((1e-8, 1e-11), (DEFAULT_RTOL, DEFAULT_ATOL), (1e-4, 1e-7), (1e-3, 1e-6))
 
 
 def _time_per_call(f, min_time: float) -> float:
@@ -61,15 +63,26 @@ def forward_dynamics_figures(quick: bool) -> None:
 
 
 def simulation_figures(quick: bool) -> None:
-    """Wall time for SIM_TIME s of the prototype under a step force, recursive vs brute force."""
+    """Wall time for SIM_TIME s of the prototype under a step force at several solver tolerances (the
+    tips' deviation from the tightest), and the first BRUTE_SIM_TIME s recursive vs brute force."""
     arm = ContinuumArm(ArmParameters.prototype(), progress=False)
     tau = np.zeros(arm.n_dof)
     tau[8] = STEP_FORCE
     sim_time = 1.0 if quick else SIM_TIME
     t_eval = np.linspace(0.0, sim_time, int(round(sim_time * 30)) + 1)
-    start = time.perf_counter()
-    result = simulate(arm, t_eval, np.zeros(arm.n_dof), np.zeros(arm.n_dof), lambda t: tau)
-    fast = time.perf_counter() - start
+    print(f"\nsimulation of the prototype, {sim_time:g} s under a step force of {STEP_FORCE:g} N on l33, "
+          f"{DEFAULT_METHOD}")
+    print(f"{'rtol':>8} {'atol':>8} {'wall (s)':>9} {'x real time':>11} {'evaluations/s':>14} {'tips vs first':>14}")
+    reference = None
+    for rtol, atol in TOLERANCES:
+        start = time.perf_counter()
+        result = simulate(arm, t_eval, np.zeros(arm.n_dof), np.zeros(arm.n_dof), lambda t: tau, rtol=rtol,
+                          atol=atol)
+        wall = time.perf_counter() - start
+        reference = result.tips if reference is None else reference
+        default = " (default)" if (rtol, atol) == (DEFAULT_RTOL, DEFAULT_ATOL) else ""
+        print(f"{rtol:8.0e} {atol:8.0e} {wall:9.2f} {sim_time / wall:11.2f} {result.nfev / sim_time:14.0f} "
+              f"{np.abs(result.tips - reference).max():12.1e} m{default}")
 
     def brute_rhs(t, x):
         n = arm.n_dof
@@ -83,10 +96,6 @@ def simulation_figures(quick: bool) -> None:
     brute = solve_ivp(brute_rhs, (0.0, BRUTE_SIM_TIME), np.zeros(2 * arm.n_dof), method=DEFAULT_METHOD,
                       rtol=DEFAULT_RTOL, atol=DEFAULT_ATOL)
     slow_window = time.perf_counter() - start
-    print(f"\nsimulation of the prototype under a step force of {STEP_FORCE:g} N on l33, "
-          f"{DEFAULT_METHOD} rtol {DEFAULT_RTOL:g} atol {DEFAULT_ATOL:g}")
-    print(f"  {sim_time:g} s, recursive:  {fast:8.2f} s wall ({sim_time / fast:5.2f} x real time, "
-          f"{result.nfev / sim_time:6.0f} evaluations per simulated second)")
     print(f"  first {BRUTE_SIM_TIME:g} s (the stiffest part), recursive {fast_window:.3f} s wall, "
           f"brute force {slow_window:.1f} s wall ({brute.nfev} evaluations), "
           f"ratio {slow_window / fast_window:.0f}")

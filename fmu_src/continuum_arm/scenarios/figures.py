@@ -13,6 +13,7 @@ from .definitions import _INPUT_NAME, TIME_EPS, Scenario
 
 BACKBONE_POINTS = 21          # xi samples per section when drawing the backbone
 GIF_FPS = 15                  # frames per second of the animations (played at real time)
+GIF_MAX_FRAMES = 450          # a longer run is played faster than real time (30 s of animation)
 GIF_DPI = 96                  # dots per inch of the animation frames (480 px square)
 GIF_MAX_BYTES = 5_000_000     # the animation is redrawn smaller (fewer dots) until it fits
 FIGURE_DPI = 120              # dots per inch of the PNG figures
@@ -187,14 +188,17 @@ def plot_snapshots(scenario: Scenario, result: np.ndarray, arm, path: Path) -> P
 
 
 def animate(scenario: Scenario, result: np.ndarray, arm, path: Path, progress: bool = True) -> Path:
-    """A GIF of the arm at real time, GIF_FPS frames per second (PillowWriter), at most GIF_MAX_BYTES."""
+    """A GIF of the arm, GIF_FPS frames per second (PillowWriter), at most GIF_MAX_BYTES: at real time, or
+    as many times faster as keeps it to GIF_MAX_FRAMES frames (a run of minutes)."""
     plt = _matplotlib()
     from matplotlib.animation import FuncAnimation, PillowWriter
     from tqdm import tqdm
 
     t = np.asarray(result["time"], dtype=float)
     q = columns(result, "q[{}]", scenario.n_dof)
-    grid = np.arange(0.0, t[-1] + TIME_EPS, 1.0 / GIF_FPS)
+    speed = max(1.0, t[-1] * GIF_FPS / GIF_MAX_FRAMES)
+    grid = np.arange(0.0, t[-1] + TIME_EPS, speed / GIF_FPS)
+    clock = "" if speed == 1.0 else f"   ({speed:.3g} x real time)"
     frames = sorted({_frame_index(t, s) for s in grid})
     lines = [backbone(arm, q[k]) for k in tqdm(frames, desc=f"{scenario.name} frames", disable=not progress,
                                                 leave=False)]
@@ -215,7 +219,7 @@ def animate(scenario: Scenario, result: np.ndarray, arm, path: Path, progress: b
                 artists[i].set_data_3d(line[:, 0], line[:, 1], line[:, 2])
             tips = np.array([line[-1] for line in lines[m]])
             artists[-1].set_data_3d(tips[:, 0], tips[:, 1], tips[:, 2])
-            title.set_text(f"{scenario.name}   t = {t[frames[m]]:5.2f} s")
+            title.set_text(f"{scenario.name}   t = {t[frames[m]]:5.2f} s{clock}")
             return artists
 
         anim = FuncAnimation(fig, update, frames=len(frames), blit=False)

@@ -11,7 +11,7 @@ from ..parameters import ArmParameters
 from .definitions import TIME_EPS, Scenario
 from .runner import _fmu_sections
 
-SETTLE_FRACTION = 0.02        # settled: every tip within 2 % of the step's tip travel of its final value
+SETTLE_FRACTION = 0.02        # settled: every tip within 2 % of the step's tip travel of its place at rest (q*)
 EQUILIBRIUM_FD_STEP = 1e-7    # m, central-difference step of dG/dq in the static equilibrium solve
 EQUILIBRIUM_FORCE_TOL = 1e-9  # N, q* is accepted where |G + K q - tau| is below this
 

@@ -385,7 +385,8 @@ def _coriolis_terms(Md, grad, d, P, mi, Ii, Th, gram, a, A, ha, hA, Ip, Ipk, Ipk
     ipk_d = np.zeros((3, 3))                             # [k] sum_s dl_s Ip_ks
     Yk_d = np.zeros((3, 3, 3))                           # [k] sum_s dl_s Y_ks
     Yd_s = np.zeros((3, 3, 3))                           # [s] sum_k dl_k Y_ks (Y_ks is not symmetric in k, s)
-    Zdd = np.zeros((3, 3))                               # sum_jk dl_j dl_k (Z_jk + Z_jk^T)
+    Zsym = np.empty((3, 3, 3, 3))                        # Z_jk + Z_jk^T
+    Zdd = np.zeros((3, 3))                               # sum_jk dl_j dl_k Zsym_jk
     for s in range(3):
         ipd += dl[s] * Ipk[s]
         Xs[s] = mi * (Ippk[s] + Ippk[s].T) + Ii * (IRRk[s] + IRRk[s].T)
@@ -395,7 +396,8 @@ def _coriolis_terms(Md, grad, d, P, mi, Ii, Th, gram, a, A, ha, hA, Ip, Ipk, Ipk
             ipk_d[k] += dl[s] * Ipks[k, s]
             Yk_d[k] += dl[s] * Yks[k, s]
             Yd_s[s] += dl[k] * Yks[k, s]
-            Zdd += dl[s] * dl[k] * (Z[s, k] + Z[s, k].T)
+            Zsym[s, k] = Z[s, k] + Z[s, k].T
+            Zdd += dl[s] * dl[k] * Zsym[s, k]
     for k in range(3):
         ipdd += dl[k] * ipk_d[k]
         Ydd += dl[k] * Yk_d[k]
@@ -434,10 +436,10 @@ def _coriolis_terms(Md, grad, d, P, mi, Ii, Th, gram, a, A, ha, hA, Ip, Ipk, Ipk
         _mv(A[j], ipd, v3)
         Md[j] += mi * (_dot(a[j], Ad_ipd) + _dot(beta, v3)) + _frob(A[j], AdXd)
         # Case 2, prior s: the entries dM[j, P+k, s] (into Md[j]) and both into grad[s]
-        v = mi * (_dot(had[j], cd) + _dot(a[j], Ad_ipd)) + _frob(hAd[j], ThYd) + _frob(A[j], AdYd)
-        Md[j] += v
+        shared = mi * _dot(had[j], cd) + _frob(hAd[j], ThYd)
+        Md[j] += shared + mi * _dot(a[j], Ad_ipd) + _frob(A[j], AdYd)
         _mmt(A[j], Yd, m33)
-        grad[j] += 2.0 * (mi * (_dot(had[j], cd) + _dot(beta, v3)) + _frob(hAd[j], ThYd) + _frob(Ad, m33))
+        grad[j] += 2.0 * (shared + mi * _dot(beta, v3) + _frob(Ad, m33))
         # Case 2, local s
         _mtm(A[j], Th, m33)
         Md[j] += mi * _dot(a[j], Th_ipdd) + _frob(m33, Ydd)
@@ -455,11 +457,12 @@ def _coriolis_terms(Md, grad, d, P, mi, Ii, Th, gram, a, A, ha, hA, Ip, Ipk, Ipk
         Md[P + k] += _frob(Ad, m33)
         # Case 2, local s (Ip_ks is symmetric in k, s: a second derivative)
         _mv(Th, ipk_d[k], v3)
-        Md[P + k] += mi * _dot(beta, v3) + _frob(Ud, Yk_d[k])
-        grad[P + k] += 2.0 * (mi * _dot(beta, v3) + _frob(Ud, Yd_s[k]))
+        shared = mi * _dot(beta, v3)
+        Md[P + k] += shared + _frob(Ud, Yk_d[k])
+        grad[P + k] += 2.0 * (shared + _frob(Ud, Yd_s[k]))
         # Case 3, prior s
         for s in range(3):
-            Md[P + k] += dl[s] * _frob(Z[k, s] + Z[k, s].T, Ud)
+            Md[P + k] += dl[s] * _frob(Zsym[k, s], Ud)
 
 
 @njit(cache=True)

@@ -55,11 +55,6 @@ def _scenario(args: argparse.Namespace) -> int:
     return 0
 
 
-def _demo(args: argparse.Namespace) -> int:
-    return _scenario(argparse.Namespace(name="planar_bending", fmu=None, results=Path("results"), stop_time=None,
-                                        hold=None))
-
-
 def _check(args: argparse.Namespace) -> int:
     from .scenarios import check_scenarios
 
@@ -97,7 +92,8 @@ def main(argv: list[str] | None = None) -> int:
     p.set_defaults(func=_check)
 
     p = sub.add_parser("demo", help="the main job: planar_bending end to end, with figures")
-    p.set_defaults(func=_demo)
+    add_run_options(p)
+    p.set_defaults(func=_scenario, name="planar_bending")
 
     p = sub.add_parser("bench", help="time forward_dynamics and simulation against brute force")
     p.add_argument("--quick", action="store_true", help="fewer repetitions and a shorter brute-force run")

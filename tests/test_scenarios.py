@@ -83,6 +83,11 @@ def reference(name: str) -> np.ndarray:
     return runner.read_csv(crosscheck.DATA_DIR / f"{name}_ref.csv")
 
 
+def input_names(n_sections: int) -> list[str]:
+    """The FMU's input names (tau[k], p[k]) for an arm of n_sections."""
+    return [v.name for v in fmu_vars.variables(n_sections) if v.causality == fmu_vars.INPUT]
+
+
 def row_at(result: np.ndarray, t: float) -> int:
     """Index of the last row at time t (the state at t under the inputs held before t)."""
     return int(np.flatnonzero(np.abs(result["time"] - t) < 1e-9)[-1])
@@ -146,7 +151,7 @@ def test_random_forces_are_piecewise_constant_in_range():
 
 def test_input_table_repeats_the_time_of_every_step():
     s = definitions.load_scenario("planar_bending")
-    names = [v.name for v in fmu_vars.variables(3) if v.causality == fmu_vars.INPUT]
+    names = input_names(3)
     table = runner.input_table(s, names)
     assert table.dtype.names == ("time", *names)
     assert table["time"].tolist() == [0.0, 3.2, 3.2, 7.55, 7.55, 12.0]
@@ -303,14 +308,11 @@ def test_each_step_held_to_rest_ends_in_static_equilibrium(name, fmus, arms):
     scenario = definitions.held(definitions.load_scenario(name), HOLDS[name])
     result = runner.simulate(scenario, fmus[3], progress=False)
     arm, params = arms[name]
-    inputs = runner.input_table(scenario, [v.name for v in fmu_vars.variables(3) if v.causality == fmu_vars.INPUT])
+    inputs = runner.input_table(scenario, input_names(3))
     segments = analysis.analyse(scenario, result, inputs, arm, params)["segments"]
     assert len(segments) == len(definitions.load_scenario(name).event_times())
-    q, p_limited = analysis.columns(result, "q[{}]", 9), analysis.columns(result, "p_limited[{}]", 9)
-    for seg in segments:
-        k = row_at(result, seg["end"])
-        residual = analysis.equilibrium_residual(arm, params, q[k], p_limited[k], np.zeros(9))
-        assert np.abs(residual).max() < 1e-4, f"t = {seg['end']}: G + K q - tau = {residual} N"
+    for seg in segments:  # max |G + K q - tau| of the FMU's pose at the end of the step (analysis)
+        assert seg["equilibrium_residual_at_end"] < 1e-4, seg
         assert seg["max_abs_dq_at_end"] < 1e-6 and seg["distance_to_equilibrium_tips"] < 1e-6, seg
         assert seg["settling_time"] is not None and seg["settling_time"] < HOLDS[name] / 2, seg
 
@@ -431,8 +433,7 @@ def test_ten_section_arm_comes_to_rest(ten_sections_at_rest, arms):
     scenario = definitions.load_scenario("ten_sections")
     t = result["time"]
     assert t[-1] == pytest.approx(ten_sections_rest.REST_HORIZON)
-    inputs = runner.input_table(scenario, [v.name for v in fmu_vars.variables(10) if v.causality == fmu_vars.INPUT],
-                                ten_sections_rest.REST_HORIZON)
+    inputs = runner.input_table(scenario, input_names(10), ten_sections_rest.REST_HORIZON)
     (segment,) = analysis.analyse(scenario, result, inputs, arm, params)["segments"]
     # It settles: from ~195 s on every tip stays within 2 % of its travel (~33 mm) of the rest pose q*.
     assert segment["settling_time"] is not None and segment["settling_time"] < t[-1] - 20.0, segment

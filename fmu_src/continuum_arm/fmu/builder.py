@@ -1,24 +1,31 @@
 """Build the FMI 2.0 co-simulation FMU of an arm with pythonfmu, then complete its modelDescription.
 
-`build_fmu(output, params, order)`:
+`build_fmu(output, params, order, python)`:
 
 1. makes sure the modal table of `order` exists (`load_tables` derives it with sympy if missing),
-2. stages, in a temporary folder, the slave's entry module, a copy of the whole `continuum_arm`
+2. describes the Python the FMU is for (`python`, default: the one running this; `describe_python`):
+   its executable, version, standard library and shared libpython, recorded in resources/python_env.txt,
+3. stages, in a temporary folder, the slave's entry module, a copy of the whole `continuum_arm`
    package (no ``__pycache__``, only the table of `order`), the JSON configuration (model identifier,
    order, sections, the settings whose values become the start values) and a requirements.txt,
-3. runs the staged slave for one step in a fresh Python, which also leaves numba's compiled kernels
-   in the stage, to be shipped (see `_warm_up`),
-4. builds with pythonfmu's `FmuBuilder` (FMU state get/set and serialization enabled),
-5. post-processes modelDescription.xml, which pythonfmu 0.7.0 cannot complete: the ``unit`` of every
+4. runs the staged slave for one step in that Python, which also leaves numba's compiled kernels in the
+   stage, to be shipped (see `_warm_up`),
+5. builds with pythonfmu's `FmuBuilder` (FMU state get/set and serialization enabled),
+6. compiles the Linux loader (loader.c, needs a C compiler at build time only) and makes it the FMU's
+   binaries/linux64/<id>.so, pythonfmu's binary beside it as libpythonfmu-export.so: the loader starts
+   the recorded Python in a native host, uses the host's own in a Python host (see loader.c),
+7. post-processes modelDescription.xml, which pythonfmu 0.7.0 cannot complete: the ``unit`` of every
    variable and the UnitDefinitions (right after <CoSimulation>, as the schema orders them), and
    ModelStructure/InitialUnknowns for the calculated outputs (without them `fmpy validate` fails),
-6. writes the .fmu to `output` (parent folders created).
+8. writes the .fmu to `output` (parent folders created).
 """
 from __future__ import annotations
 
 import json
 import os
+import platform
 import shutil
+import socket
 import subprocess
 import sys
 import tempfile
@@ -37,6 +44,12 @@ ENTRY_MODULE = "continuum_arm_fmu"  # resources/continuum_arm_fmu.py, named in r
 # tests/test_fmu.py checks this list against the slave's imports), for `pythonfmu deploy`.
 REQUIREMENTS = ("numpy>=1.26", "scipy>=1.11", "tqdm>=4.66", "numba>=0.60")
 MODEL_DESCRIPTION = "modelDescription.xml"
+LOADER_SOURCE = Path(__file__).with_name("loader.c")
+PYTHONFMU_BINARY = "libpythonfmu-export.so"  # pythonfmu's Linux binary in the FMU, beside the loader
+PYTHON_ENV = "python_env.txt"                # in resources: the recorded Python, read by the loader
+PYTHON_ENV_FORMAT = 1                        # layout version of that file (ENV_FORMAT in loader.c)
+PROBE_TIMEOUT = 60                           # s, for `python -c PYTHON_PROBE`
+COMPILE_TIMEOUT = 120                        # s, for compiling loader.c
 
 # The entry module. If the package cannot be imported (numpy or scipy missing in the host's Python),
 # it still instantiates, with the same variables, and reports the cause in the log at the end of
@@ -55,40 +68,36 @@ try:
 except Exception:  # noqa: BLE001 - no ctypes access to the interpreter: hold many references instead
     globals().setdefault("_GLOBALS_REFERENCES", []).extend([globals()] * 10000)
 
-# Opt-in for native hosts (the `ecos` program of Ecos): pythonfmu finalizes the Python it embedded when
-# the host frees the last instance, and that final garbage collection can corrupt the heap and segfault
-# (seen in about half the runs, after the host's work and its CSV are done). With
-# CONTINUUM_ARM_FMU_HARD_EXIT=1 the process ends with exit code 0 at the start of that finalization.
-# Never in a Python host (sys.orig_argv is empty only in an embedded interpreter): there it would replace
-# the program's own exit code.
-import os as _os
+# pythonfmu 0.7.0 inserts the resources folder at the front of sys.path at every instantiation; keep
+# one entry of each (a host that loads the FMU 100 times would otherwise have 100).
 import sys as _sys
 
-if (_os.environ.get("CONTINUUM_ARM_FMU_HARD_EXIT") == "1" and not _sys.orig_argv
-        and not globals().get("_HARD_EXIT_REGISTERED")):
-    import atexit as _atexit
-
-    def _hard_exit():
-        _sys.stdout.flush()
-        _sys.stderr.flush()
-        _os._exit(0)
-
-    _atexit.register(_hard_exit)
-    globals()["_HARD_EXIT_REGISTERED"] = True  # this file runs again at every instantiation
+_sys.path[:] = list(dict.fromkeys(_sys.path))
 
 try:
     from continuum_arm.fmu.slave import ContinuumArmSlave
 except Exception as _error:  # noqa: BLE001 - reported through the FMI logger instead
     import json as _json
-    import sys as _sys
     from pathlib import Path as _Path
 
     from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability, Real
     from pythonfmu.enums import Fmi2Status
 
-    _IMPORT_ERROR = (f"cannot import the continuum_arm package: {type(_error).__name__}: {_error} "
-                     f"(install resources/requirements.txt into the Python of the host; "
-                     f"sys.executable = {_sys.executable}, sys.path = {_sys.path})")
+    _CAUSE = f"{type(_error).__name__}: {_error}"
+
+    def _import_error(resources):
+        """What is missing, where Python looked, and the two ways to fix it."""
+        try:
+            built_for = dict(line.split("=", 1) for line in
+                             (_Path(resources) / "%(python_env)s").read_text(encoding="utf-8").splitlines()
+                             if "=" in line).get("executable", "?")
+        except OSError:
+            built_for = "?"
+        return (f"cannot import the continuum_arm package: {_CAUSE}, in the Python {_sys.executable} "
+                f"(sys.prefix = {_sys.prefix}, sys.path = {_sys.path}); the FMU was built for {built_for}. "
+                f"To fix: install the FMU's resources/requirements.txt into that Python "
+                f"(`{_sys.executable} -m pythonfmu deploy -f FMU`, or pip install -r requirements.txt), "
+                f"or rebuild the FMU for a Python that has them: `continuum-arm build --python PATH`")
 
     class ContinuumArmUnavailable(Fmi2Slave):
         """Stands in for the slave when its dependencies are missing; every step is discarded."""
@@ -97,6 +106,7 @@ except Exception as _error:  # noqa: BLE001 - reported through the FMI logger in
             super().__init__(**kwargs)
             config = _json.loads((_Path(self.resources) / "%(config)s").read_text(encoding="utf-8"))
             self.modelName = config["model_identifier"]
+            self._error = _import_error(self.resources)
             self._values = {}
             for name, causality, variability, start in config["variables"]:
                 self._values[name] = start
@@ -107,24 +117,26 @@ except Exception as _error:  # noqa: BLE001 - reported through the FMI logger in
                                        nested=False)
 
         def exit_initialization_mode(self):
-            self.log(_IMPORT_ERROR, Fmi2Status.error)
+            self.log(self._error, Fmi2Status.error)
 
         def do_step(self, current_time, step_size):
-            self.log(f"doStep discarded: {_IMPORT_ERROR}", Fmi2Status.error)
+            self.log(f"doStep discarded: {self._error}", Fmi2Status.error)
             return False
-''' % {"config": CONFIG_NAME}
+''' % {"config": CONFIG_NAME, "python_env": PYTHON_ENV}
 
 
-def build_fmu(output: Path, params: ArmParameters, order: int = 11) -> Path:
+def build_fmu(output: Path, params: ArmParameters, order: int = 11, python: str | os.PathLike | None = None) -> Path:
     """Build the co-simulation FMU of the arm `params` at modal order `order` into `output`.
 
     The parameters become the start values of the FMU's parameters; the model identifier is
-    `DEFAULT_MODEL_IDENTIFIER`. Returns the path of the written FMU.
+    `DEFAULT_MODEL_IDENTIFIER`. `python` is the interpreter a native host runs the FMU in (its venv
+    and site-packages with it); default: the one running this. Returns the path of the written FMU.
     """
-    return _build(Path(output), params, order, DEFAULT_MODEL_IDENTIFIER)
+    return _build(Path(output), params, order, DEFAULT_MODEL_IDENTIFIER, python)
 
 
-def _build(output: Path, params: ArmParameters, order: int, model_identifier: str) -> Path:
+def _build(output: Path, params: ArmParameters, order: int, model_identifier: str,
+           python: str | os.PathLike | None = None) -> Path:
     from pythonfmu import FmuBuilder  # build-time dependency only
 
     if not isinstance(params, ArmParameters):
@@ -132,6 +144,7 @@ def _build(output: Path, params: ArmParameters, order: int, model_identifier: st
     order = check_order(order)
     if not model_identifier.isidentifier():
         raise ValueError(f"model_identifier = {model_identifier!r}: expected a C identifier")
+    target = describe_python(python)
     load_tables(order, progress=True)  # derives and caches the table when missing or stale
     table = table_path(order)
     output.parent.mkdir(parents=True, exist_ok=True)
@@ -141,51 +154,170 @@ def _build(output: Path, params: ArmParameters, order: int, model_identifier: st
         stage = Path(tmp) / "stage"
         stage.mkdir()
         shipped = stage / PACKAGE_DIR
+        # The whole package, compiled extension modules included; only caches and tables are left out.
         shutil.copytree(package, shipped, ignore=shutil.ignore_patterns("__pycache__", "*.pyc", "*.npz"))
         (shipped / "generated").mkdir(exist_ok=True)
         shutil.copy2(table, shipped / "generated" / table.name)
         config = _config(params, order, model_identifier)
         (stage / CONFIG_NAME).write_text(json.dumps(config, indent=1, allow_nan=False) + "\n", encoding="utf-8")
         (stage / "requirements.txt").write_text("\n".join(REQUIREMENTS) + "\n", encoding="utf-8")
+        (stage / PYTHON_ENV).write_text(python_env_text(target), encoding="utf-8")
         script = stage / f"{ENTRY_MODULE}.py"
         script.write_text(ENTRY_SOURCE, encoding="utf-8")
-        compiled = _warm_up(package, stage)
+        loader = _compile_loader(Path(tmp) / "loader.so") if _builds_linux_loader() else None
+        compiled = _warm_up(package, stage, target, Path(tmp) / "warm_up_path")
 
         built_dir = Path(tmp) / "built"
         saved_path = list(sys.path)
         try:
             built = FmuBuilder.build_FMU(script, dest=built_dir,
-                                         project_files=[shipped, stage / CONFIG_NAME, stage / "requirements.txt"],
+                                         project_files=[shipped, stage / CONFIG_NAME, stage / "requirements.txt",
+                                                        stage / PYTHON_ENV],
                                          canGetAndSetFMUstate=True, canSerializeFMUstate=True)
         finally:
             # FmuBuilder puts the staging folder on sys.path and imports the entry module by name.
             sys.path[:] = saved_path
             sys.modules.pop(ENTRY_MODULE, None)
-        _postprocess(Path(built), output, params.n_sections, {f"resources/{p.relative_to(stage).as_posix()}": p
-                                                             for p in compiled})
+        _postprocess(Path(built), output, params.n_sections,
+                     {f"resources/{p.relative_to(stage).as_posix()}": p for p in compiled}, loader)
     return output
 
 
-def _warm_up(package: Path, stage: Path) -> list[Path]:
-    """Run the staged slave once in a fresh Python; return the fresh numba cache files it leaves.
+# ------------------------------------------------------------------------------ the recorded Python
+
+# Run in the target Python: what the loader and the build need to know about it, as JSON.
+PYTHON_PROBE = """
+import importlib.metadata, importlib.util, json, os, sys, sysconfig
+v = sysconfig.get_config_var
+candidates = []
+for folder in (v("LIBDIR"), os.path.join(sys.base_prefix, "lib")):
+    for name in (v("INSTSONAME"), v("LDLIBRARY"), "libpython%d.%d.so.1.0" % sys.version_info[:2],
+                 "libpython%d.%d.so" % sys.version_info[:2]):
+        if folder and name and name.endswith((".so", ".so.1.0")):
+            candidates.append(os.path.join(folder, name))
+libpython = next((c for c in candidates if os.path.isfile(c)), "")
+def version(name):
+    try:
+        return importlib.metadata.version(name)
+    except importlib.metadata.PackageNotFoundError:
+        return None
+print(json.dumps({
+    "executable": sys.executable, "version": "%d.%d" % sys.version_info[:2], "full_version": sys.version,
+    "prefix": sys.prefix, "base_prefix": sys.base_prefix, "stdlib": sysconfig.get_path("stdlib"),
+    "libpython": os.path.realpath(libpython) if libpython else "", "libpython_candidates": candidates,
+    "missing": [m for m in sys.argv[1:] if importlib.util.find_spec(m) is None],
+    "numba": version("numba"),
+}))
+"""
+
+
+def describe_python(python: str | os.PathLike | None = None) -> dict:
+    """The interpreter `python` (default: this one) as the FMU records it; refuses one that cannot serve.
+
+    Keys: executable (as given, not resolved: a venv's bin/python selects the venv), version ("3.11"),
+    prefix, base_prefix, stdlib, libpython (its shared library, "" if it has none), missing (the FMU's
+    requirements it cannot import), numba (its numba version or None).
+    """
+    executable = os.path.abspath(os.fspath(python)) if python is not None else sys.executable
+    if not (os.path.isfile(executable) and os.access(executable, os.X_OK)):
+        raise ValueError(f"--python {python}: {executable} is not an executable file")
+    modules = [r.split(">")[0].split("=")[0].split("<")[0] for r in REQUIREMENTS]
+    try:
+        run = subprocess.run([executable, "-c", PYTHON_PROBE, *modules], capture_output=True, text=True,
+                             timeout=PROBE_TIMEOUT, env=_clean_python_env())
+    except (OSError, subprocess.TimeoutExpired) as err:
+        raise ValueError(f"--python {python}: cannot run {executable}: {err}") from err
+    if run.returncode != 0:
+        raise ValueError(f"--python {python}: {executable} is not a working Python 3:\n{run.stderr[-2000:]}")
+    info = json.loads(run.stdout.strip().splitlines()[-1])
+    if tuple(int(x) for x in info["version"].split(".")) < (3, 8):
+        raise ValueError(f"--python {python}: Python {info['version']}; the FMU needs Python >= 3.8")
+    if not info["libpython"]:
+        print(f"warning: {executable} has no shared libpython (looked for {', '.join(info['libpython_candidates'])}):"
+              f" the FMU will run in Python hosts only, not in native ones", file=sys.stderr)
+    if info["missing"]:
+        print(f"warning: {executable} lacks {', '.join(info['missing'])}: install the FMU's requirements there "
+              f"(`{executable} -m pythonfmu deploy -f FMU`)", file=sys.stderr)
+    return info
+
+
+def python_env_text(info: dict) -> str:
+    """resources/python_env.txt: key=value lines for loader.c (read_env)."""
+    fields = {"format": PYTHON_ENV_FORMAT, "version": info["version"], "executable": info["executable"],
+              "libpython": info["libpython"], "stdlib": info["stdlib"], "prefix": info["prefix"],
+              "built_with": f"built on {socket.gethostname()} for Python {info['full_version'].split()[0]}"}
+    for key, value in fields.items():
+        if "\n" in str(value) or "\r" in str(value):
+            raise ValueError(f"{key} = {value!r}: a path with a line break cannot be recorded")
+    return "".join(f"{key}={value}\n" for key, value in fields.items())
+
+
+def _clean_python_env() -> dict[str, str]:
+    """This environment without what would make another Python look at this one's packages."""
+    return {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "PYTHONHOME", "PYTHONEXECUTABLE")}
+
+
+# ------------------------------------------------------------------------------------- the loader
+
+def _builds_linux_loader() -> bool:
+    """Only a Linux x86-64 build can compile the linux64 loader; elsewhere pythonfmu's binary stays."""
+    return sys.platform.startswith("linux") and platform.machine().lower() in ("x86_64", "amd64")
+
+
+def c_compiler() -> str:
+    """The C compiler for loader.c: $CC, else cc, gcc or clang on PATH."""
+    for name in ([os.environ["CC"]] if os.environ.get("CC") else []) + ["cc", "gcc", "clang"]:
+        found = shutil.which(name)
+        if found:
+            return found
+    raise RuntimeError("building the FMU needs a C compiler, to compile its Linux loader "
+                       f"({LOADER_SOURCE}); none found (looked for $CC, cc, gcc, clang on PATH). Install one "
+                       "(Debian, Ubuntu: apt-get install gcc) or set CC. It is needed at build time only.")
+
+
+def _compile_loader(output: Path) -> Path:
+    """Compile loader.c into the shared library `output` (only the fmi2 functions exported)."""
+    if not LOADER_SOURCE.is_file():
+        raise RuntimeError(f"{LOADER_SOURCE} is missing from the continuum_arm package; reinstall it")
+    command = [c_compiler(), "-shared", "-fPIC", "-O2", "-std=gnu11", "-fvisibility=hidden", "-o", str(output),
+               str(LOADER_SOURCE), "-ldl", "-pthread"]
+    try:
+        run = subprocess.run(command, capture_output=True, text=True, timeout=COMPILE_TIMEOUT)
+    except (OSError, subprocess.TimeoutExpired) as err:
+        raise RuntimeError(f"compiling the FMU's loader failed: {' '.join(command)}: {err}") from err
+    if run.returncode != 0:
+        raise RuntimeError(f"compiling the FMU's loader failed: {' '.join(command)}\n{run.stderr[-4000:]}")
+    return output
+
+
+# ----------------------------------------------------------------------------------------- warm-up
+
+def _warm_up(package: Path, stage: Path, target: dict, path_dir: Path) -> list[Path]:
+    """Run the staged slave once in the target Python; return the fresh numba cache files it leaves.
 
     The kernels are compiled with numba (`cache=True`), which caches next to the sources, keyed by a
     hash of the source file: shipped in the FMU, the cache spares every host process the compilation
     (tens of seconds) as long as its machine and numba version match; otherwise numba compiles as
     usual. The stage's cache is seeded from the package's, so only what changed is compiled here; only
-    the entries of the current sources are shipped. The run is also a smoke test of the staged FMU code.
+    the entries of the current sources are shipped. The run is also a smoke test of the staged FMU code
+    in the Python the FMU is built for (pythonfmu comes from `path_dir`, as the FMU ships its own).
     """
+    import pythonfmu
+
     for cached in package.rglob("__pycache__/*.nb[ic]"):
-        target = stage / PACKAGE_DIR / cached.relative_to(package)
-        target.parent.mkdir(parents=True, exist_ok=True)
-        shutil.copy2(cached, target)
-    env = {k: v for k, v in os.environ.items() if k not in ("NUMBA_CACHE_DIR", "NUMBA_DISABLE_JIT")}
-    run = subprocess.run([sys.executable, "-c", WARM_UP_SOURCE, str(stage)], capture_output=True, text=True,
-                         env=env, timeout=WARM_UP_TIMEOUT)
+        target_file = stage / PACKAGE_DIR / cached.relative_to(package)
+        target_file.parent.mkdir(parents=True, exist_ok=True)
+        shutil.copy2(cached, target_file)
+    shutil.copytree(Path(pythonfmu.__file__).parent, path_dir / "pythonfmu",
+                    ignore=shutil.ignore_patterns("__pycache__", "tests", "resources"))
+    env = {k: v for k, v in _clean_python_env().items() if k not in ("NUMBA_CACHE_DIR", "NUMBA_DISABLE_JIT")}
+    python = target["executable"]
+    run = subprocess.run([python, "-c", WARM_UP_SOURCE, str(stage), str(path_dir)], capture_output=True,
+                         text=True, env=env, timeout=WARM_UP_TIMEOUT)
     if run.returncode != 0:
-        raise RuntimeError(f"the staged FMU code failed its trial step in {sys.executable}:\n"
-                           f"{run.stdout}{run.stderr}")
-    return _fresh_numba_cache(stage / PACKAGE_DIR)
+        raise RuntimeError(f"the staged FMU code failed its trial step in {python} (the Python the FMU is for; "
+                           f"install resources/requirements.txt there):\n{run.stdout}{run.stderr}")
+    return _fresh_numba_cache(stage / PACKAGE_DIR, target["numba"])
 
 
 WARM_UP_TIMEOUT = 900  # s, a cold numba compilation of every kernel takes well under this
@@ -194,6 +326,7 @@ import sys
 from pathlib import Path
 stage = Path(sys.argv[1])
 sys.path.insert(0, str(stage))
+sys.path.append(sys.argv[2])  # pythonfmu, if this Python has none
 import continuum_arm
 if Path(continuum_arm.__file__).resolve().parent != (stage / "continuum_arm").resolve():
     sys.exit(f"imported {continuum_arm.__file__} instead of the staged package")
@@ -210,25 +343,26 @@ if not ok or errors:
 """
 
 
-def _fresh_numba_cache(package: Path) -> list[Path]:
+def _fresh_numba_cache(package: Path, numba_version: str | None) -> list[Path]:
     """The numba cache files (index .nbi and the data .nbc it names) that match the current sources.
 
     Reads numba's index format (a pickled numba version, then a pickled (source stamp, {key: data
     file})); anything unexpected leaves the entry out, which only costs a compilation at run time.
+    `numba_version` is that of the target Python (None: it has no numba, nothing is shipped).
     """
     import hashlib
     import pickle
 
-    import numba
-
     fresh: list[Path] = []
+    if numba_version is None:
+        return fresh
     for index in package.rglob("__pycache__/*.nbi"):
         source = index.parent.parent / f"{index.name.split('.')[0]}.py"
         try:
             with open(index, "rb") as f:
                 version = pickle.load(f)
                 stamp, overloads = pickle.loads(f.read())
-            if version != numba.__version__ or not source.exists() \
+            if version != numba_version or not source.exists() \
                     or stamp != hashlib.sha256(source.read_bytes()).digest():
                 continue
             data = [index.parent / name for name in overloads.values()]
@@ -255,15 +389,18 @@ def _config(params: ArmParameters, order: int, model_identifier: str) -> dict:
     }
 
 
-def _postprocess(fmu: Path, output: Path, n_sections: int, extra: dict[str, Path]) -> None:
+def _postprocess(fmu: Path, output: Path, n_sections: int, extra: dict[str, Path], loader: Path | None) -> None:
     """Copy `fmu` to `output` with units, UnitDefinitions and InitialUnknowns in its modelDescription.
 
     `extra` maps archive names to files added as they are (the numba cache: pythonfmu leaves out
-    everything in __pycache__ folders).
+    everything in __pycache__ folders). `loader` (if given) becomes binaries/linux64/<id>.so, and
+    pythonfmu's binary of that name moves beside it as PYTHONFMU_BINARY.
     """
     with zipfile.ZipFile(fmu) as z:
         root = ET.fromstring(z.read(MODEL_DESCRIPTION))
         entries = [(info, z.read(info.filename)) for info in z.infolist() if info.filename != MODEL_DESCRIPTION]
+    if loader is not None:
+        entries = _with_loader(entries, root.find("CoSimulation").get("modelIdentifier"), loader)
     table = fmu_vars.variables(n_sections)
     scalars = root.find("ModelVariables").findall("ScalarVariable")
     names = [sv.get("name") for sv in scalars]
@@ -311,3 +448,22 @@ def _postprocess(fmu: Path, output: Path, n_sections: int, extra: dict[str, Path
         for name, path in sorted(extra.items()):
             z.write(path, arcname=name)
     partial.replace(output)
+
+
+def _with_loader(entries: list[tuple[zipfile.ZipInfo, bytes]], model_identifier: str,
+                 loader: Path) -> list[tuple[zipfile.ZipInfo, bytes]]:
+    """The archive entries with the loader as binaries/linux64/<id>.so and pythonfmu's binary beside it."""
+    name = f"binaries/linux64/{model_identifier}.so"
+    found = [(info, data) for info, data in entries if info.filename == name]
+    if len(found) != 1:
+        raise RuntimeError(f"pythonfmu's FMU has no {name}; cannot install the loader")
+    info, data = found[0]
+    moved = zipfile.ZipInfo(f"binaries/linux64/{PYTHONFMU_BINARY}", date_time=info.date_time)
+    moved.external_attr, moved.compress_type = info.external_attr, info.compress_type
+    out = []
+    for entry in entries:
+        if entry[0].filename == name:
+            out += [(info, loader.read_bytes()), (moved, data)]
+        else:
+            out.append(entry)
+    return out

@@ -98,31 +98,12 @@ def test_gravity_force_equals_brute_force(case, kind, n, pose):
     assert err < TOL, f"G relative error {err:.2e} at q = {c.q.tolist()}"
 
 
-def mass_matrix_fd4(arm, q, h=1e-5):
-    """dM/dq[j, k, s] by 4th-order central differences of the arm's own M.
-
-    This is the oracle that reaches 1e-8: M is a polynomial in q varying on the scale r ~ 1e-2 m,
-    so the truncation is ~ (h / r)^4 / 30 ~ 1e-14 and the rounding ~ eps r / h ~ 1e-13 (relative).
-    brute_force.mass_matrix_derivatives (2nd order, step 1e-7) is only good to ~1e-9..1e-10, so it is
-    checked at TOL_FD_BRUTE; M itself is checked against brute force above.
-    """
-    n = q.size
-    dM = np.empty((n, n, n))
-    for s in range(n):
-        e = np.zeros(n)
-        e[s] = h
-        dM[:, :, s] = (8 * (arm.mass_matrix(q + e) - arm.mass_matrix(q - e))
-                       - (arm.mass_matrix(q + 2 * e) - arm.mass_matrix(q - 2 * e))) / (12 * h)
-    return dM
-
-
 @pytest.mark.parametrize("kind, n, pose", ALL_CASES, ids=map(case_id, ALL_CASES))
-def test_mass_matrix_derivatives_equal_finite_differences(case, kind, n, pose):
+def test_mass_matrix_derivatives_equal_brute_force(case, kind, n, pose):
+    """dM/dq (4th-order differences of the compiled M) against brute_force.mass_matrix_derivatives
+    (2nd-order differences of the quadrature M, step 1e-7: good to ~1e-9..1e-10, hence TOL_FD_BRUTE)."""
     c = case(kind, n, pose)
-    dM = c.arm.mass_matrix_derivatives(c.q)
-    err4 = rel_err(dM, mass_matrix_fd4(c.arm, c.q))
-    assert err4 < TOL, f"dM vs 4th-order FD of M: {err4:.2e} at q = {c.q.tolist()}"
-    err_bf = rel_err(dM, c.brute("mass_matrix_derivatives"))
+    err_bf = rel_err(c.arm.mass_matrix_derivatives(c.q), c.brute("mass_matrix_derivatives"))
     assert err_bf < TOL_FD_BRUTE, f"dM vs brute force: {err_bf:.2e} at q = {c.q.tolist()}"
 
 
@@ -136,11 +117,13 @@ def test_forward_dynamics_equals_brute_force(case, kind, n, pose):
 
 @pytest.mark.parametrize("kind, n, pose", ALL_CASES, ids=map(case_id, ALL_CASES))
 def test_contracted_coriolis_force_equals_the_christoffel_form(case, kind, n, pose):
-    """C dq as forward_dynamics computes it (contracted with dq inside the recursion) against C(q, dq) dq
-    from the Christoffel symbols of the full dM/dq (Eq. 9): the same sums, regrouped."""
+    """C dq as forward_dynamics computes it (Eq. 40-52 contracted with dq inside the recursion) against
+    C(q, dq) dq from the Christoffel symbols of dM/dq, which `mass_matrix_derivatives` takes from 4th-order
+    differences of M (step 1e-5 m: truncation (h / r)^4 / 30 ~ 1e-14, rounding ~ eps r / h ~ 1e-13 of dM;
+    measured up to ~1e-12 after the Christoffel sums), hence 1e-10."""
     c = case(kind, n, pose)
     err = rel_err(c.arm.coriolis_force(c.q, c.dq), c.arm.coriolis_matrix(c.q, c.dq) @ c.dq)
-    assert err < 1e-12, f"C dq relative error {err:.2e} at q = {c.q.tolist()}"
+    assert err < 1e-10, f"C dq relative error {err:.2e} at q = {c.q.tolist()}"
 
 
 def test_mass_matrix_derivatives_layout(prototype_arm):

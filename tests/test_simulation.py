@@ -82,7 +82,7 @@ def test_sampled_constant_force_equals_callable_force(one_section):
     tau = np.array([25.0, 5.0, 15.0])
     t = np.linspace(0.0, 0.3, 16)
     q0, dq0 = np.array([0.01, 0.0, 0.02]), np.array([0.1, -0.05, 0.0])
-    sampled = simulate(one_section, t, q0, dq0, tau=np.tile(tau, (t.size, 1)))
+    sampled = simulate(one_section, t, q0, dq0, tau=np.tile(tau, (t.size, 1)), method="LSODA")
     called = simulate(one_section, t, q0, dq0, tau=lambda time: tau)
     np.testing.assert_allclose(sampled.q, called.q, rtol=1e-9, atol=1e-12)
     np.testing.assert_allclose(sampled.dq, called.dq, rtol=1e-9, atol=1e-10)
@@ -95,8 +95,8 @@ def test_samples_are_held_from_their_time_to_the_next(one_section):
     q0 = np.full(3, 0.02)
     tau = np.zeros((t.size, 3))
     tau[5:] = [30.0, 0.0, 0.0]
-    step = simulate(one_section, t, q0, np.zeros(3), tau=tau)
-    rest = simulate(one_section, t, q0, np.zeros(3), tau=np.zeros((t.size, 3)))
+    step = simulate(one_section, t, q0, np.zeros(3), tau=tau, method="LSODA")
+    rest = simulate(one_section, t, q0, np.zeros(3), tau=np.zeros((t.size, 3)), method="LSODA")
     np.testing.assert_allclose(step.q[:6], rest.q[:6], rtol=0, atol=1e-12)
     assert step.q[6, 0] - rest.q[6, 0] > 1e-4
     # and equals the callable force that steps at t_5
@@ -110,7 +110,7 @@ def test_pressure_commands_are_rate_limited(one_section):
     t = np.linspace(0.0, 0.2, 11)
     q0 = np.full(3, 0.02)
     p = np.tile([1.0, 0.0, 0.0], (t.size, 1))
-    res = simulate(one_section, t, q0, np.zeros(3), p=p)
+    res = simulate(one_section, t, q0, np.zeros(3), p=p, method="LSODA")
     np.testing.assert_allclose(res.p_limited[:, 0], np.minimum(12.5 * t, 1.0), rtol=0, atol=1e-12)
     np.testing.assert_array_equal(res.p_limited[:, 1:], 0.0)
     area = one_section.params.sections[0].area[0]
@@ -155,3 +155,17 @@ def test_nan_in_tau_samples_raises_value_error_naming_tau(one_section):
     tau[0, 1] = NAN
     with pytest.raises(ValueError, match=r"^tau\b"):
         simulate(one_section, np.linspace(0, 0.1, 4), np.zeros(3), np.zeros(3), tau=tau)
+
+
+def test_cvode_agrees_with_lsoda(prototype_arm):
+    """The compiled CVODE path and scipy's LSODA on the compiled right-hand side integrate the same
+    Eq. 58: at rtol 1e-10 both are within ~1e-9 m of the exact solution, so they agree to 1e-8 m."""
+    t = np.linspace(0.0, 0.5, 16)
+    p = np.zeros((t.size, 9))
+    p[:, 8] = 3.0
+    p[5:, 2] = 2.0
+    runs = [simulate(prototype_arm, t, np.zeros(9), np.zeros(9), p=p, rtol=1e-10, atol=1e-13, method=m)
+            for m in ("CVODE", "LSODA")]
+    assert np.abs(runs[0].tips - runs[1].tips).max() < 1e-8
+    assert np.abs(runs[0].tips[-1] - runs[0].tips[0]).max() > 1e-2   # the arm moved
+    assert runs[0].stats["steps"] > 0 and runs[0].stats["runs"] == 2   # one restart, at the input change

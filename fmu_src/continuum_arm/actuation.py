@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import numpy as np
 from numpy.typing import ArrayLike
-from numba import njit, vectorize
 
 __all__ = [
     "BAR",
@@ -33,30 +32,21 @@ EXP_MAX = 700.0  # largest argument passed to exp (exp(700) ~ 1e304, below the f
 BAR = 1e5  # Pa per bar; the FMU's pressure inputs are gauge pressures in bar (DESIGN.md).
 
 
-@njit(cache=True)
-def stiffness_law(l: float, Kmin: float, Kmax: float, mu: float, lmin: float, lmax: float):
-    """(K(l), dK/dl) of one actuator, Sec. 4.3; the one implementation of the law (scalar, compiled).
+def stiffness_law(l: ArrayLike, Kmin: ArrayLike, Kmax: ArrayLike, mu: ArrayLike, lmin: ArrayLike,
+                  lmax: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
+    """(K(l), dK/dl) per actuator, Sec. 4.3 (vectorised; the compiled kernel, native/kernel.c, evaluates
+    the same expression).
 
     K(l) = Kmin + Kmax/2 * (2 + tanh(mu (l - lmax)) - tanh(mu (l - lmin))), evaluated through
     1 +- tanh(y) = 2 expit(+-2 y): K = Kmin + Kmax (expit(2 mu (l - lmax)) + expit(-2 mu (l - lmin))),
     the same function without the cancellation of 2 - 1 - 1 inside the range.
     """
-    above = 1.0 / (1.0 + np.exp(min(-2.0 * mu * (l - lmax), EXP_MAX)))  # (1 + tanh(mu (l - lmax))) / 2
-    below = 1.0 / (1.0 + np.exp(min(2.0 * mu * (l - lmin), EXP_MAX)))   # (1 - tanh(mu (l - lmin))) / 2
+    l, Kmin, Kmax, mu, lmin, lmax = (np.asarray(x, dtype=float) for x in (l, Kmin, Kmax, mu, lmin, lmax))
+    above = 1.0 / (1.0 + np.exp(np.minimum(-2.0 * mu * (l - lmax), EXP_MAX)))  # (1 + tanh(mu (l - lmax))) / 2
+    below = 1.0 / (1.0 + np.exp(np.minimum(2.0 * mu * (l - lmin), EXP_MAX)))   # (1 - tanh(mu (l - lmin))) / 2
     K = Kmin + Kmax * (above + below)
     dK = Kmax * 2.0 * mu * (above * (1.0 - above) - below * (1.0 - below))
     return K, dK
-
-
-@vectorize(["float64(float64, float64, float64, float64, float64, float64)"], cache=True)
-def _stiffness(l, Kmin, Kmax, mu, lmin, lmax):
-    return stiffness_law(l, Kmin, Kmax, mu, lmin, lmax)[0]
-
-
-@vectorize(["float64(float64, float64, float64, float64, float64, float64)"], cache=True)
-def _tangent(l, Kmin, Kmax, mu, lmin, lmax):
-    K, dK = stiffness_law(l, Kmin, Kmax, mu, lmin, lmax)
-    return K + l * dK
 
 
 def stiffness(l: ArrayLike, Kmin: ArrayLike, Kmax: ArrayLike, mu: ArrayLike,
@@ -65,7 +55,7 @@ def stiffness(l: ArrayLike, Kmin: ArrayLike, Kmax: ArrayLike, mu: ArrayLike,
 
     Kmin inside (lmin, lmax), Kmin + Kmax beyond either limit, Kmin + Kmax/2 at a limit; vectorised.
     """
-    return np.asarray(_stiffness(l, Kmin, Kmax, mu, lmin, lmax), dtype=float)
+    return stiffness_law(l, Kmin, Kmax, mu, lmin, lmax)[0]
 
 
 def elastic_force(q: ArrayLike, Kmin: ArrayLike, Kmax: ArrayLike, mu: ArrayLike,
@@ -81,7 +71,8 @@ def elastic_force(q: ArrayLike, Kmin: ArrayLike, Kmax: ArrayLike, mu: ArrayLike,
 def elastic_stiffness(q: ArrayLike, Kmin: ArrayLike, Kmax: ArrayLike, mu: ArrayLike,
                       lmin: ArrayLike, lmax: ArrayLike) -> np.ndarray:
     """d(K(q) q)/dq per actuator (N/m): the tangent stiffness of the elastic term (Eq. 56, Sec. 4.3)."""
-    return np.asarray(_tangent(q, Kmin, Kmax, mu, lmin, lmax), dtype=float)
+    K, dK = stiffness_law(q, Kmin, Kmax, mu, lmin, lmax)
+    return K + np.asarray(q, dtype=float) * dK
 
 
 def pressure_to_force(p_bar: ArrayLike, area: ArrayLike) -> np.ndarray:

@@ -6,9 +6,12 @@ from pathlib import Path
 import numpy as np
 from scipy.integrate import quad
 
-from . import actuation, dynamics, kinematics
+from . import actuation, kinematics, native
 from .modal import load_tables
 from .parameters import ArmParameters, check_order
+
+
+DM_STEP = 1e-5  # m, step of the central differences of M in mass_matrix_derivatives
 
 
 class ContinuumArm:
@@ -30,19 +33,10 @@ class ContinuumArm:
         TJ = kinematics.joint_transforms(params)
         self._RJ = np.array([T[:3, :3] for T in TJ])
         self._pJ = np.array([T[:3, 3] for T in TJ])
-        self._m = np.array([sec.m for sec in params.sections])
-        self._Ixx = np.array([sec.Ixx for sec in params.sections])
-        self._offsets = self.tables.offsets(dynamics.TABLE_ORDER)
-        self._top = int(self.tables.exponents.max())
-        self._g = np.asarray(params.gravity, dtype=float)
         self._stiffness_law = (params.per_actuator("Kmin"), params.Kmax, params.mu,
                                params.per_actuator("lmin"), params.per_actuator("lmax"))
         self._D = params.per_actuator("D")
-        C = self.tables.coeffs
-        Kmin, Kmax, mu, lmin, lmax = self._stiffness_law
-        self._kernel_constants = (self._B, self._c, self.tables.exponents, self._top, C.indptr, C.indices,
-                                  C.data, self._offsets, self._m, self._Ixx, self._RJ, self._pJ, self._g,
-                                  Kmin, float(Kmax), float(mu), lmin, lmax, self._D)
+        self._model = native.Model(self.tables, params, self._B, self._c, self._RJ, self._pJ)
 
     @property
     def n_sections(self) -> int:
@@ -84,41 +78,43 @@ class ContinuumArm:
         return kinematics.tip_positions(self.tables, self.params, q)
 
     # -- dynamics ----------------------------------------------------------------------------
-    # The recursion runs in the section coordinates w = (u, v, s) of every section, which are affine
-    # in q (w_i = B_i q_i + c_i), so M_q = B^T M_w B, G_q = B^T G_w and (C dq)_q = B^T (C_w dw) with
-    # dw = B dq and B = Diag(B_1, ..., B_N): exact, and the tables need no r or L0.
-    def _recursion(self, q: np.ndarray, with_derivatives: bool, dq: np.ndarray | None = None):
-        """(M, dM, G, P_g, tips, C_w dw) in w-coordinates (Algorithm 1); dM empty unless asked for,
-        C_w dw empty unless a velocity dq is given."""
-        w = kinematics.section_coordinates(self.params, q)
-        dw = np.zeros(0) if dq is None else np.einsum("iab,ib->ia", self._B, dq.reshape(-1, 3)).ravel()
-        C = self.tables.coeffs
-        vals = dynamics.evaluate_tables(w, self.tables.exponents, self._top, C.indptr, C.indices, C.data)
-        return dynamics.recursion(vals, self._offsets, self._m, self._Ixx, self._RJ, self._pJ, self._g,
-                                  with_derivatives, dw)
+    # The compiled kernel (`native`) runs the recursion in the section coordinates w = (u, v, s), which are
+    # affine in q (w_i = B_i q_i + c_i), and maps M, G and C dq to q: exact, and the tables need no r or L0.
+    def _terms(self, q, dq=None) -> dict:
+        q = np.ascontiguousarray(self._vector(q, "q"))
+        dq = None if dq is None else np.ascontiguousarray(self._vector(dq, "dq"))
+        return self._model.terms(q, dq)
 
     def mass_matrix(self, q) -> np.ndarray:
         """M(q) (Eq. 8, 17, 39-51)."""
-        Mw = self._recursion(self._vector(q, "q"), False)[0]
-        return dynamics.inertia_to_q(self._B, Mw)
+        return self._terms(q)["M"]
 
     def mass_matrix_derivatives(self, q) -> np.ndarray:
-        """dM/dq, shape (3N, 3N, 3N), entry [j, k, s] = dM_jk / dq_s (Eq. 40-52)."""
-        dMw = self._recursion(self._vector(q, "q"), True)[1]
-        return dynamics.derivatives_to_q(self._B, dMw)
+        """dM/dq, shape (3N, 3N, 3N), entry [j, k, s] = dM_jk / dq_s (Eq. 40-52), by fourth-order central
+        differences of M (step DM_STEP; about 1e-10 relative). The dynamics never form it: the kernel
+        contracts Eq. 40-52 with the velocity (`coriolis_force`)."""
+        q = self._vector(q, "q")
+        dM = np.empty((self.n_dof,) * 3)
+        for s in range(self.n_dof):
+            e = np.zeros(self.n_dof)
+            e[s] = DM_STEP
+            dM[:, :, s] = (8 * (self.mass_matrix(q + e) - self.mass_matrix(q - e))
+                           - (self.mass_matrix(q + 2 * e) - self.mass_matrix(q - 2 * e))) / (12 * DM_STEP)
+        return dM
 
     def coriolis_matrix(self, q, dq) -> np.ndarray:
-        """C(q, dq) from the Christoffel symbols of M (Eq. 9)."""
-        return dynamics.coriolis_matrix(self.mass_matrix_derivatives(q), self._vector(dq, "dq"))
+        """[C]_kj = sum_h Gamma_kjh dq_h with the Christoffel symbols of M (Eq. 9)."""
+        dM, dq = self.mass_matrix_derivatives(q), self._vector(dq, "dq")
+        return 0.5 * (np.einsum("kjh,h->kj", dM, dq) + np.einsum("khj,h->kj", dM, dq)
+                      - np.einsum("hjk,h->kj", dM, dq))
 
     def coriolis_force(self, q, dq) -> np.ndarray:
         """C(q, dq) dq (Eq. 9), contracted section by section without forming dM/dq."""
-        q, dq = self._vector(q, "q"), self._vector(dq, "dq")
-        return dynamics.force_to_q(self._B, self._recursion(q, False, dq)[5])
+        return self._terms(q, dq)["Cdq"]
 
     def gravity_force(self, q) -> np.ndarray:
         """G^g(q) = dP_g/dq (Eq. 55)."""
-        return dynamics.force_to_q(self._B, self._recursion(self._vector(q, "q"), False)[2])
+        return self._terms(q)["G"]
 
     def elastic_force(self, q) -> np.ndarray:
         """G^e(q) = K(l) l with the tanh stiffness law (Eq. 56, Sec. 4.3)."""
@@ -128,20 +124,18 @@ class ContinuumArm:
         """D dq with D = Diag(D_i, D_i, D_i) per section (Eq. 58)."""
         return self._D * self._vector(dq, "dq")
 
+    def _state(self, q, dq, tau) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        return tuple(np.ascontiguousarray(self._vector(x, name)) for x, name in ((q, "q"), (dq, "dq"), (tau, "tau")))
+
     def forward_dynamics(self, q, dq, tau) -> np.ndarray:
         """ddq solving M ddq + C dq + D dq + G = tau (Eq. 58)."""
-        q, dq, tau = self._vector(q, "q"), self._vector(dq, "dq"), self._vector(tau, "tau")
-        return dynamics.dynamics(q, dq, tau, *self._kernel_constants, False)[0]
+        return self._model.forward_dynamics(*self._state(q, dq, tau))
 
     def state_jacobian(self, q, dq, tau) -> tuple[np.ndarray, np.ndarray]:
-        """(d ddq/dq, d ddq/d dq) of Eq. 58 without the slow gravity and Coriolis-in-q terms.
-
-        Exact in the stiff parts (inertia, elastic tangent stiffness, damping, Coriolis in dq);
-        the omitted dG/dq and d(C dq)/dq are small beside them.  Meant for implicit solvers.
-        """
-        q, dq, tau = self._vector(q, "q"), self._vector(dq, "dq"), self._vector(tau, "tau")
-        _, J_q, J_dq = dynamics.dynamics(q, dq, tau, *self._kernel_constants, True)
-        return J_q, J_dq
+        """(d ddq/dq, d ddq/d dq) of Eq. 58, every term included, by central differences of the compiled
+        ddq (fourth order in q, step 1e-5 m; in dq, where ddq is quadratic, exact; about 1e-7 relative). CVODE gets the forward-difference one
+        (`native/solver.c`), half the cost; `make bench` shows the solver's counts with both."""
+        return self._model.state_jacobian(*self._state(q, dq, tau))
 
     # -- energy ------------------------------------------------------------------------------
     def kinetic_energy(self, q, dq) -> float:
@@ -151,7 +145,7 @@ class ContinuumArm:
 
     def gravity_energy(self, q) -> float:
         """P_g = -sum_i m_i int Psi_i . g dxi (Eq. 25)."""
-        return self._recursion(self._vector(q, "q"), False)[3]
+        return self._terms(q)["P_g"]
 
     def elastic_energy(self, q) -> float:
         """P_e = sum over actuators of int_0^l K(x) x dx (Eq. 26 with the tanh law), by quadrature."""

@@ -1,10 +1,12 @@
 """Stiff time integration of Eq. 58, shared by `simulate` and the FMU.
 
-The tanh length limits (K up to 1e6 N/m) and the damping make Eq. 58 stiff.  The paper used ode15s;
-the default here is LSODA, whose stiff branch is the same kind of variable-order BDF method and
-which measured fastest on the prototype (`continuum_arm.bench`); "BDF" and "Radau" are available.  An `Integrator` keeps one solver running
-for as long as the force law stays the same, and reads states at any time from its dense output, so
-where the inputs change is the only thing that decides the trajectory, not how often it is sampled.
+The tanh length limits (K up to 1e6 N/m) and the damping make Eq. 58 stiff.  The paper used ode15s; the
+default here is SUNDIALS CVODE, the same kind of variable-order BDF method, running in compiled code with
+the compiled kernel as its right-hand side and Jacobian (`native`): no Python call inside a step.  scipy's
+"LSODA", "BDF" and "Radau" remain available (the right-hand side then goes through Python at every
+evaluation), and are what a force law given as a Python callable uses.  One solver run lasts as long as
+the force law stays the same; states at any time come from its interpolant, so where the inputs change
+is the only thing that decides the trajectory, not how often it is sampled.
 """
 from __future__ import annotations
 
@@ -15,18 +17,21 @@ import numpy as np
 from scipy.integrate import BDF, LSODA, Radau
 from tqdm import tqdm
 
-from . import actuation
+from . import actuation, native
 from .arm import ContinuumArm
 
+CVODE = "CVODE"
 SOLVERS = {"BDF": BDF, "Radau": Radau, "LSODA": LSODA}
-DEFAULT_METHOD = "LSODA"
+METHODS = (CVODE, *SOLVERS)
+DEFAULT_METHOD = CVODE
 DEFAULT_RTOL = 1e-6   # relative tolerance of the stiff solver
 DEFAULT_ATOL = 1e-9   # absolute tolerance (m, m/s)
-HORIZON = 1e9         # s, t_bound handed to the solver: far beyond any simulation
+HORIZON = 1e9         # s, t_bound handed to scipy's solvers: far beyond any simulation
 # s, the first step of every solver start. Left to itself, LSODA sizes it from |f| and the distance to
 # t_bound: at an exact rest (f = 0) that is ~1e6 s, and it fails on its convergence tests before it has
 # shrunk the step enough. 1e-6 s is below the fastest time constant (~3e-5 s); the solver grows it.
 FIRST_STEP = 1e-6
+MAX_STEPS = 10_000_000  # CVODE steps allowed within one advance (far beyond any run of the scenarios)
 
 Force = Callable[[float], np.ndarray]
 
@@ -35,43 +40,47 @@ class IntegrationError(RuntimeError):
     """The solver failed; the message says when and why."""
 
 
+def _check_settings(rtol: float, atol: float, method: str) -> None:
+    if method not in METHODS:
+        raise ValueError(f"method = {method!r}: expected one of {list(METHODS)}")
+    for name, value in (("rtol", rtol), ("atol", atol)):
+        if not (np.isfinite(value) and value > 0):
+            raise ValueError(f"{name} = {value}: expected a finite number > 0")
+
+
 class Integrator:
-    """Integrates x = [q, dq] of Eq. 58 under a force law tau(t), one solver per force law."""
+    """Integrates x = [q, dq] of Eq. 58 with one of scipy's solvers under a force law tau(t) (a Python
+    callable), one solver per force law; the right-hand side is the compiled kernel."""
 
     def __init__(self, arm: ContinuumArm, t0: float, q0, dq0, force: Force,
-                 rtol: float = DEFAULT_RTOL, atol: float = DEFAULT_ATOL, method: str = DEFAULT_METHOD):
-        if method not in SOLVERS:
-            raise ValueError(f"method = {method!r}: expected one of {sorted(SOLVERS)}")
-        for name, value in (("rtol", rtol), ("atol", atol)):
-            if not (np.isfinite(value) and value > 0):
-                raise ValueError(f"{name} = {value}: expected a finite number > 0")
+                 rtol: float = DEFAULT_RTOL, atol: float = DEFAULT_ATOL, method: str = "LSODA"):
+        _check_settings(rtol, atol, method)
+        if method == CVODE:
+            raise ValueError("method = 'CVODE' takes held inputs (ArmSimulator), not a Python force law")
         self.arm, self.rtol, self.atol, self.method = arm, rtol, atol, method
         self.t = float(t0)
         self.x = np.concatenate([arm._vector(q0, "q0"), arm._vector(dq0, "dq0")])
         self.nfev = 0
         self.set_force(force)
 
-    @property
-    def q(self) -> np.ndarray:
-        return self.x[: self.arm.n_dof]
-
-    @property
-    def dq(self) -> np.ndarray:
-        return self.x[self.arm.n_dof:]
-
     def set_force(self, force: Force) -> None:
         """Use a new force law from the current time on; the solver restarts here."""
         self.force = force
         self._solver = None
 
+    def restart(self) -> None:
+        self._solver = None
+
     def _rhs(self, t: float, x: np.ndarray) -> np.ndarray:
         self.nfev += 1
         n = self.arm.n_dof
-        return np.concatenate([x[n:], self.arm.forward_dynamics(x[:n], x[n:], self.force(t))])
+        x = np.ascontiguousarray(x)
+        return np.concatenate([x[n:], self.arm._model.forward_dynamics(x[:n], x[n:], self.force(t))])
 
     def _jac(self, t: float, x: np.ndarray) -> np.ndarray:
         n = self.arm.n_dof
-        J_q, J_dq = self.arm.state_jacobian(x[:n], x[n:], self.force(t))
+        x = np.ascontiguousarray(x)
+        J_q, J_dq = self.arm._model.state_jacobian(x[:n], x[n:], np.asarray(self.force(t), dtype=float))
         return np.block([[np.zeros((n, n)), np.eye(n)], [J_q, J_dq]])
 
     def advance(self, t1: float) -> np.ndarray:
@@ -124,31 +133,60 @@ class ArmSimulator:
     The solver keeps running while tau and p stay the same, so the trajectory depends on where the
     inputs change, not on how often the state is read.  `state()`/`restore()` round-trip everything
     (time, q, dq, the rate limiter) as plain Python data; the solver restarts after a restore.
+    With method "CVODE" (the default) the whole integration runs in compiled code.
     """
 
     def __init__(self, arm: ContinuumArm, t0: float, q0, dq0, rtol: float = DEFAULT_RTOL,
                  atol: float = DEFAULT_ATOL, method: str = DEFAULT_METHOD):
-        self.arm = arm
+        _check_settings(rtol, atol, method)
+        self.arm, self.method = arm, method
         zero = np.zeros(arm.n_dof)
         self.inputs = HeldInputs(arm, t0, zero, zero, zero)
-        self.integrator = Integrator(arm, t0, q0, dq0, self.inputs, rtol=rtol, atol=atol, method=method)
+        x0 = np.concatenate([arm._vector(q0, "q0"), arm._vector(dq0, "dq0")])
+        if method == CVODE:
+            self._cvode = native.Solver(arm._model, arm.params.per_actuator("area"), arm.params.pressure_rate,
+                                        rtol, atol, FIRST_STEP, MAX_STEPS)
+            self._cvode.set_state(float(t0), x0)
+            self._t = float(t0)
+            self._held_to_solver()
+            self.integrator = None
+        else:
+            self._cvode = None
+            self.integrator = Integrator(arm, t0, x0[:arm.n_dof], x0[arm.n_dof:], self.inputs, rtol=rtol,
+                                         atol=atol, method=method)
+
+    def _held_to_solver(self) -> None:
+        i = self.inputs
+        self._cvode.set_inputs(i.t_ref, i.tau_cmd, i.p_cmd, i.p_ref)
 
     @property
     def t(self) -> float:
-        return self.integrator.t
+        return self._t if self._cvode is not None else self.integrator.t
+
+    @property
+    def x(self) -> np.ndarray:
+        """The state [q, dq] at time t."""
+        return self._cvode.x if self._cvode is not None else self.integrator.x
 
     @property
     def q(self) -> np.ndarray:
-        return self.integrator.q
+        return self.x[: self.arm.n_dof]
 
     @property
     def dq(self) -> np.ndarray:
-        return self.integrator.dq
+        return self.x[self.arm.n_dof:]
 
     @property
     def p_limited(self) -> np.ndarray:
         """The rate limiter's output now (bar)."""
         return self.inputs.pressure(self.t)
+
+    def stats(self) -> dict[str, int]:
+        """Counts since the start: right-hand-side evaluations, and with CVODE its steps, Jacobians,
+        Newton iterations and failures (`native.STATS`)."""
+        if self._cvode is not None:
+            return self._cvode.stats()
+        return {"rhs_evaluations": self.integrator.nfev}
 
     def set_inputs(self, tau, p) -> None:
         """Hold actuator forces tau (N) and pressure commands p (bar) from now on."""
@@ -157,24 +195,47 @@ class ArmSimulator:
         if np.array_equal(tau, self.inputs.tau_cmd) and np.array_equal(p, self.inputs.p_cmd):
             return
         self.inputs = HeldInputs(self.arm, self.t, tau, p, self.p_limited)
-        self.integrator.set_force(self.inputs)
+        if self._cvode is not None:
+            self._held_to_solver()
+        else:
+            self.integrator.set_force(self.inputs)
+
+    def restart(self) -> None:
+        """Drop the live solver run; the next advance starts a new one from the current state."""
+        if self._cvode is not None:
+            self._cvode.restart()
+        else:
+            self.integrator.restart()
 
     def advance(self, t1: float) -> None:
-        """Integrate to t1; on failure the state stays at the last good time."""
-        self.integrator.advance(t1)
+        """Integrate to t1; on failure (IntegrationError) the state stays at the last good time."""
+        if self._cvode is None:
+            self.integrator.advance(t1)
+            return
+        if not t1 >= self._t:
+            raise ValueError(f"t1 = {t1}: expected a time >= the current time {self._t}")
+        problem = self._cvode.advance(float(t1))
+        if problem:
+            raise IntegrationError(problem)
+        self._t = float(t1)
 
     def state(self) -> dict:
         """Everything that decides the future, as JSON-serialisable data."""
-        return {"t": self.t, "x": self.integrator.x.tolist(), "t_ref": self.inputs.t_ref,
+        return {"t": self.t, "x": self.x.tolist(), "t_ref": self.inputs.t_ref,
                 "tau_cmd": self.inputs.tau_cmd.tolist(), "p_cmd": self.inputs.p_cmd.tolist(),
                 "p_ref": self.inputs.p_ref.tolist()}
 
     def restore(self, state: dict) -> None:
         """Go back to a `state()`; the solver restarts from it."""
         self.inputs = HeldInputs(self.arm, state["t_ref"], state["tau_cmd"], state["p_cmd"], state["p_ref"])
-        self.integrator.t = float(state["t"])
-        self.integrator.x = np.array(state["x"], dtype=float)
-        self.integrator.set_force(self.inputs)
+        x = np.array(state["x"], dtype=float)
+        if self._cvode is not None:
+            self._t = float(state["t"])
+            self._cvode.set_state(self._t, x)
+            self._held_to_solver()
+        else:
+            self.integrator.t, self.integrator.x = float(state["t"]), x
+            self.integrator.set_force(self.inputs)
 
 
 @dataclass
@@ -185,38 +246,44 @@ class SimulationResult:
     tips: np.ndarray       # (n_t, N, 3) m, section tips in the task frame
     p_limited: np.ndarray  # (n_t, 3N) bar, the rate limiter's output
     nfev: int              # right-hand-side evaluations
+    stats: dict            # the solver's counts (ArmSimulator.stats)
 
 
 def simulate(arm: ContinuumArm, t_eval, q0, dq0, tau=None, p=None, rtol: float = DEFAULT_RTOL,
-             atol: float = DEFAULT_ATOL, method: str = DEFAULT_METHOD, progress: bool = False) -> SimulationResult:
+             atol: float = DEFAULT_ATOL, method: str | None = None, progress: bool = False) -> SimulationResult:
     """Integrate Eq. 58 and sample q, dq and the section tips at the times t_eval.
 
     tau (N) is a callable tau(t) -> (3N,) or an array (len(t_eval), 3N) of samples; p (bar) is an
     array of pressure-command samples.  Samples are held from their time to the next (zero-order
     hold, as an FMU's inputs); pressures pass through the rate limiter and the effective areas.
+    method: "CVODE" (the default for samples), or one of scipy's "LSODA" (the default for a callable,
+    which needs a Python call at every evaluation), "BDF", "Radau".
     """
     t_eval = np.asarray(t_eval, dtype=float)
     if t_eval.ndim != 1 or t_eval.size == 0 or not np.all(np.isfinite(t_eval)) or np.any(np.diff(t_eval) <= 0):
         raise ValueError(f"t_eval: expected a non-empty, finite, increasing 1-D array, got {t_eval!r}")
     shape = (t_eval.size, arm.n_dof)
-    sim = ArmSimulator(arm, t_eval[0], q0, dq0, rtol=rtol, atol=atol, method=method)
     if callable(tau):
         if p is not None:
             raise ValueError("p: pressures go with sampled forces, not with a callable tau")
+        sim = ArmSimulator(arm, t_eval[0], q0, dq0, rtol=rtol, atol=atol, method=method or "LSODA")
+        if sim.integrator is None:
+            raise ValueError(f"method = {method!r}: a callable tau needs one of scipy's {list(SOLVERS)}")
         sim.integrator.set_force(tau)
         samples = None
     else:
+        sim = ArmSimulator(arm, t_eval[0], q0, dq0, rtol=rtol, atol=atol, method=method or DEFAULT_METHOD)
         samples = [_samples(x, name, shape) for x, name in ((tau, "tau"), (p, "p"))]
     xs = np.empty((t_eval.size, 2 * arm.n_dof))
     p_lim = np.zeros(shape)
     for k, t in enumerate(tqdm(t_eval, desc="simulate", disable=not progress, leave=False)):
         sim.advance(t)
-        xs[k], p_lim[k] = sim.integrator.x, sim.p_limited
+        xs[k], p_lim[k] = sim.x, sim.p_limited
         if samples is not None:
             sim.set_inputs(samples[0][k], samples[1][k])
     n = arm.n_dof
     return SimulationResult(t=t_eval, q=xs[:, :n], dq=xs[:, n:], tips=arm.tip_positions(xs[:, :n]),
-                            p_limited=p_lim, nfev=sim.integrator.nfev)
+                            p_limited=p_lim, nfev=sim.stats()["rhs_evaluations"], stats=sim.stats())
 
 
 def _samples(x, name: str, shape: tuple[int, int]) -> np.ndarray:

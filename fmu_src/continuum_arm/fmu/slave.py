@@ -286,7 +286,7 @@ class ContinuumArmSlave(Fmi2Slave):
         """Drop the live solver (it restarts from the last good state at the next step)."""
         try:
             if self._sim is not None:
-                self._sim.integrator.set_force(self._sim.inputs)
+                self._sim.restart()
         except Exception:
             self._sim = None
 

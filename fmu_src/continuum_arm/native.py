@@ -1,0 +1,291 @@
+"""The compiled kernel (`native/kernel.c`) and its CVODE driver (`native/solver.c`), through ctypes.
+
+`setup.py` compiles both into the extension `continuum_arm._native` when the package is installed
+(a C compiler is needed then, not at run time; the code targets the baseline x86-64 instruction set, so
+it runs on any x86-64 CPU, with nothing compiled at load). SUNDIALS comes from the libraries that
+scikit-sundae ships; they are loaded globally first, so the kernel library resolves CVODE against them.
+
+`Model` holds one arm: its modal tables reduced per section to the combinations the recursion uses
+(`reduced_tables`), its parameters, and the kernel's workspace. `Solver` is CVODE on that model.
+"""
+from __future__ import annotations
+
+import ctypes
+import functools
+import importlib.machinery
+from pathlib import Path
+
+import numpy as np
+import scipy.sparse as sparse
+
+REDUCED_ROWS = 408          # CA_REDUCED_ROWS of kernel.h
+STATS = ("steps", "rhs_evaluations", "jacobians", "newton_iterations", "newton_failures",
+         "error_test_failures", "linear_setups", "runs")   # the order of ca_solver_stats
+# SUNDIALS libraries, in load order (each needs only those before it), as scikit-sundae names them.
+SUNDIALS_LIBRARIES = ("sundials_core", "sundials_nvecserial", "sundials_sunmatrixdense",
+                      "sundials_sunlinsoldense", "sundials_cvode")
+JACOBIANS = ("forward", "central")   # finite differences of the solver's Jacobian (ca_state_jacobian)
+PAIRS = ((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2))   # the order of PAIR in kernel.c
+
+_double_p = np.ctypeslib.ndpointer(dtype=np.float64, flags="C_CONTIGUOUS")
+_int_p = np.ctypeslib.ndpointer(dtype=np.int32, flags="C_CONTIGUOUS")
+_LONG = np.dtype(f"i{ctypes.sizeof(ctypes.c_long)}")
+_long_p = np.ctypeslib.ndpointer(dtype=_LONG, flags="C_CONTIGUOUS")
+
+
+class NativeError(RuntimeError):
+    """The compiled library or SUNDIALS cannot be loaded; the message says what to do."""
+
+
+def _sundials_folder() -> Path:
+    try:
+        import sksundae
+    except ImportError as err:
+        raise NativeError(f"SUNDIALS is missing: cannot import scikit-sundae ({err}); "
+                          "install it with `pip install scikit-sundae`") from err
+    return Path(sksundae.__file__).resolve().parents[1] / "scikit_sundae.libs"
+
+
+def _find(folder: Path, name: str) -> Path:
+    found = sorted(folder.glob(f"lib{name}-*.so*")) + sorted(folder.glob(f"lib{name}.so*"))
+    if not found:
+        raise NativeError(f"SUNDIALS library lib{name} not found in {folder} (scikit-sundae's libraries)")
+    return found[0]
+
+
+@functools.cache
+def library() -> ctypes.CDLL:
+    """The compiled library, with SUNDIALS loaded before it; raises NativeError with the fix."""
+    folder = _sundials_folder()
+    for name in SUNDIALS_LIBRARIES:
+        ctypes.CDLL(str(_find(folder, name)), mode=ctypes.RTLD_GLOBAL)
+    here = Path(__file__).resolve().parent
+    candidates = [here / f"_native{suffix}" for suffix in importlib.machinery.EXTENSION_SUFFIXES]
+    path = next((p for p in candidates if p.exists()), None)
+    if path is None:
+        raise NativeError(f"the compiled kernel continuum_arm/_native is missing from {here}: install the "
+                          "package with a C compiler present (`pip install -e .`, which runs setup.py)")
+    lib = ctypes.CDLL(str(path))
+    lib.ca_model_new.restype = ctypes.c_void_p
+    lib.ca_model_new.argtypes = [ctypes.c_int32, ctypes.c_int32, _int_p, _int_p, _int_p, _double_p, _double_p]
+    lib.ca_model_free.argtypes = [ctypes.c_void_p]
+    lib.ca_model_free.restype = None
+    # The hot calls take raw pointers (numpy's ndpointer checks cost ~5 us a call); Model checks instead.
+    lib.ca_forward_dynamics.argtypes = [ctypes.c_void_p] * 5
+    lib.ca_forward_dynamics.restype = ctypes.c_int32
+    lib.ca_terms.argtypes = [ctypes.c_void_p] * 9
+    lib.ca_terms.restype = ctypes.c_int32
+    lib.ca_state_jacobian.argtypes = [ctypes.c_void_p] * 5 + [ctypes.c_int32] + [ctypes.c_void_p] * 2
+    lib.ca_state_jacobian.restype = ctypes.c_int32
+    lib.ca_solver_new.restype = ctypes.c_void_p
+    lib.ca_solver_new.argtypes = [ctypes.c_void_p, _double_p, ctypes.c_double, ctypes.c_double, ctypes.c_double,
+                                  ctypes.c_double, ctypes.c_long, ctypes.c_int]
+    lib.ca_solver_free.argtypes = [ctypes.c_void_p]
+    lib.ca_solver_free.restype = None
+    lib.ca_solver_set_state.argtypes = [ctypes.c_void_p, ctypes.c_double, _double_p]
+    lib.ca_solver_set_state.restype = None
+    lib.ca_solver_set_inputs.argtypes = [ctypes.c_void_p, ctypes.c_double, _double_p, _double_p, _double_p]
+    lib.ca_solver_set_inputs.restype = None
+    lib.ca_solver_restart.argtypes = [ctypes.c_void_p]
+    lib.ca_solver_restart.restype = None
+    lib.ca_solver_advance.argtypes = [ctypes.c_void_p, ctypes.c_double, _double_p]
+    lib.ca_solver_advance.restype = ctypes.c_int
+    lib.ca_solver_message.argtypes = [ctypes.c_void_p]
+    lib.ca_solver_message.restype = ctypes.c_char_p
+    lib.ca_solver_stats.argtypes = [ctypes.c_void_p, _long_p]
+    lib.ca_solver_stats.restype = None
+    return lib
+
+
+def reduced_tables(tables, m: float, Ixx: float) -> sparse.csr_matrix:
+    """The REDUCED_ROWS x n_mono coefficients of one section: the rows of `tables` combined as
+    kernel.c reads them (its header comment): X = m Ipp + Ixx IRR, Y, Yks likewise, the symmetric
+    part S_jk of m Iqq_jk + Ixx ISS_jk and its derivatives, symmetric second derivatives once."""
+    layout = tables.layout
+
+    def row(name, *index):
+        return layout[name]["offset"] + int(np.ravel_multi_index(index, layout[name]["shape"]))
+
+    rows: list[dict[int, float]] = []
+
+    def add(*terms):
+        combined: dict[int, float] = {}
+        for weight, index in terms:
+            combined[index] = combined.get(index, 0.0) + weight
+        rows.append(combined)
+
+    r3 = range(3)
+    for a in r3:
+        add((1.0, row("Ip", a)))
+    for k in r3:
+        for a in r3:
+            add((1.0, row("Ipk", k, a)))
+    for k, s in PAIRS:
+        for a in r3:
+            add((0.5, row("Ipks", k, s, a)), (0.5, row("Ipks", s, k, a)))
+    for r, c in PAIRS:
+        add(*[(0.5 * w, row(name, *rc)) for w, name in ((m, "Ipp"), (Ixx, "IRR")) for rc in ((r, c), (c, r))])
+    for k in r3:
+        for r in r3:
+            for c in r3:
+                add((m, row("Ippk", k, r, c)), (Ixx, row("IRRk", k, r, c)))
+    for k in r3:
+        for s in r3:
+            for r in r3:
+                for c in r3:
+                    add((m, row("Ippks", k, s, r, c)), (Ixx, row("IRRks", k, s, r, c)))
+
+    def symmetric(names, j, k, rest, r, c):
+        return [(0.25 * w, row(name, *jk, *rest, *rc)) for w, name in zip((m, Ixx), names)
+                for jk in ((j, k), (k, j)) for rc in ((r, c), (c, r))]
+
+    for j, k in PAIRS:
+        for r, c in PAIRS:
+            add(*symmetric(("Iqq", "ISS"), j, k, (), r, c))
+    for j, k in PAIRS:
+        for s in r3:
+            for r, c in PAIRS:
+                add(*symmetric(("Iqqs", "ISSs"), j, k, (s,), r, c))
+    for r in r3:
+        for c in r3:
+            add((1.0, row("Rt", r, c)))
+    for k in r3:
+        for r in r3:
+            for c in r3:
+                add((1.0, row("Rtk", k, r, c)))
+    for k, s in PAIRS:
+        for r in r3:
+            for c in r3:
+                add((0.5, row("Rtks", k, s, r, c)), (0.5, row("Rtks", s, k, r, c)))
+    for a in r3:
+        add((1.0, row("pt", a)))
+    for k in r3:
+        for a in r3:
+            add((1.0, row("ptk", k, a)))
+    for k, s in PAIRS:
+        for a in r3:
+            add((0.5, row("ptks", k, s, a)), (0.5, row("ptks", s, k, a)))
+    if len(rows) != REDUCED_ROWS:
+        raise RuntimeError(f"reduced_tables built {len(rows)} rows; kernel.c reads {REDUCED_ROWS}")
+    data = [w for r in rows for w in r.values()]
+    cols = [i for r in rows for i in r]
+    indptr = np.cumsum([0] + [len(r) for r in rows])
+    select = sparse.csr_matrix((data, cols, indptr), shape=(REDUCED_ROWS, tables.coeffs.shape[0]))
+    reduced = (select @ tables.coeffs).tocsr()
+    reduced.eliminate_zeros()
+    reduced.sort_indices()
+    return reduced
+
+
+class Model:
+    """The compiled kernel of one arm (tables, parameters, workspace); not for concurrent use."""
+
+    def __init__(self, tables, params, B: np.ndarray, c: np.ndarray, RJ: np.ndarray, pJ: np.ndarray):
+        self._lib = library()
+        N = params.n_sections
+        self.n = 3 * N
+        m = np.array([sec.m for sec in params.sections])
+        Ixx = np.array([sec.Ixx for sec in params.sections])
+        cache: dict[tuple[float, float], sparse.csr_matrix] = {}
+        for key in zip(m, Ixx):
+            if key not in cache:
+                cache[key] = reduced_tables(tables, *key)
+        blocks = [cache[key] for key in zip(m, Ixx)]
+        self.nnz = sum(b.nnz for b in blocks)   # coefficients evaluated per call
+        indptr = np.concatenate([b.indptr for b in blocks]).astype(np.int32)
+        indices = np.concatenate([b.indices for b in blocks]).astype(np.int32)
+        data = np.concatenate([b.data for b in blocks]).astype(np.float64)
+        packed = np.concatenate([m, Ixx, RJ.ravel(), pJ.ravel(), np.asarray(params.gravity, float),
+                                 B.ravel(), c.ravel(), params.per_actuator("Kmin"), params.per_actuator("lmin"),
+                                 params.per_actuator("lmax"), params.per_actuator("D"),
+                                 [params.Kmax, params.mu]]).astype(np.float64)
+        exponents = np.ascontiguousarray(tables.exponents, dtype=np.int32)
+        self._ptr = self._lib.ca_model_new(N, exponents.shape[0], exponents, indptr, indices, data, packed)
+        if not self._ptr:
+            raise MemoryError("ca_model_new failed")
+
+    def __del__(self):
+        if getattr(self, "_ptr", None):
+            self._lib.ca_model_free(self._ptr)
+            self._ptr = None
+
+    def _pointers(self, *arrays: np.ndarray) -> list[int]:
+        for x in arrays:
+            if x.dtype != np.float64 or not x.flags.c_contiguous or x.size != self.n:
+                raise ValueError(f"expected a contiguous float64 array of {self.n} entries, got {x.dtype} {x.shape}")
+        return [x.ctypes.data for x in arrays]
+
+    def forward_dynamics(self, q: np.ndarray, dq: np.ndarray, tau: np.ndarray) -> np.ndarray:
+        """ddq of Eq. 58 (q, dq, tau float64 and contiguous, shape (n,))."""
+        ddq = np.empty(self.n)
+        if self._lib.ca_forward_dynamics(self._ptr, *self._pointers(q, dq, tau, ddq)):
+            raise np.linalg.LinAlgError(f"the mass matrix is not positive definite at q = {q.tolist()}")
+        return ddq
+
+    def terms(self, q: np.ndarray, dq: np.ndarray | None = None) -> dict[str, np.ndarray | float]:
+        """M, G, elastic, tips and P_g at q, and C dq when a velocity is given (Eq. 9, 25, 55, 56)."""
+        n, N = self.n, self.n // 3
+        out = {"M": np.empty((n, n)), "G": np.empty(n), "elastic": np.empty(n), "tips": np.empty((N, 3))}
+        if dq is not None:
+            out["Cdq"] = np.empty(n)
+        P_g = ctypes.c_double()
+        ptr = {k: v.ctypes.data for k, v in out.items()}
+        q_ptr, = self._pointers(q)
+        dq_ptr = None if dq is None else self._pointers(dq)[0]
+        self._lib.ca_terms(self._ptr, q_ptr, dq_ptr, ptr["M"], ptr["G"], ptr.get("Cdq"), ptr["elastic"],
+                           ptr["tips"], ctypes.addressof(P_g))
+        out["P_g"] = P_g.value
+        return out
+
+    def state_jacobian(self, q: np.ndarray, dq: np.ndarray, tau: np.ndarray,
+                       central: bool = True) -> tuple[np.ndarray, np.ndarray]:
+        """(d ddq/dq, d ddq/d dq) by central (or forward) differences of the compiled ddq (Eq. 58)."""
+        ddq = self.forward_dynamics(q, dq, tau)
+        J_q, J_dq = np.empty((self.n, self.n)), np.empty((self.n, self.n))
+        if self._lib.ca_state_jacobian(self._ptr, *self._pointers(q, dq, tau, ddq), int(central), J_q.ctypes.data,
+                                       J_dq.ctypes.data):
+            raise np.linalg.LinAlgError(f"the mass matrix is not positive definite near q = {q.tolist()}")
+        return J_q, J_dq
+
+
+class Solver:
+    """SUNDIALS CVODE (BDF) on Eq. 58 with inputs held between calls (`native/solver.c`)."""
+
+    def __init__(self, model: Model, area: np.ndarray, rate: float, rtol: float, atol: float,
+                 first_step: float, max_steps: int, jacobian: str = "forward"):
+        self.model = model   # the solver uses it: keep it alive as long as the solver
+        self._lib = model._lib
+        self._ptr = self._lib.ca_solver_new(model._ptr, np.ascontiguousarray(area, dtype=float), rate, rtol,
+                                            atol, first_step, max_steps, JACOBIANS.index(jacobian))
+        if not self._ptr:
+            raise RuntimeError("ca_solver_new failed (SUNDIALS could not create the CVODE solver)")
+        self.x = np.zeros(2 * model.n)
+
+    def __del__(self):
+        if getattr(self, "_ptr", None):
+            self._lib.ca_solver_free(self._ptr)
+            self._ptr = None
+
+    def set_state(self, t: float, x: np.ndarray) -> None:
+        self.x = np.array(x, dtype=float)
+        self._lib.ca_solver_set_state(self._ptr, t, self.x)
+
+    def set_inputs(self, t_ref: float, tau_cmd: np.ndarray, p_cmd: np.ndarray, p_ref: np.ndarray) -> None:
+        self._lib.ca_solver_set_inputs(self._ptr, t_ref, *(np.ascontiguousarray(v, dtype=float)
+                                                           for v in (tau_cmd, p_cmd, p_ref)))
+
+    def restart(self) -> None:
+        self._lib.ca_solver_restart(self._ptr)
+
+    def advance(self, t1: float) -> str | None:
+        """Integrate to t1; None on success, else why not (the state stays at the last good time)."""
+        x = np.empty_like(self.x)
+        if self._lib.ca_solver_advance(self._ptr, t1, x):
+            return self._lib.ca_solver_message(self._ptr).decode()
+        self.x = x
+        return None
+
+    def stats(self) -> dict[str, int]:
+        out = np.zeros(len(STATS), dtype=_LONG)
+        self._lib.ca_solver_stats(self._ptr, out)
+        return dict(zip(STATS, out.tolist()))

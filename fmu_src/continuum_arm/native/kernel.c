@@ -1,0 +1,616 @@
+/* The recursive equations of motion, Algorithm 1 of the paper (Sec. 3, Eq. 28-58), compiled.
+ *
+ * Section by section the scheme carries the pose of the section's base frame (Theta, Psi), its first
+ * derivatives a_j = Psi_{,j}, A_j = Theta_{,j} with respect to the preceding joint variables (Eq. 28-31),
+ * and their time derivatives along the velocity, ad_j = sum_s a_{j,s} dw_s and Ad_j = sum_s A_{j,s} dw_s:
+ * the second derivatives of Eq. 32-33 contracted with the velocity as they are formed, which is all the
+ * Coriolis force needs (O(n) per section instead of O(n^2)). Each section adds its share of M (Eq. 39-51),
+ * of the two halves of C dw (Eq. 9 with Eq. 40-52, contracted) and of G (Eq. 55) from its xi-integrals
+ * (Algebraic Identities 2 and 3), which `native.py` reduces per section to the combinations used here:
+ *
+ *   X = m Ipp + Ixx IRR,  Y_k = m Ippk_k + Ixx IRRk_k,  Yks_ks = d Y_k / dw_s,
+ *   S_jk = sym(m Iqq_jk + Ixx ISS_jk),  Ss_jks = d S_jk / dw_s   (only sym parts meet symmetric matrices)
+ *
+ * The cases, with U_j = A_j^T Theta and <X, Y> = sum(X * Y):
+ *   Case 1 (prior j, k):  m [a_j.a_k + a_j.A_k Ip + A_j Ip.a_k] + <A_j, A_k X>
+ *   Case 2 (prior j, local k):  m a_j.Theta Ip_k + <U_j, Y_k>
+ *   Case 3 (local j, k):  <S_jk, Theta^T Theta>
+ * The task-frame derivatives keep the scheme exact for the non-orthogonal truncated modal rotation (see
+ * README, "Where this departs"); the recursion runs in section coordinates w = (u, v, s), affine in q.
+ */
+#include "kernel.h"
+
+#include <math.h>
+#include <stdlib.h>
+#include <string.h>
+
+/* Offsets of the reduced table rows (see kernel.h). */
+enum {
+    R_IP = 0, R_IPK = 3, R_IPKS = 12, R_X = 30, R_Y = 36, R_YKS = 63, R_Z = 144, R_ZS = 180,
+    R_RT = 288, R_RTK = 297, R_RTKS = 324, R_PT = 378, R_PTK = 381, R_PTKS = 390, R_END = 408
+};
+_Static_assert(R_END == CA_REDUCED_ROWS, "reduced table layout");
+
+static const int PAIR[3][3] = {{0, 1, 2}, {1, 3, 4}, {2, 4, 5}};   /* (j, k) -> index of j <= k */
+#define EXP_MAX 700.0   /* largest argument passed to exp (as actuation.EXP_MAX) */
+
+struct ca_model {
+    int32_t N, n, n_mono, top;
+    int32_t *exponents, *indptr, *indices;
+    int64_t *start;                        /* first coefficient of each section */
+    double *data;
+    double *m, *Ixx, *RJ, *pJ, g[3], *B, *c, *Kmin, *lmin, *lmax, *D, Kmax, mu;
+    /* workspace */
+    double *mono, *powers, *red;
+    double *a, *A, *ad, *Ad, *a2, *A2, *ad2, *Ad2, *b, *ab, *AX, *Mw, *Gw, *Md, *grad;
+    double *w, *dw, *Mq, *rhs, *x1, *x2, *f1, *f2, *f3;
+};
+
+/* Section i's integrals at w, expanded from the reduced rows. */
+typedef struct {
+    double Ip[3], Ipk[3][3], Ipks[3][3][3], X[9], Y[3][9], Yks[3][3][9], S[3][3][9], Ss[3][3][3][9];
+    double Rt[9], Rtk[3][9], Rtks[3][3][9], pt[3], ptk[3][3], ptks[3][3][3];
+} tables_t;
+
+/* -- 3-vectors and row-major 3x3 matrices; outputs never alias inputs -- */
+static inline double dot3(const double *x, const double *y) { return x[0] * y[0] + x[1] * y[1] + x[2] * y[2]; }
+
+static inline double frob(const double *X, const double *Y)
+{
+    double acc = 0.0;
+    for (int i = 0; i < 9; i++) acc += X[i] * Y[i];
+    return acc;
+}
+
+static inline void mv(const double *A, const double *x, double *out)     /* A x */
+{
+    for (int r = 0; r < 3; r++) out[r] = A[3 * r] * x[0] + A[3 * r + 1] * x[1] + A[3 * r + 2] * x[2];
+}
+
+static inline void mm(const double *A, const double *B, double *out)     /* A B */
+{
+    for (int r = 0; r < 3; r++)
+        for (int c = 0; c < 3; c++)
+            out[3 * r + c] = A[3 * r] * B[c] + A[3 * r + 1] * B[3 + c] + A[3 * r + 2] * B[6 + c];
+}
+
+static inline void mmt(const double *A, const double *B, double *out)    /* A B^T */
+{
+    for (int r = 0; r < 3; r++)
+        for (int c = 0; c < 3; c++)
+            out[3 * r + c] = A[3 * r] * B[3 * c] + A[3 * r + 1] * B[3 * c + 1] + A[3 * r + 2] * B[3 * c + 2];
+}
+
+static inline void mtm(const double *A, const double *B, double *out)    /* A^T B */
+{
+    for (int r = 0; r < 3; r++)
+        for (int c = 0; c < 3; c++)
+            out[3 * r + c] = A[r] * B[c] + A[3 + r] * B[3 + c] + A[6 + r] * B[6 + c];
+}
+
+static inline void axpy(double s, const double *x, double *y, int len)  /* y += s x */
+{
+    for (int i = 0; i < len; i++) y[i] += s * x[i];
+}
+
+/* -- the model -- */
+static void *copy_of(const void *src, size_t bytes)
+{
+    void *dst = malloc(bytes ? bytes : 1);
+    if (dst && bytes) memcpy(dst, src, bytes);
+    return dst;
+}
+
+ca_model *ca_model_new(int32_t n_sections, int32_t n_mono, const int32_t *exponents, const int32_t *indptr,
+                       const int32_t *indices, const double *data, const double *params)
+{
+    if (n_sections < 1 || n_mono < 1) return NULL;
+    ca_model *M = calloc(1, sizeof *M);
+    if (!M) return NULL;
+    const int N = n_sections, n = 3 * n_sections, R = CA_REDUCED_ROWS;
+    M->N = N;
+    M->n = n;
+    M->n_mono = n_mono;
+    M->exponents = copy_of(exponents, sizeof(int32_t) * 4 * (size_t)n_mono);
+    M->indptr = copy_of(indptr, sizeof(int32_t) * (size_t)N * (R + 1));
+    M->start = malloc(sizeof(int64_t) * (size_t)(N + 1));
+    if (!M->exponents || !M->indptr || !M->start) { ca_model_free(M); return NULL; }
+    M->top = 0;
+    for (int k = 0; k < 4 * n_mono; k++) if (exponents[k] > M->top) M->top = exponents[k];
+    M->start[0] = 0;
+    for (int i = 0; i < N; i++) M->start[i + 1] = M->start[i] + indptr[(size_t)i * (R + 1) + R];
+    M->indices = copy_of(indices, sizeof(int32_t) * (size_t)M->start[N]);
+    M->data = copy_of(data, sizeof(double) * (size_t)M->start[N]);
+    size_t n_params = (size_t)(2 * N + 12 * N + 3 + 12 * N + 4 * n + 2);
+    double *p = copy_of(params, sizeof(double) * n_params);
+    if (!M->indices || !M->data || !p) { free(p); ca_model_free(M); return NULL; }
+    M->m = p; p += N;
+    M->Ixx = p; p += N;
+    M->RJ = p; p += 9 * N;
+    M->pJ = p; p += 3 * N;
+    memcpy(M->g, p, sizeof M->g); p += 3;
+    M->B = p; p += 9 * N;
+    M->c = p; p += 3 * N;
+    M->Kmin = p; p += n;
+    M->lmin = p; p += n;
+    M->lmax = p; p += n;
+    M->D = p; p += n;
+    M->Kmax = p[0];
+    M->mu = p[1];
+    size_t work = (size_t)n_mono + 4 * (size_t)(M->top + 1) + R + 4 * (3 + 9) * (size_t)n + (3 + 3 + 9) * (size_t)n
+                  + 2 * (size_t)n * n + 3 * (size_t)n + 3 * (size_t)N + 8 * (size_t)n;
+    double *s = calloc(work, sizeof(double));
+    if (!s) { ca_model_free(M); return NULL; }
+    M->mono = s; s += n_mono;
+    M->powers = s; s += 4 * (M->top + 1);
+    M->red = s; s += R;
+    M->a = s; s += 3 * n;
+    M->A = s; s += 9 * n;
+    M->ad = s; s += 3 * n;
+    M->Ad = s; s += 9 * n;
+    M->a2 = s; s += 3 * n;
+    M->A2 = s; s += 9 * n;
+    M->ad2 = s; s += 3 * n;
+    M->Ad2 = s; s += 9 * n;
+    M->b = s; s += 3 * n;
+    M->ab = s; s += 3 * n;
+    M->AX = s; s += 9 * n;
+    M->Mw = s; s += (size_t)n * n;
+    M->Mq = s; s += (size_t)n * n;
+    M->Gw = s; s += n;
+    M->Md = s; s += n;
+    M->grad = s; s += n;
+    M->w = s; s += 3 * N;
+    M->dw = s; s += n;
+    M->rhs = s; s += n;
+    M->x1 = s; s += n;
+    M->x2 = s; s += n;
+    M->f1 = s; s += n;
+    M->f2 = s; s += n;
+    M->f3 = s; s += n;
+    return M;
+}
+
+void ca_model_free(ca_model *M)
+{
+    if (!M) return;
+    free(M->exponents);
+    free(M->indptr);
+    free(M->start);
+    free(M->indices);
+    free(M->data);
+    free(M->m);      /* the packed parameters */
+    free(M->mono);   /* the workspace */
+    free(M);
+}
+
+int32_t ca_model_dof(const ca_model *M) { return M->n; }
+
+/* -- the tables -- */
+
+/* Every reduced row of section i at w: the section's CSR matrix times the monomials in
+ * (u, v, kappa = u^2 + v^2, s) (see `symbolic`), expanded into t. */
+static void evaluate_tables(ca_model *M, int i, const double *w, tables_t *t)
+{
+    const int top = M->top, R = CA_REDUCED_ROWS;
+    const double x[4] = {w[0], w[1], w[0] * w[0] + w[1] * w[1], w[2]};
+    double *pw = M->powers;
+    for (int v = 0; v < 4; v++) {
+        pw[v * (top + 1)] = 1.0;
+        for (int d = 1; d <= top; d++) pw[v * (top + 1) + d] = pw[v * (top + 1) + d - 1] * x[v];
+    }
+    const int32_t *e = M->exponents;
+    for (int k = 0; k < M->n_mono; k++, e += 4)
+        M->mono[k] = pw[e[0]] * pw[(top + 1) + e[1]] * pw[2 * (top + 1) + e[2]] * pw[3 * (top + 1) + e[3]];
+    const int32_t *ip = M->indptr + (size_t)i * (R + 1);
+    const int32_t *idx = M->indices + M->start[i];
+    const double *val = M->data + M->start[i];
+    double *red = M->red;
+    const double *mono = M->mono;
+    for (int r = 0; r < R; r++) {        /* four partial sums: no chain of dependent additions per row */
+        double acc[4] = {0.0, 0.0, 0.0, 0.0};
+        int32_t k = ip[r];
+        for (; k + 4 <= ip[r + 1]; k += 4)
+            for (int u = 0; u < 4; u++) acc[u] += val[k + u] * mono[idx[k + u]];
+        for (; k < ip[r + 1]; k++) acc[0] += val[k] * mono[idx[k]];
+        red[r] = (acc[0] + acc[1]) + (acc[2] + acc[3]);
+    }
+    memcpy(t->Ip, red + R_IP, sizeof t->Ip);
+    memcpy(t->Ipk, red + R_IPK, sizeof t->Ipk);
+    memcpy(t->Y, red + R_Y, sizeof t->Y);
+    memcpy(t->Yks, red + R_YKS, sizeof t->Yks);
+    memcpy(t->Rt, red + R_RT, sizeof t->Rt);
+    memcpy(t->Rtk, red + R_RTK, sizeof t->Rtk);
+    memcpy(t->pt, red + R_PT, sizeof t->pt);
+    memcpy(t->ptk, red + R_PTK, sizeof t->ptk);
+    for (int r = 0; r < 3; r++)
+        for (int c = 0; c < 3; c++) t->X[3 * r + c] = red[R_X + PAIR[r][c]];
+    for (int j = 0; j < 3; j++)
+        for (int k = 0; k < 3; k++) {
+            const int p = PAIR[j][k];
+            for (int a = 0; a < 3; a++) {
+                t->Ipks[j][k][a] = red[R_IPKS + 3 * p + a];
+                t->ptks[j][k][a] = red[R_PTKS + 3 * p + a];
+            }
+            for (int rc = 0; rc < 9; rc++) t->Rtks[j][k][rc] = red[R_RTKS + 9 * p + rc];
+            for (int r = 0; r < 3; r++)
+                for (int c = 0; c < 3; c++) {
+                    const int q = PAIR[r][c];
+                    t->S[j][k][3 * r + c] = red[R_Z + 6 * p + q];
+                    for (int s = 0; s < 3; s++) t->Ss[j][k][s][3 * r + c] = red[R_ZS + 18 * p + 6 * s + q];
+                }
+        }
+}
+
+/* -- the recursion -- */
+
+/* Section i's share of (dM/dt) dw (into Md) and of d(dw^T M dw)/dw (into grad), the two halves of
+ * C dw = Md - grad / 2 (Eq. 9): every entry of dM/dw that Eq. 40-52 give is contracted with the velocity
+ * before it is formed. P = 3 i prior variables; c_k = Theta Ip_k; gram = Theta^T Theta. */
+static void coriolis_terms(ca_model *M, const tables_t *t, int P, double mi, const double *Th,
+                           const double *gram, const double (*c)[3])
+{
+    const double *d = M->dw, *dl = M->dw + P;
+    double *Md = M->Md, *grad = M->grad;
+    for (int j = 0; j < 3; j++)                          /* Case 3, local s */
+        for (int k = 0; k < 3; k++)
+            for (int s = 0; s < 3; s++) {
+                const double v = frob(t->Ss[j][k][s], gram);
+                Md[P + j] += v * dl[k] * dl[s];
+                grad[P + s] += v * dl[j] * dl[k];
+            }
+    if (P == 0) return;
+    const double *a = M->a, *A = M->A, *had = M->ad, *hAd = M->Ad;
+    double beta[3] = {0}, Ad[9] = {0}, hdd[3] = {0}, Hdd[9] = {0};
+    for (int j = 0; j < P; j++) {                        /* the velocity contracted over the prior variables */
+        axpy(d[j], a + 3 * j, beta, 3);
+        axpy(d[j], A + 9 * j, Ad, 9);
+        axpy(d[j], had + 3 * j, hdd, 3);
+        axpy(d[j], hAd + 9 * j, Hdd, 9);
+    }
+    double Ud[9];
+    mtm(Ad, Th, Ud);
+    double ipd[3] = {0}, Xs[3][9], Xd[9] = {0}, Yd[9] = {0}, ipdd[3] = {0}, Ydd[9] = {0};
+    double ipk_d[3][3] = {{0}}, Yk_d[3][9] = {{0}}, Yd_s[3][9] = {{0}}, Zdd[9] = {0};
+    for (int s = 0; s < 3; s++) {                        /* ... and over the local ones */
+        axpy(dl[s], t->Ipk[s], ipd, 3);
+        for (int r = 0; r < 3; r++)
+            for (int q = 0; q < 3; q++) Xs[s][3 * r + q] = t->Y[s][3 * r + q] + t->Y[s][3 * q + r];
+        axpy(dl[s], Xs[s], Xd, 9);
+        axpy(dl[s], t->Y[s], Yd, 9);
+        for (int k = 0; k < 3; k++) {
+            axpy(dl[s], t->Ipks[k][s], ipk_d[k], 3);
+            axpy(dl[s], t->Yks[k][s], Yk_d[k], 9);
+            axpy(dl[k], t->Yks[k][s], Yd_s[s], 9);       /* Y_ks is not symmetric in k, s */
+            axpy(2.0 * dl[s] * dl[k], t->S[s][k], Zdd, 9);
+        }
+    }
+    for (int k = 0; k < 3; k++) {
+        axpy(dl[k], ipk_d[k], ipdd, 3);
+        axpy(dl[k], Yk_d[k], Ydd, 9);
+    }
+    double alpha[3], Gam[9], AdXd[9], ThYd[9], AdYd[9], Ad_ipd[3], cd[3], Th_ipdd[3], Hdd_Ip[3], v3[3], m33[9];
+    mv(Ad, t->Ip, alpha);
+    axpy(1.0, beta, alpha, 3);
+    mm(Ad, t->X, Gam);                                   /* X is symmetric */
+    mm(Ad, Xd, AdXd);
+    mmt(Th, Yd, ThYd);
+    mmt(Ad, Yd, AdYd);
+    mv(Ad, ipd, Ad_ipd);
+    mv(Th, ipd, cd);
+    mv(Th, ipdd, Th_ipdd);
+    mv(Hdd, t->Ip, Hdd_Ip);
+    for (int j = 0; j < P; j++) {
+        const double *aj = a + 3 * j, *Aj = A + 9 * j, *hj = had + 3 * j, *Hj = hAd + 9 * j;
+        /* Case 1, prior s */
+        mv(Hj, t->Ip, v3);
+        const double tau1 = mi * (dot3(hj, alpha) + dot3(v3, beta)) + frob(Hj, Gam);
+        mv(Aj, t->Ip, v3);
+        axpy(1.0, aj, v3, 3);
+        mm(Aj, t->X, m33);
+        Md[j] += tau1 + mi * (dot3(hdd, v3) + dot3(Hdd_Ip, aj)) + frob(Hdd, m33);
+        grad[j] += 2.0 * tau1;
+        /* Case 1, local s */
+        mv(Aj, ipd, v3);
+        Md[j] += mi * (dot3(aj, Ad_ipd) + dot3(beta, v3)) + frob(Aj, AdXd);
+        /* Case 2, prior s: the entries dM[j, P+k, s] (into Md[j]) and both into grad[s] */
+        const double shared = mi * dot3(hj, cd) + frob(Hj, ThYd);
+        Md[j] += shared + mi * dot3(aj, Ad_ipd) + frob(Aj, AdYd);
+        mmt(Aj, Yd, m33);
+        grad[j] += 2.0 * (shared + mi * dot3(beta, v3) + frob(Ad, m33));
+        /* Case 2, local s */
+        mtm(Aj, Th, m33);
+        Md[j] += mi * dot3(aj, Th_ipdd) + frob(m33, Ydd);
+        /* Case 3, prior s */
+        grad[j] += frob(Zdd, m33);
+    }
+    for (int k = 0; k < 3; k++) {
+        /* Case 1, local s */
+        mv(Ad, t->Ipk[k], v3);
+        mm(Ad, Xs[k], m33);
+        grad[P + k] += 2.0 * mi * dot3(beta, v3) + frob(Ad, m33);
+        /* Case 2, prior s: the entries dM[P+k, j, s] */
+        mmt(Th, t->Y[k], m33);
+        Md[P + k] += mi * (dot3(hdd, c[k]) + dot3(beta, v3)) + frob(Hdd, m33);
+        mmt(Ad, t->Y[k], m33);
+        Md[P + k] += frob(Ad, m33);
+        /* Case 2, local s (Ip_ks is symmetric in k, s: a second derivative) */
+        mv(Th, ipk_d[k], v3);
+        const double shared = mi * dot3(beta, v3);
+        Md[P + k] += shared + frob(Ud, Yk_d[k]);
+        grad[P + k] += 2.0 * (shared + frob(Ud, Yd_s[k]));
+        /* Case 3, prior s */
+        for (int s = 0; s < 3; s++) Md[P + k] += 2.0 * dl[s] * frob(t->S[k][s], Ud);
+    }
+}
+
+/* Algorithm 1 in w-coordinates: M->Mw, M->Gw, and with coriolis M->Md, M->grad (for C dw, velocity M->dw);
+ * tips (N x 3) and P_g when not NULL. */
+static void recursion(ca_model *M, int coriolis, double *tips, double *P_g)
+{
+    const int N = M->N, n = M->n;
+    double *Mw = M->Mw, *Gw = M->Gw;
+    const double *g = M->g;
+    memset(Mw, 0, sizeof(double) * (size_t)n * n);
+    memset(Gw, 0, sizeof(double) * n);
+    memset(M->Md, 0, sizeof(double) * n);
+    memset(M->grad, 0, sizeof(double) * n);
+    double Th[9] = {1, 0, 0, 0, 1, 0, 0, 0, 1}, Psi[3] = {0, 0, 0}, Pg = 0.0;
+    tables_t t;
+    for (int i = 0; i < N; i++) {
+        const int P = 3 * i;
+        const double mi = M->m[i];
+        evaluate_tables(M, i, M->w + 3 * i, &t);
+        double gram[9], c[3][3], tmp[3];
+        mtm(Th, Th, gram);
+        for (int k = 0; k < 3; k++) mv(Th, t.Ipk[k], c[k]);
+        for (int k = 0; k < 3; k++) {                    /* Case 3 (Eq. 43, 51); Eq. 55, local case */
+            Gw[P + k] -= mi * dot3(c[k], g);
+            for (int j = 0; j < 3; j++) Mw[(P + j) * n + P + k] += frob(t.S[j][k], gram);
+        }
+        mv(Th, t.Ip, tmp);
+        Pg -= mi * (dot3(Psi, g) + dot3(tmp, g));        /* Eq. 25 */
+        const double *a = M->a, *A = M->A;
+        double *b = M->b, *ab = M->ab, *AX = M->AX;
+        for (int j = 0; j < P; j++) {
+            mv(A + 9 * j, t.Ip, b + 3 * j);
+            for (int r = 0; r < 3; r++) ab[3 * j + r] = a[3 * j + r] + b[3 * j + r];
+            mm(A + 9 * j, t.X, AX + 9 * j);              /* A_j X^T, X symmetric */
+        }
+        for (int j = 0; j < P; j++) {
+            const double *aj = a + 3 * j, *Aj = A + 9 * j;
+            Gw[j] -= mi * dot3(ab + 3 * j, g);           /* Eq. 55, prior case */
+            for (int k = j; k < P; k++) {                /* Case 1 (Eq. 39, 47), symmetric in j, k */
+                const double v = mi * (dot3(aj, ab + 3 * k) + dot3(b + 3 * j, a + 3 * k)) + frob(Aj, AX + 9 * k);
+                Mw[j * n + k] += v;
+                if (k != j) Mw[k * n + j] += v;
+            }
+            double U[9];
+            mtm(Aj, Th, U);
+            for (int k = 0; k < 3; k++) {                /* Case 2 (Eq. 41, 49) */
+                const double v = mi * dot3(aj, c[k]) + frob(U, t.Y[k]);
+                Mw[j * n + P + k] += v;
+                Mw[(P + k) * n + j] += v;
+            }
+        }
+        if (coriolis) coriolis_terms(M, &t, P, mi, Th, gram, (const double (*)[3])c);
+        /* Carry the base frame and its derivatives across the section and its joint (Eq. 28-33, 57) */
+        const double *RJ = M->RJ + 9 * i, *pJ = M->pJ + 3 * i, *dl = M->dw + P;
+        double E[9], e0[3], Ek[3][9], ek[3][3], Ed[9] = {0}, ed[3] = {0}, Ekd[3][9] = {{0}}, ekd[3][3] = {{0}};
+        mm(t.Rt, RJ, E);
+        mv(t.Rt, pJ, e0);
+        axpy(1.0, t.pt, e0, 3);
+        for (int k = 0; k < 3; k++) {
+            mm(t.Rtk[k], RJ, Ek[k]);
+            mv(t.Rtk[k], pJ, ek[k]);
+            axpy(1.0, t.ptk[k], ek[k], 3);
+            if (!coriolis) continue;
+            axpy(dl[k], Ek[k], Ed, 9);
+            axpy(dl[k], ek[k], ed, 3);
+            double Eks[9], eks[3];
+            for (int s = 0; s < 3; s++) {
+                mm(t.Rtks[k][s], RJ, Eks);
+                mv(t.Rtks[k][s], pJ, eks);
+                axpy(1.0, t.ptks[k][s], eks, 3);
+                axpy(dl[s], Eks, Ekd[k], 9);
+                axpy(dl[s], eks, ekd[k], 3);
+            }
+        }
+        double *a2 = M->a2, *A2 = M->A2, *ad2 = M->ad2, *Ad2 = M->Ad2, Adt[9] = {0}, v3[3], m33[9];
+        for (int j = 0; j < P; j++) {
+            const double *Aj = A + 9 * j;
+            mv(Aj, e0, a2 + 3 * j);
+            axpy(1.0, a + 3 * j, a2 + 3 * j, 3);
+            mm(Aj, E, A2 + 9 * j);
+            if (!coriolis) continue;
+            axpy(M->dw[j], Aj, Adt, 9);
+            const double *Hj = M->Ad + 9 * j;            /* ad_j <- Ad_j e0 + ad_j + A_j ed, Ad_j <- Ad_j E + A_j Ed */
+            mv(Hj, e0, ad2 + 3 * j);
+            mv(Aj, ed, v3);
+            for (int r = 0; r < 3; r++) ad2[3 * j + r] += M->ad[3 * j + r] + v3[r];
+            mm(Hj, E, Ad2 + 9 * j);
+            mm(Aj, Ed, m33);
+            axpy(1.0, m33, Ad2 + 9 * j, 9);
+        }
+        for (int k = 0; k < 3; k++) {
+            mv(Th, ek[k], a2 + 3 * (P + k));
+            mm(Th, Ek[k], A2 + 9 * (P + k));
+            if (!coriolis) continue;
+            mv(Adt, ek[k], ad2 + 3 * (P + k));           /* ad <- (sum_j dw_j A_j) ek + Theta ekd */
+            mv(Th, ekd[k], v3);
+            axpy(1.0, v3, ad2 + 3 * (P + k), 3);
+            mm(Adt, Ek[k], Ad2 + 9 * (P + k));
+            mm(Th, Ekd[k], m33);
+            axpy(1.0, m33, Ad2 + 9 * (P + k), 9);
+        }
+        double *swap;
+        swap = M->a; M->a = M->a2; M->a2 = swap;
+        swap = M->A; M->A = M->A2; M->A2 = swap;
+        swap = M->ad; M->ad = M->ad2; M->ad2 = swap;
+        swap = M->Ad; M->Ad = M->Ad2; M->Ad2 = swap;
+        mv(Th, e0, tmp);
+        axpy(1.0, tmp, Psi, 3);
+        double Th2[9];
+        mm(Th, E, Th2);
+        memcpy(Th, Th2, sizeof Th);
+        if (tips) memcpy(tips + 3 * i, Psi, sizeof Psi);
+    }
+    if (P_g) *P_g = Pg;
+}
+
+/* -- from w to q, the elastic law, the solve -- */
+
+/* w_i = B_i q_i + c_i and dw_i = B_i dq_i (dq may be NULL: dw = 0). */
+static void to_w(ca_model *M, const double *q, const double *dq)
+{
+    for (int i = 0; i < M->N; i++) {
+        mv(M->B + 9 * i, q + 3 * i, M->w + 3 * i);
+        axpy(1.0, M->c + 3 * i, M->w + 3 * i, 3);
+        if (dq) mv(M->B + 9 * i, dq + 3 * i, M->dw + 3 * i);
+        else memset(M->dw + 3 * i, 0, 3 * sizeof(double));
+    }
+}
+
+/* out = B^T f_w, a generalized force in q-coordinates (add: out += instead). */
+static void force_to_q(const ca_model *M, const double *fw, double *out, int add)
+{
+    for (int i = 0; i < M->N; i++) {
+        const double *B = M->B + 9 * i, *f = fw + 3 * i;
+        for (int a = 0; a < 3; a++) {
+            const double v = B[a] * f[0] + B[3 + a] * f[1] + B[6 + a] * f[2];
+            out[3 * i + a] = add ? out[3 * i + a] + v : v;
+        }
+    }
+}
+
+/* M->Mq = B^T M_w B, block by block; the blocks below the diagonal mirrored, so that M_q is exactly
+ * symmetric (differences of M, as in ContinuumArm.mass_matrix_derivatives, would magnify any asymmetry). */
+static void inertia_to_q(ca_model *M)
+{
+    const int n = M->n;
+    for (int i = 0; i < M->N; i++)
+        for (int j = i; j < M->N; j++) {
+            double blk[9], tmp[9], out[9];
+            for (int r = 0; r < 3; r++)
+                for (int c = 0; c < 3; c++) blk[3 * r + c] = M->Mw[(3 * i + r) * n + 3 * j + c];
+            mtm(M->B + 9 * i, blk, tmp);
+            mm(tmp, M->B + 9 * j, out);
+            for (int r = 0; r < 3; r++)
+                for (int c = 0; c < 3; c++) {
+                    M->Mq[(3 * i + r) * n + 3 * j + c] = out[3 * r + c];
+                    M->Mq[(3 * j + c) * n + 3 * i + r] = out[3 * r + c];
+                }
+        }
+}
+
+/* K(l) l of one actuator (Eq. 56, Sec. 4.3), K through 1 +- tanh(y) = 2 expit(+-2 y) as actuation.py does. */
+static double elastic_force(const ca_model *M, int k, double l)
+{
+    const double above = 1.0 / (1.0 + exp(fmin(-2.0 * M->mu * (l - M->lmax[k]), EXP_MAX)));
+    const double below = 1.0 / (1.0 + exp(fmin(2.0 * M->mu * (l - M->lmin[k]), EXP_MAX)));
+    return (M->Kmin[k] + M->Kmax * (above + below)) * l;
+}
+
+/* Solve A x = b in place (b becomes x) for a symmetric positive definite A (n x n, overwritten by its
+ * Cholesky factor). Returns 1 if A is not positive definite. */
+static int cholesky_solve(double *A, double *b, int n)
+{
+    for (int j = 0; j < n; j++) {
+        double d = A[j * n + j];
+        for (int k = 0; k < j; k++) d -= A[j * n + k] * A[j * n + k];
+        if (!(d > 0.0)) return 1;
+        d = sqrt(d);
+        A[j * n + j] = d;
+        for (int i = j + 1; i < n; i++) {
+            double v = A[i * n + j];
+            for (int k = 0; k < j; k++) v -= A[i * n + k] * A[j * n + k];
+            A[i * n + j] = v / d;
+        }
+    }
+    for (int i = 0; i < n; i++) {
+        double v = b[i];
+        for (int k = 0; k < i; k++) v -= A[i * n + k] * b[k];
+        b[i] = v / A[i * n + i];
+    }
+    for (int i = n - 1; i >= 0; i--) {
+        double v = b[i];
+        for (int k = i + 1; k < n; k++) v -= A[k * n + i] * b[k];
+        b[i] = v / A[i * n + i];
+    }
+    return 0;
+}
+
+/* -- the entry points -- */
+
+int32_t ca_forward_dynamics(ca_model *M, const double *q, const double *dq, const double *tau, double *ddq)
+{
+    const int n = M->n;
+    to_w(M, q, dq);
+    recursion(M, 1, NULL, NULL);
+    for (int k = 0; k < n; k++) M->Gw[k] += M->Md[k] - 0.5 * M->grad[k];     /* C dw + G, in w */
+    force_to_q(M, M->Gw, ddq, 0);
+    for (int k = 0; k < n; k++) ddq[k] = tau[k] - M->D[k] * dq[k] - elastic_force(M, k, q[k]) - ddq[k];
+    inertia_to_q(M);
+    return cholesky_solve(M->Mq, ddq, n);
+}
+
+int32_t ca_terms(ca_model *M, const double *q, const double *dq, double *Mq, double *G, double *Cdq,
+                 double *elastic, double *tips, double *P_g)
+{
+    const int n = M->n;
+    to_w(M, q, dq);
+    recursion(M, dq != NULL, tips, P_g);
+    if (Mq) {
+        inertia_to_q(M);
+        memcpy(Mq, M->Mq, sizeof(double) * (size_t)n * n);
+    }
+    if (G) force_to_q(M, M->Gw, G, 0);
+    if (Cdq && dq) {
+        for (int k = 0; k < n; k++) M->rhs[k] = M->Md[k] - 0.5 * M->grad[k];
+        force_to_q(M, M->rhs, Cdq, 0);
+    }
+    if (elastic)
+        for (int k = 0; k < n; k++) elastic[k] = elastic_force(M, k, q[k]);
+    return 0;
+}
+
+/* f = ddq at (q, dq) with x[j] (x = q or dq, held in x1 or x2) moved by h; then x[j] is restored. */
+static int shifted(ca_model *M, double *x1, double *x2, double *xp, int j, double h, const double *tau, double *f)
+{
+    const double keep = xp[j];
+    xp[j] = keep + h;
+    const int failed = ca_forward_dynamics(M, x1, x2, tau, f);
+    xp[j] = keep;
+    return failed;
+}
+
+int32_t ca_state_jacobian(ca_model *M, const double *q, const double *dq, const double *tau,
+                          const double *ddq0, int32_t central, double *J_q, double *J_dq)
+{
+    const int n = M->n;
+    double *x1 = M->x1, *x2 = M->x2, *f = M->f1, *fm = M->rhs, *f2 = M->f2, *fm2 = M->f3;
+    memcpy(x1, q, sizeof(double) * n);
+    memcpy(x2, dq, sizeof(double) * n);
+    for (int which = 0; which < 2; which++) {
+        const double *x = which ? dq : q;
+        double *J = which ? J_dq : J_q, *xp = which ? x2 : x1;
+        for (int j = 0; j < n; j++) {
+            if (!central) {                              /* forward differences, steps sqrt(eps) max(|x|, 1e-3) */
+                const double h = (x[j] + 1.4901161193847656e-08 * fmax(fabs(x[j]), 1e-3)) - x[j];
+                if (shifted(M, x1, x2, xp, j, h, tau, f)) return 1;
+                for (int k = 0; k < n; k++) J[k * n + j] = (f[k] - ddq0[k]) / h;
+            } else if (which) {                          /* ddq is quadratic in dq: central differences are exact */
+                const double h = (x[j] + 1e-2) - x[j];
+                if (shifted(M, x1, x2, xp, j, h, tau, f) || shifted(M, x1, x2, xp, j, -h, tau, fm)) return 1;
+                for (int k = 0; k < n; k++) J[k * n + j] = (f[k] - fm[k]) / (2.0 * h);
+            } else {                                     /* fourth-order central differences, step 1e-5 m */
+                const double h = (x[j] + 1e-5) - x[j];   /* (h mu)^4 ~ 2e-7 on the tanh law (mu = 2000 1/m) */
+                if (shifted(M, x1, x2, xp, j, h, tau, f) || shifted(M, x1, x2, xp, j, -h, tau, fm)
+                    || shifted(M, x1, x2, xp, j, 2.0 * h, tau, f2) || shifted(M, x1, x2, xp, j, -2.0 * h, tau, fm2))
+                    return 1;
+                for (int k = 0; k < n; k++) J[k * n + j] = (8.0 * (f[k] - fm[k]) - (f2[k] - fm2[k])) / (12.0 * h);
+            }
+        }
+    }
+    return 0;
+}

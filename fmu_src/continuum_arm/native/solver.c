@@ -1,0 +1,236 @@
+/* Eq. 58 integrated by SUNDIALS CVODE (variable-order BDF, the method of ode15s that the paper used)
+ * with the compiled kernel as its right-hand side and Jacobian: no Python call inside an advance.
+ *
+ * The state is x = [q, dq] (2n). The inputs are held (Sec. 5.1): tau(t) = tau_cmd + A p_limited(t), where
+ * p_limited moves from p_ref (its value at t_ref) toward the command p_cmd at `rate` bar/s (0: no limit),
+ * as simulation.HeldInputs defines it. One CVODE run lasts as long as the inputs stay the same; the states
+ * asked for in between come from its interpolant (CV_NORMAL), so the trajectory depends only on where the
+ * inputs change, not on how often it is read. New inputs or a new state restart it.
+ */
+#include "solver.h"
+
+#include <math.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "sundials_api.h"
+
+#define BAR 1e5   /* Pa per bar */
+
+struct ca_solver {
+    ca_model *model;
+    int n, central;
+    double rtol, atol, first_step;
+    long max_steps;
+    double *area, *tau_cmd, *p_cmd, *p_ref, *tau, *Jq, *Jdq;
+    double t_ref, rate;
+    double t, *x;               /* the state, at time t */
+    SUNContext ctx;
+    void *mem;
+    N_Vector y;
+    SUNMatrix A;
+    SUNLinearSolver LS;
+    int live;                   /* CVODE holds a run that started from (t_start, x_start) */
+    long stats[CA_N_STATS];     /* counts of the runs that ended */
+    char error[512];            /* SUNDIALS' last error message */
+    char message[1024];         /* why the last advance failed */
+};
+
+/* Rate-limited pressure (bar) dt >= 0 after t_ref (actuation.limited_pressure). */
+static double limited_pressure(double dt, double p_start, double p_cmd, double rate)
+{
+    if (rate == 0.0 || dt >= fabs(p_cmd - p_start) / rate) return p_cmd;
+    return p_cmd >= p_start ? fmin(p_start + rate * dt, p_cmd) : fmax(p_start - rate * dt, p_cmd);
+}
+
+static void held_force(const ca_solver *s, double t, double *tau)
+{
+    const double dt = fmax(t - s->t_ref, 0.0);
+    for (int k = 0; k < s->n; k++)
+        tau[k] = s->tau_cmd[k] + s->area[k] * BAR * limited_pressure(dt, s->p_ref[k], s->p_cmd[k], s->rate);
+}
+
+static int rhs(double t, N_Vector y, N_Vector ydot, void *user_data)
+{
+    ca_solver *s = user_data;
+    const double *x = N_VGetArrayPointer(y);
+    double *f = N_VGetArrayPointer(ydot);
+    const int n = s->n;
+    held_force(s, t, s->tau);
+    memcpy(f, x + n, sizeof(double) * n);
+    return ca_forward_dynamics(s->model, x, x + n, s->tau, f + n) ? 1 : 0;   /* 1: recoverable, step cut */
+}
+
+/* J = [[0, I], [d ddq/dq, d ddq/d dq]], column-major as SUNDIALS' dense matrix holds it. */
+static int jacobian(double t, N_Vector y, N_Vector fy, SUNMatrix Jac, void *user_data, N_Vector tmp1,
+                    N_Vector tmp2, N_Vector tmp3)
+{
+    (void)tmp1; (void)tmp2; (void)tmp3;
+    ca_solver *s = user_data;
+    const double *x = N_VGetArrayPointer(y), *f = N_VGetArrayPointer(fy);
+    const int n = s->n, m = 2 * n;
+    held_force(s, t, s->tau);
+    if (ca_state_jacobian(s->model, x, x + n, s->tau, f + n, s->central, s->Jq, s->Jdq)) return 1;
+    double *J = SUNDenseMatrix_Data(Jac);
+    memset(J, 0, sizeof(double) * (size_t)m * m);
+    for (int j = 0; j < n; j++) {
+        J[(size_t)(n + j) * m + j] = 1.0;
+        for (int k = 0; k < n; k++) {
+            J[(size_t)j * m + n + k] = s->Jq[k * n + j];
+            J[(size_t)(n + j) * m + n + k] = s->Jdq[k * n + j];
+        }
+    }
+    return 0;
+}
+
+static void keep_error(int line, const char *func, const char *file, const char *msg, SUNErrCode code,
+                       void *user_data, SUNContext ctx)
+{
+    (void)line; (void)file; (void)code; (void)ctx;
+    ca_solver *s = user_data;
+    snprintf(s->error, sizeof s->error, "%s: %s", func ? func : "CVODE", msg ? msg : "");
+}
+
+/* The counts of the live run (zeros if none): steps, right-hand sides, Jacobians, Newton iterations,
+ * Newton convergence failures, error-test failures, linear-solver setups, runs. */
+static void run_counts(ca_solver *s, long *v)
+{
+    memset(v, 0, sizeof(long) * CA_N_STATS);
+    if (!s->live) return;
+    CVodeGetNumSteps(s->mem, &v[0]);
+    CVodeGetNumRhsEvals(s->mem, &v[1]);
+    CVodeGetNumJacEvals(s->mem, &v[2]);
+    CVodeGetNumNonlinSolvIters(s->mem, &v[3]);
+    CVodeGetNumNonlinSolvConvFails(s->mem, &v[4]);
+    CVodeGetNumErrTestFails(s->mem, &v[5]);
+    CVodeGetNumLinSolvSetups(s->mem, &v[6]);
+    v[7] = 1;
+}
+
+/* Fold the counts of the live run into s->stats and drop it. */
+static void end_run(ca_solver *s)
+{
+    long v[CA_N_STATS];
+    run_counts(s, v);
+    for (int k = 0; k < CA_N_STATS; k++) s->stats[k] += v[k];
+    s->live = 0;
+}
+
+ca_solver *ca_solver_new(ca_model *model, const double *area, double rate, double rtol, double atol,
+                         double first_step, long max_steps, int central)
+{
+    ca_solver *s = calloc(1, sizeof *s);
+    if (!s) return NULL;
+    const int n = ca_model_dof(model);
+    s->model = model;
+    s->n = n;
+    s->rtol = rtol;
+    s->atol = atol;
+    s->first_step = first_step;
+    s->max_steps = max_steps;
+    s->central = central;
+    s->rate = rate;
+    double *buf = calloc((size_t)7 * n + 2 * (size_t)n * n, sizeof(double));
+    s->area = buf;
+    if (!buf || SUNContext_Create(0, &s->ctx) != 0) { ca_solver_free(s); return NULL; }
+    s->tau_cmd = buf + n;
+    s->p_cmd = buf + 2 * n;
+    s->p_ref = buf + 3 * n;
+    s->tau = buf + 4 * n;
+    s->x = buf + 5 * n;                                   /* 2n */
+    s->Jq = buf + 7 * n;
+    s->Jdq = s->Jq + (size_t)n * n;
+    memcpy(s->area, area, sizeof(double) * n);
+    SUNContext_ClearErrHandlers(s->ctx);
+    SUNContext_PushErrHandler(s->ctx, keep_error, s);
+    s->y = N_VNew_Serial(2 * n, s->ctx);
+    s->A = SUNDenseMatrix(2 * n, 2 * n, s->ctx);
+    s->mem = CVodeCreate(CV_BDF, s->ctx);
+    if (!s->y || !s->A || !s->mem) { ca_solver_free(s); return NULL; }
+    s->LS = SUNLinSol_Dense(s->y, s->A, s->ctx);
+    if (!s->LS || CVodeInit(s->mem, rhs, 0.0, s->y) || CVodeSetUserData(s->mem, s)
+        || CVodeSStolerances(s->mem, rtol, atol) || CVodeSetLinearSolver(s->mem, s->LS, s->A)
+        || CVodeSetJacFn(s->mem, jacobian) || CVodeSetMaxNumSteps(s->mem, max_steps)) {
+        ca_solver_free(s);
+        return NULL;
+    }
+    return s;
+}
+
+void ca_solver_free(ca_solver *s)
+{
+    if (!s) return;
+    if (s->mem) CVodeFree(&s->mem);
+    if (s->LS) SUNLinSolFree(s->LS);
+    if (s->A) SUNMatDestroy(s->A);
+    if (s->y) N_VDestroy(s->y);
+    if (s->ctx) SUNContext_Free(&s->ctx);
+    free(s->area);
+    free(s);
+}
+
+void ca_solver_set_state(ca_solver *s, double t, const double *x)
+{
+    end_run(s);
+    s->t = t;
+    memcpy(s->x, x, sizeof(double) * 2 * s->n);
+}
+
+void ca_solver_set_inputs(ca_solver *s, double t_ref, const double *tau_cmd, const double *p_cmd,
+                          const double *p_ref)
+{
+    end_run(s);
+    s->t_ref = t_ref;
+    memcpy(s->tau_cmd, tau_cmd, sizeof(double) * s->n);
+    memcpy(s->p_cmd, p_cmd, sizeof(double) * s->n);
+    memcpy(s->p_ref, p_ref, sizeof(double) * s->n);
+}
+
+void ca_solver_restart(ca_solver *s) { end_run(s); }
+
+int ca_solver_advance(ca_solver *s, double t1, double *x_out)
+{
+    const int m = 2 * s->n;
+    s->message[0] = '\0';
+    if (!(t1 >= s->t)) {
+        snprintf(s->message, sizeof s->message, "t1 = %.17g: expected a time >= the current time %.17g", t1, s->t);
+        return -1;
+    }
+    if (t1 > s->t) {
+        if (!s->live) {
+            memcpy(N_VGetArrayPointer(s->y), s->x, sizeof(double) * m);
+            if (CVodeReInit(s->mem, s->t, s->y) || CVodeSetInitStep(s->mem, s->first_step)) {
+                snprintf(s->message, sizeof s->message, "CVODE could not restart at t = %.6g s: %s", s->t, s->error);
+                return -1;
+            }
+            s->live = 1;
+        }
+        double tret = s->t;
+        s->error[0] = '\0';
+        const int flag = CVode(s->mem, t1, s->y, &tret, CV_NORMAL);
+        const double *y = N_VGetArrayPointer(s->y);
+        int finite = 1;
+        for (int k = 0; k < m; k++) finite &= isfinite(y[k]);
+        if (flag < 0 || !finite) {
+            char *name = CVodeGetReturnFlagName(flag);
+            snprintf(s->message, sizeof s->message, "the CVODE solver failed at t = %.6g s on the way to %.6g s: %s%s%s",
+                     tret, t1, flag < 0 && name ? name : "non-finite state", s->error[0] ? ": " : "", s->error);
+            free(name);
+            end_run(s);
+            return flag < 0 ? flag : -1;
+        }
+        memcpy(s->x, y, sizeof(double) * m);
+        s->t = t1;
+    }
+    memcpy(x_out, s->x, sizeof(double) * m);
+    return 0;
+}
+
+const char *ca_solver_message(const ca_solver *s) { return s->message; }
+
+void ca_solver_stats(ca_solver *s, long *out)
+{
+    run_counts(s, out);
+    for (int k = 0; k < CA_N_STATS; k++) out[k] += s->stats[k];
+}

@@ -20,8 +20,8 @@ How each host is driven, and why (ecospy 0.7.2 and libcosimpy 0.0.6, measured):
 - Ecos, ``ecos simulate``: a ScenarioConfig XML (`scenario_config_xml`).  Ecos 0.7.2 fires an action
   loaded from a file when the running time is within about 1e-9 s of the action's time (measured: 1e-9 s
   off fires, 1.5e-9 s does not; an action never reached blocks every later one), so only events on the
-  grid are accepted.  The program needs the environment of
-  `ecos_cli_environment`.  Its CSV holds values with 6 decimals (C++ ``std::to_string``), so q and the
+  grid are accepted.  It runs with the caller's environment as it is: the FMU's loader starts the
+  Python the FMU was built for.  Its CSV holds values with 6 decimals (C++ ``std::to_string``), so q and the
   tips it reports are rounded to 1e-6 m.
 
 Ecos adds up its step sizes (0.05 s ten times is 0.49999999999999994 s) and hands those times to the
@@ -40,7 +40,6 @@ import os
 import stat
 import subprocess
 import sys
-import sysconfig
 import zipfile
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
@@ -54,15 +53,12 @@ import numpy as np
 
 __all__ = [
     "ECOS_CLI_INSTANCE",
-    "HARD_EXIT_ENV",
     "HostError",
     "HostRun",
     "InputEvent",
     "csv_config_xml",
-    "ecos_cli_environment",
     "ecos_executable",
     "fmu_interface",
-    "libpython_path",
     "run_ecos",
     "run_ecos_cli",
     "run_fmpy",
@@ -77,7 +73,6 @@ GRID_TOL = 1e-9                # s, how far an event time may be from a communic
 NS_PER_S = 1_000_000_000       # libcosim counts time in integer nanoseconds
 ECOS_MIN_STEPS = 10            # `ecos simulate` divides by numSteps // 10 in its progress report (SIGFPE)
 ECOS_BINARIES = ("ecos", "proxyfmu")  # ecospy's native programs, shipped without the execute bit
-HARD_EXIT_ENV = "CONTINUUM_ARM_FMU_HARD_EXIT"  # read by the FMU's entry module (opt-in, native hosts only)
 ECOS_CLI_TIMEOUT = 600.0       # s; compiling the numba kernels (if the FMU's cache does not fit) takes ~30 s
 SCENARIO_NS = "http://github.com/Ecos-platform/libecos/resources/schema/ScenarioConfig"
 CSV_CONFIG_NS = "http://github.com/Ecos-platform/libecos/resources/schema/CsvConfig"
@@ -394,44 +389,6 @@ def ecos_executable() -> Path:
     return program
 
 
-def libpython_path() -> Path:
-    """The shared libpython of this interpreter (sysconfig LIBDIR / INSTSONAME)."""
-    if not sysconfig.get_config_var("Py_ENABLE_SHARED"):
-        raise HostError(f"{sys.executable} is built without a shared libpython (--enable-shared); a native "
-                        f"host such as `ecos` cannot run pythonfmu FMUs with it")
-    path = Path(sysconfig.get_config_var("LIBDIR")) / sysconfig.get_config_var("INSTSONAME")
-    if not path.is_file():
-        raise HostError(f"libpython {path} (sysconfig LIBDIR/INSTSONAME) does not exist")
-    return path
-
-
-def ecos_cli_environment(base: Mapping[str, str] | None = None) -> dict[str, str]:
-    """The environment in which `ecos simulate` runs pythonfmu FMUs with this Python environment.
-
-    - ``LD_PRELOAD`` = this interpreter's libpython: the FMU's binary does not link it, and without it
-      `ecos` crashes in fmi2FreeInstance with no message.
-    - ``PATH`` with this environment's ``bin`` first: the Python embedded by the FMU takes its
-      ``sys.prefix`` from the ``python3`` found on PATH, so this puts this venv's site-packages (numpy,
-      scipy, numba) on its sys.path.
-    - ``CONTINUUM_ARM_FMU_HARD_EXIT=1``: the continuum-arm FMU then ends the process (exit code 0) when
-      `ecos` finalizes the embedded Python after freeing the last instance, a step whose final garbage
-      collection corrupts the heap and segfaults in about half the runs (after the CSV is complete).
-      Other FMUs ignore the variable.
-    - the execute bit on ecospy's programs (see `ecos_executable`).
-    `base` defaults to ``os.environ``; it is copied, not changed.
-    """
-    env = dict(os.environ if base is None else base)
-    ecos_executable()
-    preload = str(libpython_path())
-    env["LD_PRELOAD"] = preload + (" " + env["LD_PRELOAD"] if env.get("LD_PRELOAD") else "")
-    bindir = str(Path(sys.prefix) / "bin")
-    rest = [p for p in env.get("PATH", os.defpath).split(os.pathsep) if p and p != bindir]
-    env["PATH"] = os.pathsep.join([bindir, *rest])
-    env.pop("PYTHONHOME", None)  # a venv has no standard library of its own
-    env[HARD_EXIT_ENV] = "1"
-    return env
-
-
 def scenario_config_xml(events: Iterable[InputEvent], step_size: float, stop_time: float,
                         instance: str = ECOS_CLI_INSTANCE, name: str = "inputs") -> str:
     """An Ecos ScenarioConfig (``ecos simulate --scenarioConfig``) that applies the events."""
@@ -466,7 +423,8 @@ def run_ecos_cli(fmu: str | os.PathLike, events: Iterable[InputEvent], stop_time
     """Run `ecos simulate` (a native process) on the FMU with the events as a ScenarioConfig; read its CSV.
 
     Writes ``scenario.xml``, ``csv.xml`` and the program's CSV (named after the FMU's file) into `workdir`.
-    `env` defaults to `ecos_cli_environment()`.  The program needs at least 10 steps.
+    `env` (default: this process's environment, nothing added) is the program's environment.  The
+    program needs at least 10 steps.
     """
     iface = fmu_interface(fmu)
     n, t = _grid(stop_time, step_size)
@@ -487,7 +445,7 @@ def run_ecos_cli(fmu: str | os.PathLike, events: Iterable[InputEvent], stop_time
     command = [str(ecos_executable()), "simulate", "--path", str(Path(fmu).resolve()),
                "--stepSize", repr(step_size), "--stopTime", repr(float(t[-1]) + step_size / 2),
                "--scenarioConfig", scenario.name, "--csvConfig", csv_config.name, "-l", "warn"]
-    proc = subprocess.run(command, cwd=workdir, env=dict(env) if env is not None else ecos_cli_environment(),
+    proc = subprocess.run(command, cwd=workdir, env=dict(env) if env is not None else None,
                           capture_output=True, text=True, timeout=timeout)
     log = proc.stdout + proc.stderr
     if proc.returncode != 0:
@@ -495,7 +453,7 @@ def run_ecos_cli(fmu: str | os.PathLike, events: Iterable[InputEvent], stop_time
     if not result.is_file():
         raise HostError(f"`ecos simulate` wrote no {result.name} in {workdir}:\n{log[-4000:]}")
     errors = [line for line in log.splitlines() if "] [error] " in line]
-    if errors:  # the exit code can be 0 regardless: the hard exit at finalization (see above) ends with 0
+    if errors:  # a failed FMI call that `ecos` logged fails the run, whatever its exit code
         raise HostError(f"`ecos simulate` logged errors:\n" + "\n".join(errors[:20]))
     rows = _read_ecos_csv(result, iface.observed())
     if rows.shape[0] != n + 1:

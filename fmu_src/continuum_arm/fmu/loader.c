@@ -17,6 +17,12 @@
  *   extension modules' libraries loaded later (LLVM in llvmlite, scipy's C++ modules): the final
  *   garbage collection then frees objects into torn-down C++ state and corrupts the heap. A reloaded
  *   FMU finds the interpreter running and uses it (numpy cannot be imported into a re-initialized one).
+ * - After a call that returned fmi2Fatal (pythonfmu's answer to a Python exception in a callback, e.g.
+ *   an unknown value reference), the instance refuses every call, and fmi2FreeInstance does not pass it
+ *   on: pythonfmu's handle_py_exception already released the instance's Python objects (the slave class,
+ *   the slave, its log list: cleanPyObject) without forgetting them, and its destructor would release
+ *   them a second time, an over-release that corrupts the heap (a segfault at the next collection or at
+ *   exit). The C++ instance is left allocated instead.
  * - When the recorded Python is missing (the FMU was moved to another machine), fmi2Instantiate logs
  *   what is missing, where it looked and how to fix it, and returns a stand-in instance on which every
  *   call returns fmi2Error: no crash, no hang.
@@ -132,6 +138,7 @@ typedef struct {
     const fmi2CallbackFunctions *cb; /* the host's callbacks (FMI: valid until fmi2FreeInstance) */
     char *name;
     char *why;                       /* stand-in: why the FMU cannot run */
+    int fatal;                       /* a call returned fmi2Fatal: pythonfmu released the instance */
 } Wrapper;
 
 /* ---------------------------------------------------------------------------------------- messages */
@@ -384,15 +391,20 @@ EXPORT fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, 
     return w;
 }
 
-/* The wrapper of c, or NULL (then the call returns fmi2Error, logged for a stand-in). */
-static Wrapper *unwrap(fmi2Component c, const char *function)
+/* The wrapper of c if its pythonfmu instance can take calls; else NULL, the refusal logged and its
+ * status in *refused: fmi2Error for a stand-in, fmi2Fatal after a fatal call. */
+static Wrapper *unwrap(fmi2Component c, const char *function, fmi2Status *refused)
 {
     Wrapper *w = (Wrapper *)c;
+    *refused = fmi2Error;
     if (w == NULL || w->magic != MAGIC) return NULL;
-    if (w->real == NULL) {
+    if (w->real == NULL || w->fatal) {
         char message[MESSAGE_SIZE + 128];
-        snprintf(message, sizeof message, "%s refused: %s", function, w->why ? w->why : "no instance");
-        log_message(w->cb, w->name, fmi2Error, message);
+        if (w->fatal) *refused = fmi2Fatal;
+        snprintf(message, sizeof message, "%s refused: %s", function,
+                 w->fatal ? "an earlier call of this instance failed with fmi2Fatal; free the instance"
+                          : (w->why ? w->why : "no instance"));
+        log_message(w->cb, w->name, *refused, message);
         return NULL;
     }
     return w;
@@ -402,7 +414,8 @@ EXPORT void fmi2FreeInstance(fmi2Component c)
 {
     Wrapper *w = (Wrapper *)c;
     if (w == NULL || w->magic != MAGIC) return;
-    if (w->real != NULL) real.fmi2FreeInstance(w->real);
+    /* After fmi2Fatal pythonfmu has released the Python objects already (see the top of this file). */
+    if (w->real != NULL && !w->fatal) real.fmi2FreeInstance(w->real);
     w->magic = 0;
     free(w->name);
     free(w->why);
@@ -413,16 +426,21 @@ EXPORT fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean on, size_t n,
 {
     Wrapper *w = (Wrapper *)c;
     if (w != NULL && w->magic == MAGIC && w->real == NULL) return fmi2OK; /* nothing to set on a stand-in */
-    w = unwrap(c, "fmi2SetDebugLogging");
-    return w ? real.fmi2SetDebugLogging(w->real, on, n, categories) : fmi2Error;
+    fmi2Status refused;
+    w = unwrap(c, "fmi2SetDebugLogging", &refused);
+    return w ? real.fmi2SetDebugLogging(w->real, on, n, categories) : refused;
 }
 
 /* Forwarders: the same arguments, the real component in place of the wrapper. */
 #define FORWARD(name, params, args)                                                                          \
     EXPORT fmi2Status name params                                                                            \
     {                                                                                                        \
-        Wrapper *w = unwrap(c, #name);                                                                       \
-        return w ? real.name args : fmi2Error;                                                               \
+        fmi2Status status;                                                                                   \
+        Wrapper *w = unwrap(c, #name, &status);                                                              \
+        if (w == NULL) return status;                                                                        \
+        status = real.name args;                                                                             \
+        if (status == fmi2Fatal) w->fatal = 1;                                                               \
+        return status;                                                                                       \
     }
 
 FORWARD(fmi2SetupExperiment, (fmi2Component c, fmi2Boolean td, fmi2Real tol, fmi2Real t0, fmi2Boolean sd,

@@ -3,6 +3,7 @@
 Examples:
     continuum-arm build                       # build/ContinuumArm.fmu, the prototype at order 11
     continuum-arm build --sections 10 -o build/Arm10.fmu
+    continuum-arm build --python /opt/venv/bin/python   # native hosts run the FMU in that Python
     continuum-arm derive --order 9            # regenerate the modal tables of order 9
     continuum-arm scenario planar_bending     # a paper experiment through the FMU with fmpy
     continuum-arm check                       # re-simulate every scenario against data/*_ref.csv
@@ -26,7 +27,7 @@ def _build(args: argparse.Namespace) -> int:
         raise ValueError("--sections and --params: give one of them (the file sets the sections)")
     params = (ArmParameters.load_json(args.params) if args.params
               else ArmParameters.uniform(args.sections) if args.sections else ArmParameters.prototype())
-    path = build_fmu(args.output, params=params, order=args.order)
+    path = build_fmu(args.output, params=params, order=args.order, python=args.python)
     print(f"built {path} ({params.n_sections} sections, order {args.order})")
     return 0
 
@@ -71,6 +72,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--order", type=int, default=11, help="modal order (default 11)")
     p.add_argument("--params", help="ArmParameters JSON file")
     p.add_argument("-o", "--output", type=Path, default=DEFAULT_FMU, help=f"FMU path (default {DEFAULT_FMU})")
+    p.add_argument("--python", help="the Python (a venv's bin/python selects the venv) that native FMI hosts run "
+                                    "the FMU in; it needs the FMU's requirements (default: this Python, "
+                                    f"{sys.executable})")
     p.set_defaults(func=_build)
 
     p = sub.add_parser("derive", help="derive and cache the modal tables of an order (sympy)")

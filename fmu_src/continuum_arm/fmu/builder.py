@@ -270,7 +270,7 @@ def c_compiler() -> str:
         found = shutil.which(name)
         if found:
             return found
-    raise RuntimeError("building the FMU needs a C compiler, to compile its Linux loader "
+    raise FileNotFoundError("building the FMU needs a C compiler, to compile its Linux loader "
                        f"({LOADER_SOURCE}); none found (looked for $CC, cc, gcc, clang on PATH). Install one "
                        "(Debian, Ubuntu: apt-get install gcc) or set CC. It is needed at build time only.")
 

@@ -403,7 +403,7 @@ static Wrapper *unwrap(fmi2Component c, const char *function, fmi2Status *refuse
         if (w->fatal) *refused = fmi2Fatal;
         snprintf(message, sizeof message, "%s refused: %s", function,
                  w->fatal ? "an earlier call of this instance failed with fmi2Fatal; free the instance"
-                          : (w->why ? w->why : "no instance"));
+                          : "the FMU could not start Python (why and how to fix: the message of fmi2Instantiate)");
         log_message(w->cb, w->name, *refused, message);
         return NULL;
     }

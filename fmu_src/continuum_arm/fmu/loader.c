@@ -23,6 +23,15 @@
  *   the slave, its log list: cleanPyObject) without forgetting them, and its destructor would release
  *   them a second time, an over-release that corrupts the heap (a segfault at the next collection or at
  *   exit). The C++ instance is left allocated instead.
+ * - pythonfmu releases its PyState (a global std::shared_ptr) twice at exit: its static destructor, run
+ *   by exit(), frees the control block, then its __attribute__((destructor)) onLibraryUnload, run later
+ *   by _dl_fini, assigns nullptr to the destroyed shared_ptr and decrements the freed block: a write
+ *   into freed memory that corrupts the heap (valgrind: "Invalid read ... finalizePythonInterpreter",
+ *   then an abort "free(): corrupted unsorted chunks" in a later destructor, 2 runs of 5 in one case).
+ *   So the loader registers, after loading pythonfmu's binary (hence run before that static
+ *   destructor), a handler that calls pythonfmu's finalizePythonInterpreter() once: the shared_ptr is
+ *   then empty, and the two later releases find nothing to release. It runs at exit or when the host
+ *   unloads the loader; it never finalizes Python (pythonfmu never started it).
  * - When the recorded Python is missing (the FMU was moved to another machine), fmi2Instantiate logs
  *   what is missing, where it looked and how to fix it, and returns a stand-in instance on which every
  *   call returns fmi2Error: no crash, no hang.
@@ -276,6 +285,15 @@ static int start_python(const PythonEnv *env, void *libpython, char *error, size
     return 0;
 }
 
+/* Empty pythonfmu's PyState shared_ptr before its static destructor runs (see the top of this file). */
+static void (*release_pystate)(void);
+static void release_pystate_once(void)
+{
+    void (*release)(void) = release_pystate;
+    release_pystate = NULL;
+    if (release != NULL) release();
+}
+
 /* Make sure Python is in the process and pythonfmu's binary is loaded; "" in setup_error if so. */
 static void setup(void)
 {
@@ -338,6 +356,10 @@ static void setup(void)
     }
     FMI2_FUNCTIONS(RESOLVE)
 #undef RESOLVE
+    release_pystate = (void (*)(void))dlsym(handle, "finalizePythonInterpreter");
+    /* Registered after pythonfmu's binary (and its static destructors) was loaded: runs before them at
+     * exit, or when this loader is unloaded (atexit in a shared library). */
+    if (release_pystate != NULL && atexit(release_pystate_once) != 0) release_pystate = NULL;
     real_handle = handle;
 }
 

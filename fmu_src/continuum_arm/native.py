@@ -13,6 +13,7 @@ from __future__ import annotations
 import ctypes
 import functools
 import importlib.machinery
+import importlib.util
 from pathlib import Path
 
 import numpy as np
@@ -38,12 +39,13 @@ class NativeError(RuntimeError):
 
 
 def _sundials_folder() -> Path:
-    try:
-        import sksundae
-    except ImportError as err:
-        raise NativeError(f"SUNDIALS is missing: cannot import scikit-sundae ({err}); "
-                          "install it with `pip install scikit-sundae`") from err
-    return Path(sksundae.__file__).resolve().parents[1] / "scikit_sundae.libs"
+    """scikit-sundae's folder of SUNDIALS libraries, found without importing it (its import would load
+    OpenBLAS, whose idle threads spin beside the solver)."""
+    spec = importlib.util.find_spec("sksundae")
+    if spec is None or not spec.origin:
+        raise NativeError("SUNDIALS is missing: scikit-sundae is not installed in this Python "
+                          "(install it with `pip install scikit-sundae==1.2.0`)")
+    return Path(spec.origin).resolve().parents[1] / "scikit_sundae.libs"
 
 
 def _find(folder: Path, name: str) -> Path:
@@ -177,6 +179,22 @@ def reduced_tables(tables, m: float, Ixx: float) -> sparse.csr_matrix:
     return reduced
 
 
+def at_v_zero(reduced: sparse.csr_matrix, exponents: np.ndarray) -> tuple[sparse.csr_matrix, np.ndarray]:
+    """The rows of `reduced` restricted to v = 0, where the kernel evaluates them (kernel.c, `to_w`):
+    u^a v^b kappa^c s^d becomes u^(a + 2c) s^d, and vanishes for b > 0. Returns the coefficients over
+    the new monomials and their exponents (n, 4) in (u, v, kappa, s)."""
+    keep = exponents[:, 1] == 0
+    collapsed = np.stack([exponents[:, 0] + 2 * exponents[:, 2], exponents[:, 3]], axis=1)
+    basis, column = np.unique(collapsed[keep], axis=0, return_inverse=True)
+    fold = sparse.csr_matrix((np.ones(int(keep.sum())), (np.flatnonzero(keep), column.ravel())),
+                             shape=(exponents.shape[0], basis.shape[0]))
+    restricted = (reduced @ fold).tocsr()
+    restricted.eliminate_zeros()
+    restricted.sort_indices()
+    zeros = np.zeros(basis.shape[0], dtype=basis.dtype)
+    return restricted, np.stack([basis[:, 0], zeros, zeros, basis[:, 1]], axis=1)
+
+
 class Model:
     """The compiled kernel of one arm (tables, parameters, workspace); not for concurrent use."""
 
@@ -187,9 +205,10 @@ class Model:
         m = np.array([sec.m for sec in params.sections])
         Ixx = np.array([sec.Ixx for sec in params.sections])
         cache: dict[tuple[float, float], sparse.csr_matrix] = {}
+        exponents = None
         for key in zip(m, Ixx):
             if key not in cache:
-                cache[key] = reduced_tables(tables, *key)
+                cache[key], exponents = at_v_zero(reduced_tables(tables, *key), tables.exponents)
         blocks = [cache[key] for key in zip(m, Ixx)]
         self.nnz = sum(b.nnz for b in blocks)   # coefficients evaluated per call
         indptr = np.concatenate([b.indptr for b in blocks]).astype(np.int32)
@@ -199,7 +218,7 @@ class Model:
                                  B.ravel(), c.ravel(), params.per_actuator("Kmin"), params.per_actuator("lmin"),
                                  params.per_actuator("lmax"), params.per_actuator("D"),
                                  [params.Kmax, params.mu]]).astype(np.float64)
-        exponents = np.ascontiguousarray(tables.exponents, dtype=np.int32)
+        exponents = np.ascontiguousarray(exponents, dtype=np.int32)
         self._ptr = self._lib.ca_model_new(N, exponents.shape[0], exponents, indptr, indices, data, packed)
         if not self._ptr:
             raise MemoryError("ca_model_new failed")

@@ -34,23 +34,26 @@ _Static_assert(R_END == CA_REDUCED_ROWS, "reduced table layout");
 static const int PAIR[3][3] = {{0, 1, 2}, {1, 3, 4}, {2, 4, 5}};   /* (j, k) -> index of j <= k */
 #define EXP_MAX 700.0   /* largest argument passed to exp (as actuation.EXP_MAX) */
 
-struct ca_model {
-    int32_t N, n, n_mono, top;
-    int32_t *exponents, *indptr, *indices;
-    int64_t *start;                        /* first coefficient of each section */
-    double *data;
-    double *m, *Ixx, *RJ, *pJ, g[3], *B, *c, *Kmin, *lmin, *lmax, *D, Kmax, mu;
-    /* workspace */
-    double *mono, *powers, *red;
-    double *a, *A, *ad, *Ad, *a2, *A2, *ad2, *Ad2, *b, *ab, *AX, *Mw, *Gw, *Md, *grad;
-    double *w, *dw, *Mq, *rhs, *x1, *x2, *f1, *f2, *f3;
-};
-
 /* Section i's integrals at w, expanded from the reduced rows. */
 typedef struct {
     double Ip[3], Ipk[3][3], Ipks[3][3][3], X[9], Y[3][9], Yks[3][3][9], S[3][3][9], Ss[3][3][3][9];
     double Rt[9], Rtk[3][9], Rtks[3][3][9], pt[3], ptk[3][3], ptks[3][3][3];
 } tables_t;
+
+struct ca_model {
+    int32_t N, n, n_mono, top;
+    int32_t *exponents, *indptr, *indices;
+    int64_t *start;                        /* first coefficient of each section */
+    double *data;
+    tables_t *cache;                       /* each section's tables at cache_w (N of each) */
+    double *cache_w;
+    int32_t *cached;
+    double *m, *Ixx, *RJ, *pJ, g[3], *B, *c, *Kmin, *lmin, *lmax, *D, Kmax, mu;
+    /* workspace */
+    double *mono, *powers, *red;
+    double *a, *A, *ad, *Ad, *a2, *A2, *ad2, *Ad2, *b, *ab, *AX, *Mw, *Gw, *Md, *grad;
+    double *w, *Q, *Bp, *dw, *Mq, *rhs, *x1, *x2, *f1, *f2, *f3;
+};
 
 /* -- 3-vectors and row-major 3x3 matrices; outputs never alias inputs -- */
 static inline double dot3(const double *x, const double *y) { return x[0] * y[0] + x[1] * y[1] + x[2] * y[2]; }
@@ -114,7 +117,13 @@ ca_model *ca_model_new(int32_t n_sections, int32_t n_mono, const int32_t *expone
     M->exponents = copy_of(exponents, sizeof(int32_t) * 4 * (size_t)n_mono);
     M->indptr = copy_of(indptr, sizeof(int32_t) * (size_t)N * (R + 1));
     M->start = malloc(sizeof(int64_t) * (size_t)(N + 1));
-    if (!M->exponents || !M->indptr || !M->start) { ca_model_free(M); return NULL; }
+    M->cache = malloc(sizeof(tables_t) * (size_t)N);
+    M->cache_w = malloc(sizeof(double) * 3 * (size_t)N);
+    M->cached = calloc((size_t)N, sizeof(int32_t));
+    if (!M->exponents || !M->indptr || !M->start || !M->cache || !M->cache_w || !M->cached) {
+        ca_model_free(M);
+        return NULL;
+    }
     M->top = 0;
     for (int k = 0; k < 4 * n_mono; k++) if (exponents[k] > M->top) M->top = exponents[k];
     M->start[0] = 0;
@@ -138,7 +147,7 @@ ca_model *ca_model_new(int32_t n_sections, int32_t n_mono, const int32_t *expone
     M->Kmax = p[0];
     M->mu = p[1];
     size_t work = (size_t)n_mono + 4 * (size_t)(M->top + 1) + R + 4 * (3 + 9) * (size_t)n + (3 + 3 + 9) * (size_t)n
-                  + 2 * (size_t)n * n + 3 * (size_t)n + 3 * (size_t)N + 8 * (size_t)n;
+                  + 2 * (size_t)n * n + 3 * (size_t)n + 21 * (size_t)N + 8 * (size_t)n;
     double *s = calloc(work, sizeof(double));
     if (!s) { ca_model_free(M); return NULL; }
     M->mono = s; s += n_mono;
@@ -161,6 +170,8 @@ ca_model *ca_model_new(int32_t n_sections, int32_t n_mono, const int32_t *expone
     M->Md = s; s += n;
     M->grad = s; s += n;
     M->w = s; s += 3 * N;
+    M->Q = s; s += 9 * N;
+    M->Bp = s; s += 9 * N;
     M->dw = s; s += n;
     M->rhs = s; s += n;
     M->x1 = s; s += n;
@@ -177,6 +188,9 @@ void ca_model_free(ca_model *M)
     free(M->exponents);
     free(M->indptr);
     free(M->start);
+    free(M->cache);
+    free(M->cache_w);
+    free(M->cached);
     free(M->indices);
     free(M->data);
     free(M->m);      /* the packed parameters */
@@ -189,7 +203,12 @@ int32_t ca_model_dof(const ca_model *M) { return M->n; }
 /* -- the tables -- */
 
 /* Every reduced row of section i at w: the section's CSR matrix times the monomials in
- * (u, v, kappa = u^2 + v^2, s) (see `symbolic`), expanded into t. */
+ * (u, v, kappa = u^2 + v^2, s) (see `symbolic`), expanded into t. Most of a call's time is here; on
+ * x86-64 it is compiled twice, for the baseline and for x86-64-v3 (AVX2, FMA), and the dynamic
+ * loader picks the one the CPU runs (GNU ifunc). */
+#if defined(__x86_64__) && defined(__GNUC__) && !defined(__clang__)
+__attribute__((target_clones("arch=x86-64-v3", "default")))
+#endif
 static void evaluate_tables(ca_model *M, int i, const double *w, tables_t *t)
 {
     const int top = M->top, R = CA_REDUCED_ROWS;
@@ -208,12 +227,17 @@ static void evaluate_tables(ca_model *M, int i, const double *w, tables_t *t)
     double *red = M->red;
     const double *mono = M->mono;
     for (int r = 0; r < R; r++) {        /* four partial sums: no chain of dependent additions per row */
-        double acc[4] = {0.0, 0.0, 0.0, 0.0};
-        int32_t k = ip[r];
-        for (; k + 4 <= ip[r + 1]; k += 4)
-            for (int u = 0; u < 4; u++) acc[u] += val[k + u] * mono[idx[k + u]];
-        for (; k < ip[r + 1]; k++) acc[0] += val[k] * mono[idx[k]];
-        red[r] = (acc[0] + acc[1]) + (acc[2] + acc[3]);
+        double a0 = 0.0, a1 = 0.0, a2 = 0.0, a3 = 0.0;
+        const int32_t *id = idx + ip[r], *end = idx + ip[r + 1];
+        const double *v = val + ip[r];
+        for (; id + 4 <= end; id += 4, v += 4) {
+            a0 += v[0] * mono[id[0]];
+            a1 += v[1] * mono[id[1]];
+            a2 += v[2] * mono[id[2]];
+            a3 += v[3] * mono[id[3]];
+        }
+        for (; id < end; id++, v++) a0 += v[0] * mono[id[0]];
+        red[r] = (a0 + a1) + (a2 + a3);
     }
     memcpy(t->Ip, red + R_IP, sizeof t->Ip);
     memcpy(t->Ipk, red + R_IPK, sizeof t->Ipk);
@@ -356,26 +380,42 @@ static void recursion(ca_model *M, int coriolis, double *tips, double *P_g)
     memset(M->Md, 0, sizeof(double) * n);
     memset(M->grad, 0, sizeof(double) * n);
     double Th[9] = {1, 0, 0, 0, 1, 0, 0, 0, 1}, Psi[3] = {0, 0, 0}, Pg = 0.0;
-    tables_t t;
     for (int i = 0; i < N; i++) {
         const int P = 3 * i;
         const double mi = M->m[i];
-        evaluate_tables(M, i, M->w + 3 * i, &t);
+        const double *wi = M->w + 3 * i;                 /* tables depend on w only: the Jacobian's dq */
+        if (!M->cached[i] || memcmp(M->cache_w + 3 * i, wi, 3 * sizeof(double))) {   /* columns reuse them */
+            evaluate_tables(M, i, wi, M->cache + i);
+            memcpy(M->cache_w + 3 * i, wi, 3 * sizeof(double));
+            M->cached[i] = 1;
+        }
+        const tables_t *tp = M->cache + i;
+        const double *Q = M->Q + 9 * i;                  /* turn the base frame by Q (see to_w) */
+        double m33[9];
+        mm(Th, Q, m33);
+        memcpy(Th, m33, sizeof Th);
+        for (int j = 0; j < P; j++) {
+            mm(M->A + 9 * j, Q, m33);
+            memcpy(M->A + 9 * j, m33, sizeof m33);
+            if (!coriolis) continue;
+            mm(M->Ad + 9 * j, Q, m33);
+            memcpy(M->Ad + 9 * j, m33, sizeof m33);
+        }
         double gram[9], c[3][3], tmp[3];
         mtm(Th, Th, gram);
-        for (int k = 0; k < 3; k++) mv(Th, t.Ipk[k], c[k]);
+        for (int k = 0; k < 3; k++) mv(Th, tp->Ipk[k], c[k]);
         for (int k = 0; k < 3; k++) {                    /* Case 3 (Eq. 43, 51); Eq. 55, local case */
             Gw[P + k] -= mi * dot3(c[k], g);
-            for (int j = 0; j < 3; j++) Mw[(P + j) * n + P + k] += frob(t.S[j][k], gram);
+            for (int j = 0; j < 3; j++) Mw[(P + j) * n + P + k] += frob(tp->S[j][k], gram);
         }
-        mv(Th, t.Ip, tmp);
+        mv(Th, tp->Ip, tmp);
         Pg -= mi * (dot3(Psi, g) + dot3(tmp, g));        /* Eq. 25 */
         const double *a = M->a, *A = M->A;
         double *b = M->b, *ab = M->ab, *AX = M->AX;
         for (int j = 0; j < P; j++) {
-            mv(A + 9 * j, t.Ip, b + 3 * j);
+            mv(A + 9 * j, tp->Ip, b + 3 * j);
             for (int r = 0; r < 3; r++) ab[3 * j + r] = a[3 * j + r] + b[3 * j + r];
-            mm(A + 9 * j, t.X, AX + 9 * j);              /* A_j X^T, X symmetric */
+            mm(A + 9 * j, tp->X, AX + 9 * j);              /* A_j X^T, X symmetric */
         }
         for (int j = 0; j < P; j++) {
             const double *aj = a + 3 * j, *Aj = A + 9 * j;
@@ -388,35 +428,38 @@ static void recursion(ca_model *M, int coriolis, double *tips, double *P_g)
             double U[9];
             mtm(Aj, Th, U);
             for (int k = 0; k < 3; k++) {                /* Case 2 (Eq. 41, 49) */
-                const double v = mi * dot3(aj, c[k]) + frob(U, t.Y[k]);
+                const double v = mi * dot3(aj, c[k]) + frob(U, tp->Y[k]);
                 Mw[j * n + P + k] += v;
                 Mw[(P + k) * n + j] += v;
             }
         }
-        if (coriolis) coriolis_terms(M, &t, P, mi, Th, gram, (const double (*)[3])c);
+        if (coriolis) coriolis_terms(M, tp, P, mi, Th, gram, (const double (*)[3])c);
         /* Carry the base frame and its derivatives across the section and its joint (Eq. 28-33, 57) */
-        const double *RJ = M->RJ + 9 * i, *pJ = M->pJ + 3 * i, *dl = M->dw + P;
+        double RJ[9], pJ[3];                             /* the joint, preceded by Q^T */
+        mtm(Q, M->RJ + 9 * i, RJ);
+        const double *dl = M->dw + P;
+        for (int r = 0; r < 3; r++) pJ[r] = Q[r] * M->pJ[3 * i] + Q[3 + r] * M->pJ[3 * i + 1] + Q[6 + r] * M->pJ[3 * i + 2];
         double E[9], e0[3], Ek[3][9], ek[3][3], Ed[9] = {0}, ed[3] = {0}, Ekd[3][9] = {{0}}, ekd[3][3] = {{0}};
-        mm(t.Rt, RJ, E);
-        mv(t.Rt, pJ, e0);
-        axpy(1.0, t.pt, e0, 3);
+        mm(tp->Rt, RJ, E);
+        mv(tp->Rt, pJ, e0);
+        axpy(1.0, tp->pt, e0, 3);
         for (int k = 0; k < 3; k++) {
-            mm(t.Rtk[k], RJ, Ek[k]);
-            mv(t.Rtk[k], pJ, ek[k]);
-            axpy(1.0, t.ptk[k], ek[k], 3);
+            mm(tp->Rtk[k], RJ, Ek[k]);
+            mv(tp->Rtk[k], pJ, ek[k]);
+            axpy(1.0, tp->ptk[k], ek[k], 3);
             if (!coriolis) continue;
             axpy(dl[k], Ek[k], Ed, 9);
             axpy(dl[k], ek[k], ed, 3);
             double Eks[9], eks[3];
             for (int s = 0; s < 3; s++) {
-                mm(t.Rtks[k][s], RJ, Eks);
-                mv(t.Rtks[k][s], pJ, eks);
-                axpy(1.0, t.ptks[k][s], eks, 3);
+                mm(tp->Rtks[k][s], RJ, Eks);
+                mv(tp->Rtks[k][s], pJ, eks);
+                axpy(1.0, tp->ptks[k][s], eks, 3);
                 axpy(dl[s], Eks, Ekd[k], 9);
                 axpy(dl[s], eks, ekd[k], 3);
             }
         }
-        double *a2 = M->a2, *A2 = M->A2, *ad2 = M->ad2, *Ad2 = M->Ad2, Adt[9] = {0}, v3[3], m33[9];
+        double *a2 = M->a2, *A2 = M->A2, *ad2 = M->ad2, *Ad2 = M->Ad2, Adt[9] = {0}, v3[3];
         for (int j = 0; j < P; j++) {
             const double *Aj = A + 9 * j;
             mv(Aj, e0, a2 + 3 * j);
@@ -460,22 +503,38 @@ static void recursion(ca_model *M, int coriolis, double *tips, double *P_g)
 
 /* -- from w to q, the elastic law, the solve -- */
 
-/* w_i = B_i q_i + c_i and dw_i = B_i dq_i (dq may be NULL: dw = 0). */
+/* The section coordinates at which the tables are evaluated, and their map from q.
+ * The modal kinematics are covariant under rotations about the section's axis: with w = (u, v, s),
+ * phi = |(u, v)|, Q the rotation by atan2(v, u) about z (acting alike on (u, v, s) and on task-frame
+ * vectors) and w' = Q^T w = (phi, 0, s), T(Q w') = Q T(w') Q^T for the section's HTM T, for every w'.
+ * So the section is evaluated in the coordinates w' = Q^T (B_i q_i + c_i), with Q held fixed: its base
+ * frame turned by Q, its tables at v = 0 (a fifth of their terms), its joint preceded by Q^T
+ * (`recursion`), and its forces mapped back to q with B'_i = Q^T B_i. Exact at every pose; at phi = 0,
+ * Q = I. dq may be NULL (dw = 0). */
 static void to_w(ca_model *M, const double *q, const double *dq)
 {
     for (int i = 0; i < M->N; i++) {
-        mv(M->B + 9 * i, q + 3 * i, M->w + 3 * i);
-        axpy(1.0, M->c + 3 * i, M->w + 3 * i, 3);
-        if (dq) mv(M->B + 9 * i, dq + 3 * i, M->dw + 3 * i);
+        double w[3], *Q = M->Q + 9 * i, *Bp = M->Bp + 9 * i;
+        mv(M->B + 9 * i, q + 3 * i, w);
+        axpy(1.0, M->c + 3 * i, w, 3);
+        const double phi = hypot(w[0], w[1]);
+        const double cs = phi > 0.0 ? w[0] / phi : 1.0, sn = phi > 0.0 ? w[1] / phi : 0.0;
+        const double rot[9] = {cs, -sn, 0.0, sn, cs, 0.0, 0.0, 0.0, 1.0};
+        memcpy(Q, rot, sizeof rot);
+        mtm(Q, M->B + 9 * i, Bp);
+        M->w[3 * i] = phi;
+        M->w[3 * i + 1] = 0.0;
+        M->w[3 * i + 2] = w[2];
+        if (dq) mv(Bp, dq + 3 * i, M->dw + 3 * i);
         else memset(M->dw + 3 * i, 0, 3 * sizeof(double));
     }
 }
 
-/* out = B^T f_w, a generalized force in q-coordinates (add: out += instead). */
+/* out = B'^T f_w', a generalized force in q-coordinates (add: out += instead). */
 static void force_to_q(const ca_model *M, const double *fw, double *out, int add)
 {
     for (int i = 0; i < M->N; i++) {
-        const double *B = M->B + 9 * i, *f = fw + 3 * i;
+        const double *B = M->Bp + 9 * i, *f = fw + 3 * i;
         for (int a = 0; a < 3; a++) {
             const double v = B[a] * f[0] + B[3 + a] * f[1] + B[6 + a] * f[2];
             out[3 * i + a] = add ? out[3 * i + a] + v : v;
@@ -483,7 +542,7 @@ static void force_to_q(const ca_model *M, const double *fw, double *out, int add
     }
 }
 
-/* M->Mq = B^T M_w B, block by block; the blocks below the diagonal mirrored, so that M_q is exactly
+/* M->Mq = B'^T M_w' B', block by block; the blocks below the diagonal mirrored, so that M_q is exactly
  * symmetric (differences of M, as in ContinuumArm.mass_matrix_derivatives, would magnify any asymmetry). */
 static void inertia_to_q(ca_model *M)
 {
@@ -493,8 +552,8 @@ static void inertia_to_q(ca_model *M)
             double blk[9], tmp[9], out[9];
             for (int r = 0; r < 3; r++)
                 for (int c = 0; c < 3; c++) blk[3 * r + c] = M->Mw[(3 * i + r) * n + 3 * j + c];
-            mtm(M->B + 9 * i, blk, tmp);
-            mm(tmp, M->B + 9 * j, out);
+            mtm(M->Bp + 9 * i, blk, tmp);
+            mm(tmp, M->Bp + 9 * j, out);
             for (int r = 0; r < 3; r++)
                 for (int c = 0; c < 3; c++) {
                     M->Mq[(3 * i + r) * n + 3 * j + c] = out[3 * r + c];

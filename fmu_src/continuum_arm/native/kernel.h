@@ -18,7 +18,9 @@ typedef struct ca_model ca_model;
 /* A model owns copies of everything it is given. params packs, in this order:
  * m[N], Ixx[N], RJ[N][9], pJ[N][3], g[3], B[N][9], c[N][3], Kmin[n], lmin[n], lmax[n], D[n], Kmax, mu
  * with n = 3N (B, c: w_i = B_i q_i + c_i, the section coordinates of the tables).
- * indptr holds N * (CA_REDUCED_ROWS + 1) entries, each section's indptr starting at 0. NULL on failure. */
+ * The reduced tables are CSR matrices over the monomials of `exponents` (n_mono x 4, in u, v, kappa, s),
+ * one per section: indptr holds N * (CA_REDUCED_ROWS + 1) entries, each section's starting at 0. The
+ * kernel evaluates them at v = 0 only (see kernel.c), so monomials in v may be left out. NULL on failure. */
 ca_model *ca_model_new(int32_t n_sections, int32_t n_mono, const int32_t *exponents, const int32_t *indptr,
                        const int32_t *indices, const double *data, const double *params);
 void ca_model_free(ca_model *model);

@@ -6,10 +6,11 @@
  * input, initializes, makes STEPS steps of STEP s, reads the output, terminates, frees and dlcloses,
  * all in this one process, which links no Python. After each cycle it prints one line:
  *
- *   cycle I instantiate OK|NULL status S output V threads T rss_kb R libpython P interpreters N
+ *   cycle I instantiate OK|NULL status S output V threads T rss_kb R libpython P interpreters N path L
  *
  * S is the worst fmi2Status of the cycle's calls, T the threads of the process, R its resident memory,
- * P the number of distinct libpythonX.Y shared libraries mapped, N the Python interpreters alive
+ * P the number of distinct libpythonX.Y shared libraries mapped (L the first, or -), N the Python
+ * interpreters alive
  * (PyInterpreterState_Head/Next, -1 when no Python is loaded). Log messages of the FMU are printed as
  * "log STATUS MESSAGE". Exit code 0 unless the host itself failed (no FMU binary, a missing function).
  * The FMU's GUID is not checked by its binary, so none is passed. */
@@ -63,8 +64,8 @@ static long status_field(const char *key)
     return value;
 }
 
-/* Distinct shared libpythonX.Y mapped into this process. */
-static int libpython_count(void)
+/* Distinct shared libpythonX.Y mapped into this process; the first in first[]. */
+static int libpython_count(char *first, size_t size)
 {
     FILE *f = fopen("/proc/self/maps", "r");
     char line[4096], seen[16][1024];
@@ -80,6 +81,7 @@ static int libpython_count(void)
         if (!known && count < 16) snprintf(seen[count++], sizeof seen[0], "%s", path);
     }
     if (f) fclose(f);
+    snprintf(first, size, "%s", count ? seen[0] : "-");
     return count;
 }
 
@@ -152,9 +154,11 @@ int main(int argc, char **argv)
             fprintf(stderr, "dlclose: %s\n", dlerror());
             return 2;
         }
-        printf("cycle %d instantiate %s status %d output %.17g threads %ld rss_kb %ld libpython %d interpreters %d\n",
-               cycle, c ? "OK" : "NULL", worst, output, status_field("Threads:"), status_field("VmRSS:"),
-               libpython_count(), interpreter_count());
+        char libpython[1024];
+        int n_libpython = libpython_count(libpython, sizeof libpython);
+        printf("cycle %d instantiate %s status %d output %.17g threads %ld rss_kb %ld libpython %d interpreters %d "
+               "path %s\n", cycle, c ? "OK" : "NULL", worst, output, status_field("Threads:"), status_field("VmRSS:"),
+               n_libpython, interpreter_count(), libpython);
         fflush(stdout);
     }
     return 0;

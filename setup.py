@@ -10,8 +10,7 @@ import sys
 from setuptools import Extension, setup
 
 NATIVE = "fmu_src/continuum_arm/native"
-# -ffp-contract=fast: fused multiply-adds where the CPU has them (the x86-64-v3 clone of the hot loop)
-flags = [] if sys.platform == "win32" else ["-O3", "-std=c11", "-fno-math-errno", "-ffp-contract=fast"]
+flags = [] if sys.platform == "win32" else ["-O3", "-std=c11", "-fno-math-errno"]
 if platform.machine().lower() in ("x86_64", "amd64") and sys.platform != "win32":
     flags += ["-march=x86-64", "-mtune=generic"]
 

@@ -203,12 +203,7 @@ int32_t ca_model_dof(const ca_model *M) { return M->n; }
 /* -- the tables -- */
 
 /* Every reduced row of section i at w: the section's CSR matrix times the monomials in
- * (u, v, kappa = u^2 + v^2, s) (see `symbolic`), expanded into t. Most of a call's time is here; on
- * x86-64 it is compiled twice, for the baseline and for x86-64-v3 (AVX2, FMA), and the dynamic
- * loader picks the one the CPU runs (GNU ifunc). */
-#if defined(__x86_64__) && defined(__GNUC__) && !defined(__clang__)
-__attribute__((target_clones("arch=x86-64-v3", "default")))
-#endif
+ * (u, v, kappa = u^2 + v^2, s) (see `symbolic`), expanded into t. */
 static void evaluate_tables(ca_model *M, int i, const double *w, tables_t *t)
 {
     const int top = M->top, R = CA_REDUCED_ROWS;
@@ -379,7 +374,8 @@ static void recursion(ca_model *M, int coriolis, double *tips, double *P_g)
     memset(Gw, 0, sizeof(double) * n);
     memset(M->Md, 0, sizeof(double) * n);
     memset(M->grad, 0, sizeof(double) * n);
-    double Th[9] = {1, 0, 0, 0, 1, 0, 0, 0, 1}, Psi[3] = {0, 0, 0}, Pg = 0.0;
+    double Th[9], Psi[3] = {0, 0, 0}, Pg = 0.0;
+    memcpy(Th, M->Q, sizeof Th);                         /* the base frame turned by Q_0 (see to_w) */
     for (int i = 0; i < N; i++) {
         const int P = 3 * i;
         const double mi = M->m[i];
@@ -390,17 +386,7 @@ static void recursion(ca_model *M, int coriolis, double *tips, double *P_g)
             M->cached[i] = 1;
         }
         const tables_t *tp = M->cache + i;
-        const double *Q = M->Q + 9 * i;                  /* turn the base frame by Q (see to_w) */
-        double m33[9];
-        mm(Th, Q, m33);
-        memcpy(Th, m33, sizeof Th);
-        for (int j = 0; j < P; j++) {
-            mm(M->A + 9 * j, Q, m33);
-            memcpy(M->A + 9 * j, m33, sizeof m33);
-            if (!coriolis) continue;
-            mm(M->Ad + 9 * j, Q, m33);
-            memcpy(M->Ad + 9 * j, m33, sizeof m33);
-        }
+        const double *Q = M->Q + 9 * i;
         double gram[9], c[3][3], tmp[3];
         mtm(Th, Th, gram);
         for (int k = 0; k < 3; k++) mv(Th, tp->Ipk[k], c[k]);
@@ -435,8 +421,10 @@ static void recursion(ca_model *M, int coriolis, double *tips, double *P_g)
         }
         if (coriolis) coriolis_terms(M, tp, P, mi, Th, gram, (const double (*)[3])c);
         /* Carry the base frame and its derivatives across the section and its joint (Eq. 28-33, 57) */
-        double RJ[9], pJ[3];                             /* the joint, preceded by Q^T */
-        mtm(Q, M->RJ + 9 * i, RJ);
+        double RJ[9], pJ[3], m33[9];                     /* the joint, between Q_i^T and Q_{i+1} */
+        mtm(Q, M->RJ + 9 * i, m33);
+        if (i + 1 < N) mm(m33, M->Q + 9 * (i + 1), RJ);
+        else memcpy(RJ, m33, sizeof RJ);
         const double *dl = M->dw + P;
         for (int r = 0; r < 3; r++) pJ[r] = Q[r] * M->pJ[3 * i] + Q[3 + r] * M->pJ[3 * i + 1] + Q[6 + r] * M->pJ[3 * i + 2];
         double E[9], e0[3], Ek[3][9], ek[3][3], Ed[9] = {0}, ed[3] = {0}, Ekd[3][9] = {{0}}, ekd[3][3] = {{0}};
@@ -508,8 +496,8 @@ static void recursion(ca_model *M, int coriolis, double *tips, double *P_g)
  * phi = |(u, v)|, Q the rotation by atan2(v, u) about z (acting alike on (u, v, s) and on task-frame
  * vectors) and w' = Q^T w = (phi, 0, s), T(Q w') = Q T(w') Q^T for the section's HTM T, for every w'.
  * So the section is evaluated in the coordinates w' = Q^T (B_i q_i + c_i), with Q held fixed: its base
- * frame turned by Q, its tables at v = 0 (a fifth of their terms), its joint preceded by Q^T
- * (`recursion`), and its forces mapped back to q with B'_i = Q^T B_i. Exact at every pose; at phi = 0,
+ * frame turned by Q, its tables at v = 0 (a fifth of their terms), its joint preceded by Q^T and
+ * followed by the next section's Q (`recursion`), and its forces mapped back to q with B'_i = Q^T B_i. Exact at every pose; at phi = 0,
  * Q = I. dq may be NULL (dw = 0). */
 static void to_w(ca_model *M, const double *q, const double *dq)
 {

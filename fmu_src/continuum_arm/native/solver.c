@@ -118,7 +118,7 @@ static void end_run(ca_solver *s)
 }
 
 ca_solver *ca_solver_new(ca_model *model, const double *area, double rate, double rtol, double atol,
-                         double first_step, long max_steps, int central)
+                         double first_step, long max_steps, int central, long jacobian_interval)
 {
     ca_solver *s = calloc(1, sizeof *s);
     if (!s) return NULL;
@@ -151,7 +151,8 @@ ca_solver *ca_solver_new(ca_model *model, const double *area, double rate, doubl
     s->LS = SUNLinSol_Dense(s->y, s->A, s->ctx);
     if (!s->LS || CVodeInit(s->mem, rhs, 0.0, s->y) || CVodeSetUserData(s->mem, s)
         || CVodeSStolerances(s->mem, rtol, atol) || CVodeSetLinearSolver(s->mem, s->LS, s->A)
-        || CVodeSetJacFn(s->mem, jacobian) || CVodeSetMaxNumSteps(s->mem, max_steps)) {
+        || CVodeSetJacFn(s->mem, jacobian) || CVodeSetMaxNumSteps(s->mem, max_steps)
+        || CVodeSetJacEvalFrequency(s->mem, jacobian_interval)) {
         ca_solver_free(s);
         return NULL;
     }

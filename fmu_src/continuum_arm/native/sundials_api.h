@@ -54,6 +54,7 @@ int CVodeSetLinearSolver(void *cvode_mem, SUNLinearSolver LS, SUNMatrix A);
 int CVodeSetJacFn(void *cvode_mem, CVLsJacFn jac);
 int CVodeSetMaxNumSteps(void *cvode_mem, long int mxsteps);
 int CVodeSetInitStep(void *cvode_mem, double hin);
+int CVodeSetJacEvalFrequency(void *cvode_mem, long int msbj);
 int CVode(void *cvode_mem, double tout, N_Vector yout, double *tret, int itask);
 int CVodeGetNumSteps(void *cvode_mem, long int *nsteps);
 int CVodeGetNumRhsEvals(void *cvode_mem, long int *nfevals);

@@ -257,10 +257,7 @@ def test_a_fresh_python_runs_the_fmu_with_the_shipped_compiled_kernels(proto_fmu
     pytest.importorskip("numba")
     code = ("import sys; from fmpy import simulate_fmu; "
             f"res = simulate_fmu({str(proto_fmu)!r}, stop_time=0.1, output_interval=0.05, output=['tip[3].z']); "
-            "print('RESULT', res['tip[3].z'][-1]); print('PACKAGE', sys.modules['continuum_arm'].__file__, flush=True); "
-            # skip the interpreter's finalization, where pythonfmu 0.7.0 can rarely corrupt the heap
-            # after the work is done (README, "Known issues"); it is not what this test is about
-            "import os; os._exit(0)")
+            "print('RESULT', res['tip[3].z'][-1]); print('PACKAGE', sys.modules['continuum_arm'].__file__, flush=True)")
     env = {**os.environ, "NUMBA_DEBUG_CACHE": "1"}
     env.pop("NUMBA_CACHE_DIR", None)
     run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=300,

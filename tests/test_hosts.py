@@ -21,7 +21,6 @@ import os
 import stat
 import subprocess
 import sys
-import sysconfig
 import time
 from pathlib import Path
 from xml.etree import ElementTree as ET
@@ -63,9 +62,6 @@ extra = {"workdir": workdir} if host == "ecos_cli" else {}
 start = time.perf_counter()
 run = getattr(hosts, "run_" + host)(fmu, events, float(stop), float(step), **extra)
 np.savez(out, t=run.t, q=run.q, tips=run.tips, p_limited=run.p_limited, wall=time.perf_counter() - start)
-# Skip the interpreter's finalization: pythonfmu 0.7.0 can corrupt the heap there, rarely, after the
-# work is done (README, "Known issues"); what this test is about is written above.
-import os; os._exit(0)
 """
 
 
@@ -180,19 +176,13 @@ def test_the_arm_bends_in_the_plane_of_the_scenario(planar_runs):
 
 # -------------------------------------------------------------------------------- the ecos program
 
-def test_ecos_cli_environment_preloads_libpython_and_puts_this_venv_first():
-    base = {"PATH": "/usr/bin:/bin", "LD_PRELOAD": "/lib/other.so", "PYTHONHOME": "/nowhere", "KEEP": "1"}
-    env = hosts.ecos_cli_environment(base)
-    libpython = Path(sysconfig.get_config_var("LIBDIR")) / sysconfig.get_config_var("INSTSONAME")
-    assert env["LD_PRELOAD"].split() == [str(libpython), "/lib/other.so"]
-    assert libpython.is_file()
-    assert env["PATH"].split(os.pathsep) == [str(Path(sys.prefix) / "bin"), "/usr/bin", "/bin"]
-    assert "PYTHONHOME" not in env and env["KEEP"] == "1"
-    assert env[hosts.HARD_EXIT_ENV] == "1"
-    assert base["PATH"] == "/usr/bin:/bin"  # not changed in place
+def test_ecos_executable_is_made_executable_and_needs_no_environment():
+    """ecospy installs `ecos` without the execute bit; hosts sets it. No environment is prepared for it:
+    the FMU's loader starts the Python the FMU was built for (tests/test_native_hosts.py)."""
     program = hosts.ecos_executable()
     assert program.name == "ecos" and os.access(program, os.X_OK)
     assert program.stat().st_mode & stat.S_IXUSR
+    assert not hasattr(hosts, "ecos_cli_environment") and not hasattr(hosts, "HARD_EXIT_ENV")
 
 
 def test_scenario_config_groups_events_by_time_in_the_ecos_schema():
@@ -242,7 +232,6 @@ ex.add_observer(observer=observer)
 steps = [ex.step() for _ in range(8)]
 tips.append(observer.last_real_values(index, [vr["tip[3].x"], vr["tip[3].z"]]) + [sum(steps) + 1])
 print("TIPS", json.dumps(tips), flush=True)
-import os; os._exit(0)  # skip finalization (README, "Known issues")
 """
 
 

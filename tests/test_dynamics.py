@@ -317,3 +317,16 @@ def test_free_motion_conserves_energy(make_arm, n, horizon):
     drift = np.abs(E - E[0]).max() / K.max()
     assert K.max() > 0.1 * abs(E[0]), "the arm hardly moved"
     assert drift < 1e-6, f"energy drift {drift:.2e} of max K = {K.max():.4f} J over {horizon} s"
+
+
+@pytest.mark.parametrize("kind, n", [("identical", 3), ("distinct", 5)])
+def test_tips_of_the_recursion_equal_the_kinematics(make_arm, arm_params, l_range, kind, n):
+    """tip_positions of one pose (the compiled recursion's frames) against a batch of poses (the
+    vectorised forward kinematics of Eq. 2, 57), straight pose included."""
+    params = arm_params(kind, n)
+    arm = make_arm(params)
+    rng = np.random.default_rng(SEED + 3)
+    qs = np.vstack([np.zeros(params.n_dof)] + [rng.uniform(0, l_range(params)) for _ in range(4)])
+    batch = arm.tip_positions(qs)
+    for q, tips in zip(qs, batch):
+        np.testing.assert_allclose(arm.tip_positions(q), tips, rtol=0, atol=1e-14)

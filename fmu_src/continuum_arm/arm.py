@@ -72,9 +72,12 @@ class ContinuumArm:
     def tip_positions(self, q) -> np.ndarray:
         """Section tips (N, 3) in the task frame, after each joint transform (Eq. 57).
 
-        q may also be a batch (..., 3N), giving (..., N, 3).
+        q may also be a batch (..., 3N), giving (..., N, 3): the batch goes through the vectorised
+        kinematics, a single pose through the compiled recursion (the FMU's outputs at every step).
         """
         q = self._vector(q, "q", batch=True)
+        if q.ndim == 1:
+            return self._model.tips(np.ascontiguousarray(q))
         return kinematics.tip_positions(self.tables, self.params, q)
 
     # -- dynamics ----------------------------------------------------------------------------

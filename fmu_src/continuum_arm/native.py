@@ -256,6 +256,12 @@ class Model:
         out["P_g"] = P_g.value
         return out
 
+    def tips(self, q: np.ndarray) -> np.ndarray:
+        """The section tips (N, 3) at q (Eq. 2, 57), from the recursion's frames."""
+        tips = np.empty((self.n // 3, 3))
+        self._lib.ca_terms(self._ptr, *self._pointers(q), None, None, None, None, None, tips.ctypes.data, None)
+        return tips
+
     def state_jacobian(self, q: np.ndarray, dq: np.ndarray, tau: np.ndarray,
                        central: bool = True) -> tuple[np.ndarray, np.ndarray]:
         """(d ddq/dq, d ddq/d dq) by central (or forward) differences of the compiled ddq (Eq. 58)."""

@@ -169,3 +169,18 @@ def test_cvode_agrees_with_lsoda(prototype_arm):
     assert np.abs(runs[0].tips - runs[1].tips).max() < 1e-8
     assert np.abs(runs[0].tips[-1] - runs[0].tips[0]).max() > 1e-2   # the arm moved
     assert runs[0].stats["steps"] > 0 and runs[0].stats["runs"] == 2   # one restart, at the input change
+
+
+def test_default_tolerances_keep_the_tips_within_1e5_m(prototype_arm):
+    """Issue 9's accuracy target: planar_bending (Sec. 5.4, 12 s) at the default rtol 1e-6, atol 1e-9
+    against rtol 1e-9, atol 1e-12: the section tips within 1e-5 m all along (measured ~1e-7 m)."""
+    from continuum_arm.bench_measure import held_inputs
+    from continuum_arm.scenarios import definitions
+
+    planar = definitions.load_scenario("planar_bending")
+    t = np.arange(0.0, planar.stop_time + 1e-9, 1 / 30)
+    p = held_inputs(planar, [f"p[{k + 1}]" for k in range(9)], t)
+    default = simulate(prototype_arm, t, np.zeros(9), np.zeros(9), p=p)
+    tight = simulate(prototype_arm, t, np.zeros(9), np.zeros(9), p=p, rtol=1e-9, atol=1e-12)
+    assert np.abs(default.tips - tight.tips).max() < 1e-5
+    assert np.abs(tight.tips[-1] - tight.tips[0]).max() > 0.05   # the arm bent

@@ -53,7 +53,7 @@ class ContinuumArm:
         if x.shape[-1:] != (self.n_dof,) or (x.ndim != 1 and not batch):
             expected = f"(..., {self.n_dof})" if batch else f"({self.n_dof},)"
             raise ValueError(f"{name}: expected shape {expected}, got {x.shape}")
-        if not np.all(np.isfinite(x)):
+        if not np.isfinite(np.add.reduce(x, axis=None)) and not np.all(np.isfinite(x)):  # a sum: one pass
             bad = tuple(int(i) for i in np.argwhere(~np.isfinite(x))[0])
             where = bad[0] if len(bad) == 1 else bad
             raise ValueError(f"{name}[{where}] = {x[bad]}: expected a finite number")

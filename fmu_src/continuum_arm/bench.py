@@ -1,125 +1,161 @@
-"""Benchmark: `python -m continuum_arm.bench [--quick]` prints timing figures, each against the
-brute-force path (`brute_force`: quadrature, complex-step Jacobians, finite-difference dM/dq)
-measured in the same run, as a ratio.  The paper reports ~3 ms per dynamics step (Sec. 6.2) and
-about real time for 10 s of the prototype with ode15s.
+"""Benchmark: `python -m continuum_arm.bench [--quick] [--baseline REV]` (`make bench`) prints the speed
+of this checkout beside that of the baseline commit, measured in the same run, as ratios.
+
+The baseline (default BASELINE, the prototype path before the compiled pipeline: numba kernel and
+scipy's LSODA with a Python call per evaluation) is taken from git into a temporary folder and measured
+by the same script, `bench_measure.py`, in a subprocess; it needs numba (`pip install -e '.[bench]'`).
+Also printed: the compiled kernel against the brute-force oracle, CVODE's counts with the two
+Jacobians it can be given, and the tips' deviation from a tight-tolerance run. The paper reports ~3 ms
+per dynamics evaluation (Sec. 6.2) and about real time for 10 s of the prototype with ode15s.
 """
 from __future__ import annotations
 
 import argparse
+import json
+import os
+import subprocess
+import sys
+import tarfile
 import tempfile
 import time
+from io import BytesIO
 from pathlib import Path
 
 import numpy as np
-from scipy.integrate import solve_ivp
 
-from . import brute_force
+from . import bench_measure, brute_force
 from .arm import ContinuumArm
-from .modal import load_tables
 from .parameters import ArmParameters
-from .simulation import DEFAULT_ATOL, DEFAULT_METHOD, DEFAULT_RTOL, simulate
+from .scenarios import definitions
+from .simulation import DEFAULT_ATOL, DEFAULT_RTOL, simulate
 
-STEP_FORCE = 150.0        # N on actuator l33 from t = 0: bends the distal section near its limit
-SIM_TIME = 10.0           # s of prototype simulation
-BRUTE_SIM_TIME = 0.05     # s simulated by both paths for their ratio (the brute force is slow)
-# (rtol, atol) of the simulations, the first the reference of the tips' deviation; the default among them
-TOLERANCES = ((1e-8, 1e-11), (DEFAULT_RTOL, DEFAULT_ATOL), (1e-4, 1e-7), (1e-3, 1e-6))
-
-
-def _time_per_call(f, min_time: float) -> float:
-    """Best-of-3 seconds per call of f, each round lasting at least min_time."""
-    f()
-    best = np.inf
-    for _ in range(3):
-        n, start = 0, time.perf_counter()
-        while True:
-            f()
-            n += 1
-            elapsed = time.perf_counter() - start
-            if elapsed >= min_time:
-                break
-        best = min(best, elapsed / n)
-    return best
+BASELINE = "229cf5d"          # main before issue 9: numba kernel, LSODA through scipy
+REPO_ROOT = Path(__file__).resolve().parents[2]
+TIGHT = (1e-9, 1e-12)         # (rtol, atol) of the reference run for the tips' deviation
 
 
-def _state(arm: ContinuumArm, seed: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    rng = np.random.default_rng(seed)
-    return (rng.uniform(0.0, 0.065, arm.n_dof), rng.uniform(-0.1, 0.1, arm.n_dof),
-            rng.uniform(-20.0, 20.0, arm.n_dof))
+def baseline_figures(rev: str, quick: bool) -> dict | None:
+    """bench_measure run on the package of commit `rev` (None, with the reason printed, if it cannot)."""
+    try:
+        archive = subprocess.run(["git", "-C", str(REPO_ROOT), "archive", rev, "fmu_src", "scenarios"],
+                                 capture_output=True, check=True).stdout
+    except (OSError, subprocess.CalledProcessError) as err:
+        print(f"baseline {rev}: not measured, git archive failed ({err})")
+        return None
+    with tempfile.TemporaryDirectory(prefix="continuum_arm_baseline_") as tmp:
+        with tarfile.open(fileobj=BytesIO(archive)) as tar:
+            tar.extractall(tmp, filter="data")
+        env = dict(os.environ, PYTHONPATH=str(Path(tmp) / "fmu_src"))
+        script = Path(bench_measure.__file__)
+        run = subprocess.run([sys.executable, str(script)] + (["--quick"] if quick else []), env=env,
+                             capture_output=True, text=True, cwd=tmp)
+    if run.returncode != 0:
+        print(f"baseline {rev}: not measured ({run.stderr.strip().splitlines()[-1] if run.stderr else 'failed'}); "
+              "it needs numba: pip install -e '.[bench]'")
+        return None
+    return json.loads(run.stdout)
 
 
-def forward_dynamics_figures(quick: bool) -> None:
-    """Time per forward_dynamics call, recursive vs brute force, prototype and N = 1..10."""
-    print("forward_dynamics, seconds per call (recursive vs brute force, same run)")
-    print(f"{'arm':>12} {'recursive':>12} {'brute force':>12} {'ratio':>9}")
-    cases = [("prototype", ArmParameters.prototype())] + [
-        (f"N = {n}", ArmParameters.uniform(n)) for n in range(1, 11)]
-    for name, params in cases:
-        arm = ContinuumArm(params, progress=False)
-        q, dq, tau = _state(arm, 0)
-        fast = _time_per_call(lambda: arm.forward_dynamics(q, dq, tau), 0.05 if quick else 0.3)
-        slow = _time_per_call(lambda: brute_force.forward_dynamics(arm, q, dq, tau), 0.0)
-        print(f"{name:>12} {fast:12.3e} {slow:12.3e} {slow / fast:9.0f}")
+def ratio(old, new) -> str:
+    return f"{old / new:8.1f}x" if old and new else f"{'-':>9}"
 
 
-def simulation_figures(quick: bool) -> None:
-    """Wall time for SIM_TIME s of the prototype under a step force at several solver tolerances (the
-    tips' deviation from the tightest), and the first BRUTE_SIM_TIME s recursive vs brute force."""
+def growth(kernel: dict, key: str) -> str:
+    """The exponent p of cost ~ N^p, a least-squares fit over N >= 5."""
+    rows = [(int(k[2:]), v[key]) for k, v in kernel.items() if k.startswith("N=") and int(k[2:]) >= 5 and key in v]
+    if len(rows) < 2:
+        return "-"
+    N, t = np.log([r[0] for r in rows]), np.log([r[1] for r in rows])
+    return f"{np.polyfit(N, t, 1)[0]:.2f}"
+
+
+def print_kernel(new: dict, old: dict | None) -> None:
+    print("Right-hand side of Eq. 58 (forward_dynamics) and solver Jacobian, microseconds per call")
+    print(f"{'arm':>10} {'n':>4} | {'kernel':>9} {'API':>9} {'baseline':>9} {'ratio':>9} | "
+          f"{'Jac solver':>10} {'Jac API':>9} {'baseline':>9} {'ratio':>9}")
+    for name, row in new.items():
+        base = (old or {}).get(name, {})
+        us = lambda x: f"{x * 1e6:9.1f}" if x else f"{'-':>9}"  # noqa: E731
+        print(f"{name:>10} {row['n_dof']:4d} | {us(row['rhs_kernel'])} {us(row['rhs'])} {us(base.get('rhs'))} "
+              f"{ratio(base.get('rhs'), row['rhs_kernel'])} | {row['jacobian_solver'] * 1e6:10.1f} "
+              f"{us(row['jacobian'])} {us(base.get('jacobian'))} {ratio(base.get('jacobian'), row['jacobian_solver'])}")
+    print(f"  growth of the cost with N (N >= 5): kernel N^{growth(new, 'rhs_kernel')}, "
+          f"baseline N^{growth(old or {}, 'rhs')}")
+    print("  'kernel' and 'Jac solver' are the compiled calls as CVODE makes them (forward differences);"
+          " 'API' through ContinuumArm (input checks; central differences, 3x the evaluations);"
+          " the baseline's Jacobian omitted dG/dq and d(C dq)/dq.")
+
+
+def print_runs(title: str, new: dict, old: dict | None, stats: bool) -> None:
+    print(f"\n{title}")
+    print(f"{'run':>16} {'simulated':>9} | {'wall':>7} {'x real':>7} {'evals/s':>8} | {'baseline':>8} "
+          f"{'x real':>7} {'evals/s':>8} | {'speed-up':>8}")
+    for name, row in new.items():
+        base = (old or {}).get(name)
+        T = row["sim_time"]
+        per_s = lambda r: f"{r['nfev'] / T:8.0f}" if "nfev" in r else f"{'-':>8}"  # noqa: E731
+        left = f"{name:>16} {T:8.1f}s | {row['wall']:6.2f}s {T / row['wall']:7.1f} {per_s(row)} |"
+        right = (f" {base['wall']:7.2f}s {T / base['wall']:7.2f} {per_s(base)} | {base['wall'] / row['wall']:7.1f}x"
+                 if base else f" {'-':>8}")
+        print(left + right)
+        if stats and row.get("stats"):
+            s = row["stats"]
+            print(f"{'':>16} CVODE: {s['steps']} steps, {s['rhs_evaluations']} right-hand sides, {s['jacobians']} "
+                  f"Jacobians, {s['newton_iterations'] / max(s['steps'], 1):.2f} Newton iterations per step, "
+                  f"{s['newton_failures']} Newton failures, {s['error_test_failures']} error-test failures")
+
+
+def jacobian_figures(quick: bool) -> None:
+    """CVODE on planar_bending with the forward-difference Jacobian (the default) and the central one:
+    if the counts agree, the cheaper Jacobian costs nothing. And the tips against a TIGHT run."""
     arm = ContinuumArm(ArmParameters.prototype(), progress=False)
-    tau = np.zeros(arm.n_dof)
-    tau[8] = STEP_FORCE
-    sim_time = 1.0 if quick else SIM_TIME
-    t_eval = np.linspace(0.0, sim_time, int(round(sim_time * 30)) + 1)
-    print(f"\nsimulation of the prototype, {sim_time:g} s under a step force of {STEP_FORCE:g} N on l33, "
-          f"{DEFAULT_METHOD}")
-    print(f"{'rtol':>8} {'atol':>8} {'wall (s)':>9} {'x real time':>11} {'evaluations/s':>14} {'tips vs first':>14}")
-    reference = None
-    for rtol, atol in TOLERANCES:
+    planar = definitions.load_scenario("planar_bending")
+    stop = 1.0 if quick else planar.stop_time
+    t = np.arange(0.0, stop + 1e-9, bench_measure.OUTPUT_INTERVAL)
+    p = bench_measure.held_inputs(planar, [f"p[{k + 1}]" for k in range(9)], t)
+    print(f"\nCVODE's Jacobian on planar_bending ({stop:g} s, rtol {DEFAULT_RTOL:g}, atol {DEFAULT_ATOL:g})")
+    runs = {}
+    for jacobian in ("forward", "central"):
         start = time.perf_counter()
-        result = simulate(arm, t_eval, np.zeros(arm.n_dof), np.zeros(arm.n_dof), lambda t: tau, rtol=rtol,
-                          atol=atol)
+        runs[jacobian] = simulate(arm, t, np.zeros(9), np.zeros(9), p=p, jacobian=jacobian)
         wall = time.perf_counter() - start
-        reference = result.tips if reference is None else reference
-        default = " (default)" if (rtol, atol) == (DEFAULT_RTOL, DEFAULT_ATOL) else ""
-        print(f"{rtol:8.0e} {atol:8.0e} {wall:9.2f} {sim_time / wall:11.2f} {result.nfev / sim_time:14.0f} "
-              f"{np.abs(result.tips - reference).max():12.1e} m{default}")
-
-    def brute_rhs(t, x):
-        n = arm.n_dof
-        return np.concatenate([x[n:], brute_force.forward_dynamics(arm, x[:n], x[n:], tau)])
-
-    window = np.array([0.0, BRUTE_SIM_TIME])
-    start = time.perf_counter()
-    simulate(arm, window, np.zeros(arm.n_dof), np.zeros(arm.n_dof), lambda t: tau)
-    fast_window = time.perf_counter() - start
-    start = time.perf_counter()
-    brute = solve_ivp(brute_rhs, (0.0, BRUTE_SIM_TIME), np.zeros(2 * arm.n_dof), method=DEFAULT_METHOD,
-                      rtol=DEFAULT_RTOL, atol=DEFAULT_ATOL)
-    slow_window = time.perf_counter() - start
-    print(f"  first {BRUTE_SIM_TIME:g} s (the stiffest part), recursive {fast_window:.3f} s wall, "
-          f"brute force {slow_window:.1f} s wall ({brute.nfev} evaluations), "
-          f"ratio {slow_window / fast_window:.0f}")
+        s = runs[jacobian].stats
+        print(f"{jacobian:>9}: {wall:5.2f} s, {s['steps']} steps, {s['rhs_evaluations']} right-hand sides, "
+              f"{s['jacobians']} Jacobians, {s['newton_iterations']} Newton iterations, "
+              f"{s['newton_failures']} Newton failures")
+    tight = simulate(arm, t, np.zeros(9), np.zeros(9), p=p, rtol=TIGHT[0], atol=TIGHT[1])
+    print(f"  tips at the default tolerances vs rtol {TIGHT[0]:g}, atol {TIGHT[1]:g}: "
+          f"{np.abs(runs['forward'].tips - tight.tips).max():.1e} m (forward), "
+          f"{np.abs(runs['central'].tips - tight.tips).max():.1e} m (central)")
 
 
-def startup_figures() -> None:
-    """Cold derivation of the order-11 tables (sympy) and a warm start from the cache."""
-    with tempfile.TemporaryDirectory() as folder:
-        start = time.perf_counter()
-        load_tables(11, cache_dir=Path(folder), progress=False)
-        cold = time.perf_counter() - start
-        start = time.perf_counter()
-        ContinuumArm(ArmParameters.prototype(), cache_dir=Path(folder), progress=False)
-        warm = time.perf_counter() - start
-    print(f"order-11 tables: cold derivation {cold:.2f} s, warm start of ContinuumArm {warm:.3f} s\n")
+def brute_force_figures() -> None:
+    arm = ContinuumArm(ArmParameters.prototype(), progress=False)
+    rng = np.random.default_rng(0)
+    q, dq, tau = rng.uniform(0.0, 0.065, 9), rng.uniform(-0.2, 0.2, 9), rng.uniform(-20.0, 20.0, 9)
+    fast = bench_measure.per_call(lambda: arm.forward_dynamics(q, dq, tau), 0.2)
+    slow = bench_measure.per_call(lambda: brute_force.forward_dynamics(arm, q, dq, tau), 0.0)
+    print(f"\nforward_dynamics of the prototype: {fast * 1e6:.1f} us, brute force (quadrature, complex steps) "
+          f"{slow * 1e3:.0f} ms: {slow / fast:.0f}x")
 
 
-def main(quick: bool = False) -> None:
-    startup_figures()
-    forward_dynamics_figures(quick)
-    simulation_figures(quick)
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--quick", action="store_true", help="shorter timings, 1 s simulations, N <= 10")
+    parser.add_argument("--baseline", default=BASELINE, help=f"the commit to compare with (default {BASELINE})")
+    args = parser.parse_args()
+    new = json.loads(subprocess.run([sys.executable, bench_measure.__file__] + (["--quick"] if args.quick else []),
+                                    capture_output=True, text=True, check=True).stdout)
+    old = baseline_figures(args.baseline, args.quick)
+    print(f"this checkout against {args.baseline}, measured in the same run on {os.cpu_count()} cores\n")
+    print_kernel(new["kernel"], old and old["kernel"])
+    print_runs("The library's simulate (CVODE; baseline LSODA), planar_bending and the passive 10-section arm",
+               new["library"], old and old["library"], stats=True)
+    print_runs("The FMU through fmpy (simulate_fmu in one process, second run)", new["fmu"], old and old["fmu"],
+               stats=False)
+    jacobian_figures(args.quick)
+    brute_force_figures()
 
 
 if __name__ == "__main__":
-    parser = argparse.ArgumentParser(description=__doc__)
-    parser.add_argument("--quick", action="store_true", help="shorter timings and a 1 s simulation")
-    main(parser.parse_args().quick)
+    main()

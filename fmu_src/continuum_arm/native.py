@@ -286,6 +286,8 @@ class Solver:
 
     def __init__(self, model: Model, area: np.ndarray, rate: float, rtol: float, atol: float,
                  first_step: float, max_steps: int, jacobian: str = "forward"):
+        if jacobian not in JACOBIANS:
+            raise ValueError(f"jacobian = {jacobian!r}: expected one of {list(JACOBIANS)}")
         self.model = model   # the solver uses it: keep it alive as long as the solver
         self._lib = model._lib
         self._ptr = self._lib.ca_solver_new(model._ptr, np.ascontiguousarray(area, dtype=float), rate, rtol,

@@ -133,11 +133,13 @@ class ArmSimulator:
     The solver keeps running while tau and p stay the same, so the trajectory depends on where the
     inputs change, not on how often the state is read.  `state()`/`restore()` round-trip everything
     (time, q, dq, the rate limiter) as plain Python data; the solver restarts after a restore.
-    With method "CVODE" (the default) the whole integration runs in compiled code.
+    With method "CVODE" (the default) the whole integration runs in compiled code; its Jacobian comes
+    from forward differences of the kernel, or with jacobian="central" from the more exact central ones
+    (`ContinuumArm.state_jacobian`; `make bench` compares the two).
     """
 
     def __init__(self, arm: ContinuumArm, t0: float, q0, dq0, rtol: float = DEFAULT_RTOL,
-                 atol: float = DEFAULT_ATOL, method: str = DEFAULT_METHOD):
+                 atol: float = DEFAULT_ATOL, method: str = DEFAULT_METHOD, jacobian: str = "forward"):
         _check_settings(rtol, atol, method)
         self.arm, self.method = arm, method
         zero = np.zeros(arm.n_dof)
@@ -145,7 +147,7 @@ class ArmSimulator:
         x0 = np.concatenate([arm._vector(q0, "q0"), arm._vector(dq0, "dq0")])
         if method == CVODE:
             self._cvode = native.Solver(arm._model, arm.params.per_actuator("area"), arm.params.pressure_rate,
-                                        rtol, atol, FIRST_STEP, MAX_STEPS)
+                                        rtol, atol, FIRST_STEP, MAX_STEPS, jacobian)
             self._cvode.set_state(float(t0), x0)
             self._t = float(t0)
             self._held_to_solver()
@@ -250,14 +252,16 @@ class SimulationResult:
 
 
 def simulate(arm: ContinuumArm, t_eval, q0, dq0, tau=None, p=None, rtol: float = DEFAULT_RTOL,
-             atol: float = DEFAULT_ATOL, method: str | None = None, progress: bool = False) -> SimulationResult:
+             atol: float = DEFAULT_ATOL, method: str | None = None, progress: bool = False,
+             jacobian: str = "forward") -> SimulationResult:
     """Integrate Eq. 58 and sample q, dq and the section tips at the times t_eval.
 
     tau (N) is a callable tau(t) -> (3N,) or an array (len(t_eval), 3N) of samples; p (bar) is an
     array of pressure-command samples.  Samples are held from their time to the next (zero-order
     hold, as an FMU's inputs); pressures pass through the rate limiter and the effective areas.
     method: "CVODE" (the default for samples), or one of scipy's "LSODA" (the default for a callable,
-    which needs a Python call at every evaluation), "BDF", "Radau".
+    which needs a Python call at every evaluation), "BDF", "Radau"; jacobian: that of CVODE
+    (`ArmSimulator`).
     """
     t_eval = np.asarray(t_eval, dtype=float)
     if t_eval.ndim != 1 or t_eval.size == 0 or not np.all(np.isfinite(t_eval)) or np.any(np.diff(t_eval) <= 0):
@@ -272,7 +276,8 @@ def simulate(arm: ContinuumArm, t_eval, q0, dq0, tau=None, p=None, rtol: float =
         sim.integrator.set_force(tau)
         samples = None
     else:
-        sim = ArmSimulator(arm, t_eval[0], q0, dq0, rtol=rtol, atol=atol, method=method or DEFAULT_METHOD)
+        sim = ArmSimulator(arm, t_eval[0], q0, dq0, rtol=rtol, atol=atol, method=method or DEFAULT_METHOD,
+                           jacobian=jacobian)
         samples = [_samples(x, name, shape) for x, name in ((tau, "tau"), (p, "p"))]
     xs = np.empty((t_eval.size, 2 * arm.n_dof))
     p_lim = np.zeros(shape)

@@ -165,9 +165,8 @@ os._exit(0)
 def extracted(fmu: Path) -> Path:
     """The FMU unpacked once into a folder beside it, named after its content hash.
 
-    fmpy simulates an unpacked folder as it does the .fmu; keeping the folder keeps the numba cache the
-    FMU's kernels write into its resources, so only the first run of a build compiles them. Folders of
-    other builds are removed once they are STALE_EXTRACTION_AGE old (a run may still be using them).
+    fmpy simulates an unpacked folder as it does the .fmu; keeping the folder spares every later run of
+    the same build the unpacking. Folders of other builds are removed once they are STALE_EXTRACTION_AGE old (a run may still be using them).
     """
     import hashlib
     import shutil
@@ -219,7 +218,6 @@ def simulate(scenario: Scenario, fmu: Path, stop_time: float | None = None, inpu
         inputs = input_table(scenario, _fmu_inputs(md), stop)
     values = {k: float(v) for k, v in (scenario.start_values if start_values is None else start_values).items()}
     folder = extracted(Path(fmu))
-    first_run = not any(folder.rglob("*.nbi"))  # no numba cache index yet
     with tempfile.TemporaryDirectory(prefix="continuum_arm_fmpy_") as tmp:
         job = {"fmu": str(folder), "stop_time": stop, "output_interval": float(output_interval),
                "start_values": values, "relative_tolerance": values.get("rtol"),
@@ -227,7 +225,7 @@ def simulate(scenario: Scenario, fmu: Path, stop_time: float | None = None, inpu
                "messages": str(Path(tmp) / "messages.json")}
         np.save(job["inputs"], inputs)
         (Path(tmp) / "job.json").write_text(json.dumps(job), encoding="utf-8")
-        desc = scenario.name + (" (first run of this FMU: compiling its kernels)" if first_run else "")
+        desc = scenario.name
         bar = tqdm(total=round(stop, 6), desc=desc, unit="s", disable=not progress,
                    bar_format="{desc}: {percentage:3.0f}%|{bar}| {n:.2f}/{total:.2f} s simulated "
                               "[{elapsed}<{remaining}]")

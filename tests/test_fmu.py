@@ -4,7 +4,7 @@ The FMU is run with `fmpy.simulate_fmu` (structured input arrays) and, for the F
 simulate_fmu hides (FMU state, errors, reset, several instances), with fmpy's FMU2Slave.
 
 This process imports `continuum_arm` before it loads an FMU, so the FMU's slave runs this checkout's
-code (pythonfmu imports by module name, and the name is taken), with its compiled kernels cached.
+code (pythonfmu imports by module name, and the name is taken), with its compiled kernel.
 Tolerances: rtol 1e-6 / atol 1e-8 unless stated, to keep the file within a few minutes; what is compared
 is the FMU against the library or against itself, run on the same solver, not the solver's accuracy.
 """
@@ -202,13 +202,14 @@ def test_model_description_validates_with_units_and_start_values(proto_fmu):
     assert {k: start[k] for k in expected} == pytest.approx(expected, rel=1e-15)
     assert start["section[1].Ixx"] == pytest.approx(0.13 * 0.0125**2 / 2)
 
-    # The shipped resources: the package (no bytecode; numba's cache only), its table, the config.
+    # The shipped resources: the package (no bytecode; its compiled kernel), its table, the config.
     with zipfile.ZipFile(proto_fmu) as z:
         names = z.namelist()
         config = json.loads(z.read("resources/continuum_arm_fmu.json"))
     assert "resources/continuum_arm/generated/modal_order11.npz" in names
     assert "resources/continuum_arm/fmu/slave.py" in names
-    assert not [n for n in names if "__pycache__" in n and not n.endswith((".nbi", ".nbc"))]
+    assert not [n for n in names if "__pycache__" in n]
+    assert [n for n in names if n.startswith("resources/continuum_arm/_native.")]
     assert config["order"] == 11 and config["settings"]["arm"] == ArmParameters.prototype().to_dict()
 
 
@@ -253,21 +254,17 @@ def test_requirements_cover_the_runtime_imports(proto_fmu):
 
 def test_a_fresh_python_runs_the_fmu_with_the_shipped_compiled_kernels(proto_fmu):
     """In a process that has not imported continuum_arm (as any other host), the FMU's own copy runs,
-    and numba loads the kernels compiled at build time instead of compiling them (tens of seconds)."""
-    pytest.importorskip("numba")
+    with the kernel compiled at build time (tests/test_native.py: with no compiler on PATH)."""
     code = ("import sys; from fmpy import simulate_fmu; "
             f"res = simulate_fmu({str(proto_fmu)!r}, stop_time=0.1, output_interval=0.05, output=['tip[3].z']); "
             "print('RESULT', res['tip[3].z'][-1]); print('PACKAGE', sys.modules['continuum_arm'].__file__, flush=True)")
-    env = {**os.environ, "NUMBA_DEBUG_CACHE": "1"}
-    env.pop("NUMBA_CACHE_DIR", None)
-    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=300,
+    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300,
                          cwd=proto_fmu.parent)
     assert run.returncode == 0, run.stderr
     lines = run.stdout.splitlines()
     package = next(line for line in lines if line.startswith("PACKAGE")).split()[1]
     assert Path(package).parent.parent.name == "resources"  # the FMU's copy, not this checkout
     assert 0.47 < float(next(line for line in lines if line.startswith("RESULT")).split()[1]) < 0.475
-    assert not [line for line in lines if "data saved" in line], "numba compiled at run time"
 
 
 # ------------------------------------------------------------------------------------- simulation

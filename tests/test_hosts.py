@@ -3,10 +3,10 @@
 Every host runs in a Python process of its own (`_start_host`): a host that crashes (libcosim and Ecos
 abort or segfault on some FMU failures, see `continuum_arm.hosts`) then fails one test with its output
 instead of ending the session. Those processes import this checkout's `continuum_arm` before loading the
-FMU, so the slave runs this checkout's code with its numba kernels cached; the `ecos` program and
-`test_one_process_instantiates_the_fmu_again` run the FMU's own copy of the package, with the kernels
-the FMU ships (compiled again on the first doStep if they do not fit this numba: 20-40 s on 2 cores).
-The missing-dependency tests use venvs made of links to this one's packages, less scipy or numba.
+FMU, so the slave runs this checkout's code and compiled kernel; the `ecos` program and
+`test_one_process_instantiates_the_fmu_again` run the FMU's own copy of the package, with the compiled
+kernel the FMU ships. The missing-dependency tests use venvs made of links to this one's packages, less
+scipy or scikit-sundae (SUNDIALS).
 
 The planar scenario is the paper's Sec. 5.4 (p[9] = 6 bar from 0 s, p[5] = 5 bar from 3.2 s, p[1] = 5 bar
 from 7.55 s), on a communication grid of 1/32 s, so that every host's times are exact binary fractions
@@ -258,15 +258,21 @@ def _site_packages(prefix: Path) -> Path:
     return prefix / "lib" / f"python{sys.version_info.major}.{sys.version_info.minor}" / "site-packages"
 
 
-@pytest.fixture(scope="module", params=["scipy", "numba"])
-def venv_without(request, tmp_path_factory) -> tuple[Path, str]:
-    """(python, missing): a venv with this one's packages except `missing` (and continuum_arm).
+# A requirement of the FMU -> (its module, the entries of site-packages that hold it, what the FMU's log says).
+MISSING = {"scipy>=1.11": ("scipy", ("scipy",), "No module named 'scipy'"),
+           "scikit-sundae==1.2.0": ("sksundae", ("sksundae", "scikit_sundae"),
+                                    "SUNDIALS is missing: scikit-sundae is not installed")}
 
-    Made of symbolic links to this environment's site-packages, so it needs no network. numba goes with
-    llvmlite, its compiler.
+
+@pytest.fixture(scope="module", params=sorted(MISSING))
+def venv_without(request, tmp_path_factory) -> tuple[Path, str]:
+    """(python, requirement): a venv with this one's packages except the requirement's (and continuum_arm).
+
+    Made of symbolic links to this environment's site-packages, so it needs no network.
     """
-    missing = request.param
-    hidden = {"scipy": ("scipy",), "numba": ("numba", "llvmlite")}[missing] + ("continuum_arm", "__editable__")
+    requirement = request.param
+    missing, entries, _ = MISSING[requirement]
+    hidden = entries + ("continuum_arm", "__editable__")
     prefix = tmp_path_factory.mktemp(f"venv_without_{missing}")
     subprocess.run([sys.executable, "-m", "venv", "--without-pip", str(prefix)], check=True)
     target = _site_packages(prefix)
@@ -277,7 +283,7 @@ def venv_without(request, tmp_path_factory) -> tuple[Path, str]:
     probe = subprocess.run([str(python), "-c", f"import fmpy, libcosimpy\ntry:\n import {missing}\nexcept "
                             f"ImportError:\n print('hidden')"], capture_output=True, text=True, env=_clean_env())
     assert probe.stdout.strip() == "hidden", probe.stdout + probe.stderr
-    return python, missing
+    return python, requirement
 
 
 MISSING_FMPY = """
@@ -328,9 +334,13 @@ def _run_in(python: Path, script: str, fmu: Path, cwd: Path) -> tuple[int, str]:
     return proc.returncode, proc.stdout + proc.stderr
 
 
-def _names_the_cause(log: str, missing: str) -> bool:
-    return (f"No module named '{missing}'" in log and "cannot import the continuum_arm package" in log
-            and "requirements.txt" in log)
+def _names_the_cause(log: str, requirement: str) -> bool:
+    """The log says what is missing and how to install it (scipy: the package cannot be imported at all;
+    scikit-sundae: the package imports, its solver's libraries are missing)."""
+    says = MISSING[requirement][2]
+    if requirement.startswith("scipy"):
+        return says in log and "cannot import the continuum_arm package" in log and "requirements.txt" in log
+    return says in log and f"pip install {requirement}" in log
 
 
 def test_missing_dependency_is_logged_by_fmpy(venv_without, fmu, tmp_path):
@@ -366,17 +376,17 @@ def test_pythonfmu_deploy_installs_the_fmus_requirements(fmu, tmp_path):
                           capture_output=True, text=True, env={**os.environ, **PIP_OFFLINE}, timeout=300)
     out = proc.stdout + proc.stderr
     assert proc.returncode == 0, out
-    for requirement in ("numpy>=1.26", "scipy>=1.11", "numba>=0.60", "tqdm>=4.66"):
+    for requirement in ("numpy>=1.26", "scipy>=1.11", "scikit-sundae==1.2.0", "tqdm>=4.66"):
         assert f"Requirement already satisfied: {requirement}" in out, f"{requirement} not requested:\n{out}"
 
 
 def test_pythonfmu_deploy_asks_for_exactly_what_is_missing(venv_without, fmu, tmp_path):
-    """In a host environment without scipy (or numba), deploy asks pip for it: offline, pip says it has
-    no such distribution, and keeps what is there."""
+    """In a host environment without scipy (or scikit-sundae), deploy asks pip for it: offline, pip says it
+    has no such distribution, and keeps what is there."""
     python, missing = venv_without
     proc = subprocess.run([str(python), "-m", "pythonfmu", "deploy", "-f", str(fmu)], cwd=tmp_path,
                           capture_output=True, text=True, env=_clean_env(**PIP_OFFLINE), timeout=300)
     out = proc.stdout + proc.stderr
     assert proc.returncode != 0, out
-    assert f"No matching distribution found for {missing}>=" in out, out
+    assert f"No matching distribution found for {missing}" in out, out
     assert "Requirement already satisfied: numpy>=1.26" in out, out

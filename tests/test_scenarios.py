@@ -416,16 +416,10 @@ def test_ten_section_arm_only_loses_energy(short_run, arms):
 
 def linearized_decay_rate(arm, q_star: np.ndarray) -> tuple[float, float]:
     """(sigma, omega) of the slowest mode of Eq. 58 linearized at the rest pose q* (dq = 0): the
-    eigenvalue -sigma +- i omega of [[0, I], [d ddq/dq, d ddq/d dq]] with the largest real part. The
-    library's solver Jacobian leaves out dG/dq; it is added here by central differences."""
+    eigenvalue -sigma +- i omega of [[0, I], [d ddq/dq, d ddq/d dq]] with the largest real part (the
+    library's state_jacobian, every term included; tested against finite differences in test_eq58_terms)."""
     n = arm.n_dof
     J_q, J_dq = arm.state_jacobian(q_star, np.zeros(n), arm.gravity_force(q_star) + arm.elastic_force(q_star))
-    dG = np.empty((n, n))
-    for j in range(n):
-        e = np.zeros(n)
-        e[j] = 1e-7
-        dG[:, j] = (arm.gravity_force(q_star + e) - arm.gravity_force(q_star - e)) / 2e-7
-    J_q = J_q - np.linalg.solve(arm.mass_matrix(q_star), dG)
     eigenvalues = np.linalg.eigvals(np.block([[np.zeros((n, n)), np.eye(n)], [J_q, J_dq]]))
     slowest = eigenvalues[np.argmax(eigenvalues.real)]
     return -slowest.real, abs(slowest.imag)

@@ -153,6 +153,10 @@ def main() -> None:
                new["library"], old and old["library"], stats=True)
     print_runs("The FMU through fmpy (simulate_fmu in one process, second run)", new["fmu"], old and old["fmu"],
                stats=False)
+    for name, row in new["fmu"].items():
+        base = ((old or {}).get("fmu") or {}).get(name, {})
+        before = f"; baseline {base['first_step']:.2f} s" if "first_step" in base else ""
+        print(f"  {name}: first doStep done {row['first_step']:.2f} s after a fresh Python started loading the FMU{before}")
     jacobian_figures(args.quick)
     brute_force_figures()
 

@@ -141,8 +141,38 @@ def fmu_figures(sim_time: float) -> dict:
                 simulate_fmu(folder, stop_time=stop, output_interval=OUTPUT_INTERVAL, input=inputs,
                              start_values=dict(scenario.start_values))
                 walls.append(time.perf_counter() - start)
-            out[name] = {"sim_time": stop, "wall": walls[-1], "first_wall": walls[0]}
+            out[name] = {"sim_time": stop, "wall": walls[-1], "first_wall": walls[0],
+                         "first_step": first_step_after_load(folder)}
     return out
+
+
+FIRST_STEP_SOURCE = """
+import sys, time
+start = time.perf_counter()
+from fmpy import read_model_description
+from fmpy.fmi2 import FMU2Slave
+md = read_model_description(sys.argv[1])
+slave = FMU2Slave(guid=md.guid, unzipDirectory=sys.argv[1], modelIdentifier=md.coSimulation.modelIdentifier)
+slave.instantiate()
+slave.setupExperiment(startTime=0.0)
+slave.enterInitializationMode()
+slave.exitInitializationMode()
+slave.doStep(currentCommunicationPoint=0.0, communicationStepSize=1.0 / 30.0)
+print(time.perf_counter() - start)
+sys.stdout.flush()
+import os
+os._exit(0)
+"""
+
+
+def first_step_after_load(folder: str) -> float:
+    """Seconds from the start of a fresh Python (fmpy imported, the FMU loaded) to the end of its first
+    doStep: what a host waits before the FMU runs."""
+    import subprocess
+
+    run = subprocess.run([sys.executable, "-c", FIRST_STEP_SOURCE, folder], capture_output=True, text=True,
+                         check=True, timeout=600)
+    return float(run.stdout.split()[-1])
 
 
 def main(argv=None) -> None:

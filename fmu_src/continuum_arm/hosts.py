@@ -73,7 +73,7 @@ GRID_TOL = 1e-9                # s, how far an event time may be from a communic
 NS_PER_S = 1_000_000_000       # libcosim counts time in integer nanoseconds
 ECOS_MIN_STEPS = 10            # `ecos simulate` divides by numSteps // 10 in its progress report (SIGFPE)
 ECOS_BINARIES = ("ecos", "proxyfmu")  # ecospy's native programs, shipped without the execute bit
-ECOS_CLI_TIMEOUT = 600.0       # s; compiling the numba kernels (if the FMU's cache does not fit) takes ~30 s
+ECOS_CLI_TIMEOUT = 600.0       # s; far above a run of the scenarios (seconds)
 SCENARIO_NS = "http://github.com/Ecos-platform/libecos/resources/schema/ScenarioConfig"
 CSV_CONFIG_NS = "http://github.com/Ecos-platform/libecos/resources/schema/CsvConfig"
 

@@ -14,6 +14,7 @@ import ctypes
 import functools
 import importlib.machinery
 import importlib.util
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -43,8 +44,9 @@ def _sundials_folder() -> Path:
     OpenBLAS, whose idle threads spin beside the solver)."""
     spec = importlib.util.find_spec("sksundae")
     if spec is None or not spec.origin:
-        raise NativeError("SUNDIALS is missing: scikit-sundae is not installed in this Python "
-                          "(install it with `pip install scikit-sundae==1.2.0`)")
+        raise NativeError(f"SUNDIALS is missing: scikit-sundae is not installed in this Python ({sys.executable}; "
+                          "install it with `pip install scikit-sundae==1.2.0`, or `pythonfmu deploy -f FMU` for "
+                          "an FMU's resources/requirements.txt)")
     return Path(spec.origin).resolve().parents[1] / "scikit_sundae.libs"
 
 

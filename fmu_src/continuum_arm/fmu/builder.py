@@ -8,8 +8,8 @@
 3. stages, in a temporary folder, the slave's entry module, a copy of the whole `continuum_arm`
    package (no ``__pycache__``, only the table of `order`), the JSON configuration (model identifier,
    order, sections, the settings whose values become the start values) and a requirements.txt,
-4. runs the staged slave for one step in that Python, which also leaves numba's compiled kernels in the
-   stage, to be shipped (see `_warm_up`),
+4. runs the staged slave for one step in that Python, a smoke test of the staged code there
+   (see `_trial_step`),
 5. builds with pythonfmu's `FmuBuilder` (FMU state get/set and serialization enabled),
 6. compiles the Linux loader (loader.c, needs a C compiler at build time only) and makes it the FMU's
    binaries/linux64/<id>.so, pythonfmu's binary beside it as libpythonfmu-export.so: the loader starts
@@ -40,9 +40,11 @@ from .slave import CONFIG_FORMAT, CONFIG_NAME, PACKAGE_DIR
 
 DEFAULT_MODEL_IDENTIFIER = "ContinuumArm"
 ENTRY_MODULE = "continuum_arm_fmu"  # resources/continuum_arm_fmu.py, named in resources/slavemodule.txt
-# What the shipped package imports at run time (sympy only to derive tables, which the FMU never does;
-# tests/test_fmu.py checks this list against the slave's imports), for `pythonfmu deploy`.
-REQUIREMENTS = ("numpy>=1.26", "scipy>=1.11", "tqdm>=4.66", "numba>=0.60")
+# What the shipped package needs at run time (sympy only to derive tables, which the FMU never does;
+# tests/test_fmu.py checks this list against the slave's imports), for `pythonfmu deploy`: each
+# requirement with the module it provides (scikit-sundae: the SUNDIALS libraries of native.py).
+REQUIREMENTS = {"numpy>=1.26": "numpy", "scipy>=1.11": "scipy", "tqdm>=4.66": "tqdm",
+                "scikit-sundae==1.2.0": "sksundae"}
 MODEL_DESCRIPTION = "modelDescription.xml"
 LOADER_SOURCE = Path(__file__).with_name("loader.c")
 PYTHONFMU_BINARY = "libpythonfmu-export.so"  # pythonfmu's Linux binary in the FMU, beside the loader
@@ -166,7 +168,7 @@ def _build(output: Path, params: ArmParameters, order: int, model_identifier: st
         script = stage / f"{ENTRY_MODULE}.py"
         script.write_text(ENTRY_SOURCE, encoding="utf-8")
         loader = _compile_loader(Path(tmp) / "loader.so") if _builds_linux_loader() else None
-        compiled = _warm_up(package, stage, target, Path(tmp) / "warm_up_path")
+        _trial_step(stage, target, Path(tmp) / "trial_path")
 
         built_dir = Path(tmp) / "built"
         saved_path = list(sys.path)
@@ -179,8 +181,7 @@ def _build(output: Path, params: ArmParameters, order: int, model_identifier: st
             # FmuBuilder puts the staging folder on sys.path and imports the entry module by name.
             sys.path[:] = saved_path
             sys.modules.pop(ENTRY_MODULE, None)
-        _postprocess(Path(built), output, params.n_sections,
-                     {f"resources/{p.relative_to(stage).as_posix()}": p for p in compiled}, loader)
+        _postprocess(Path(built), output, params.n_sections, loader)
     return output
 
 
@@ -188,7 +189,7 @@ def _build(output: Path, params: ArmParameters, order: int, model_identifier: st
 
 # Run in the target Python: what the loader and the build need to know about it, as JSON.
 PYTHON_PROBE = """
-import importlib.metadata, importlib.util, json, os, sys, sysconfig
+import importlib.util, json, os, sys, sysconfig
 v = sysconfig.get_config_var
 candidates = []
 for folder in (v("LIBDIR"), os.path.join(sys.base_prefix, "lib")):
@@ -197,17 +198,11 @@ for folder in (v("LIBDIR"), os.path.join(sys.base_prefix, "lib")):
         if folder and name and name.endswith((".so", ".so.1.0")):
             candidates.append(os.path.join(folder, name))
 libpython = next((c for c in candidates if os.path.isfile(c)), "")
-def version(name):
-    try:
-        return importlib.metadata.version(name)
-    except importlib.metadata.PackageNotFoundError:
-        return None
 print(json.dumps({
     "executable": sys.executable, "version": "%d.%d" % sys.version_info[:2], "full_version": sys.version,
     "prefix": sys.prefix, "base_prefix": sys.base_prefix, "stdlib": sysconfig.get_path("stdlib"),
     "libpython": os.path.realpath(libpython) if libpython else "", "libpython_candidates": candidates,
     "missing": [m for m in sys.argv[1:] if importlib.util.find_spec(m) is None],
-    "numba": version("numba"),
 }))
 """
 
@@ -217,12 +212,12 @@ def describe_python(python: str | os.PathLike | None = None) -> dict:
 
     Keys: executable (as given, not resolved: a venv's bin/python selects the venv), version ("3.11"),
     prefix, base_prefix, stdlib, libpython (its shared library, "" if it has none), missing (the FMU's
-    requirements it cannot import), numba (its numba version or None).
+    requirements it cannot import).
     """
     executable = os.path.abspath(os.fspath(python)) if python is not None else sys.executable
     if not (os.path.isfile(executable) and os.access(executable, os.X_OK)):
         raise ValueError(f"--python {python}: {executable} is not an executable file")
-    modules = [r.split(">")[0].split("=")[0].split("<")[0] for r in REQUIREMENTS]
+    modules = list(REQUIREMENTS.values())
     try:
         run = subprocess.run([executable, "-c", PYTHON_PROBE, *modules], capture_output=True, text=True,
                              timeout=PROBE_TIMEOUT, env=_clean_python_env())
@@ -291,38 +286,25 @@ def _compile_loader(output: Path) -> Path:
     return output
 
 
-# ----------------------------------------------------------------------------------------- warm-up
+# ------------------------------------------------------------------------------------- trial step
 
-def _warm_up(package: Path, stage: Path, target: dict, path_dir: Path) -> list[Path]:
-    """Run the staged slave once in the target Python; return the fresh numba cache files it leaves.
-
-    The kernels are compiled with numba (`cache=True`), which caches next to the sources, keyed by a
-    hash of the source file: shipped in the FMU, the cache spares every host process the compilation
-    (tens of seconds) as long as its machine and numba version match; otherwise numba compiles as
-    usual. The stage's cache is seeded from the package's, so only what changed is compiled here; only
-    the entries of the current sources are shipped. The run is also a smoke test of the staged FMU code
-    in the Python the FMU is built for (pythonfmu comes from `path_dir`, as the FMU ships its own).
-    """
+def _trial_step(stage: Path, target: dict, path_dir: Path) -> None:
+    """Run the staged slave for one step in the target Python: a smoke test of the staged FMU code in the
+    Python the FMU is built for (pythonfmu comes from `path_dir`, as the FMU ships its own)."""
     import pythonfmu
 
-    for cached in package.rglob("__pycache__/*.nb[ic]"):
-        target_file = stage / PACKAGE_DIR / cached.relative_to(package)
-        target_file.parent.mkdir(parents=True, exist_ok=True)
-        shutil.copy2(cached, target_file)
     shutil.copytree(Path(pythonfmu.__file__).parent, path_dir / "pythonfmu",
                     ignore=shutil.ignore_patterns("__pycache__", "tests", "resources"))
-    env = {k: v for k, v in _clean_python_env().items() if k not in ("NUMBA_CACHE_DIR", "NUMBA_DISABLE_JIT")}
     python = target["executable"]
-    run = subprocess.run([python, "-c", WARM_UP_SOURCE, str(stage), str(path_dir)], capture_output=True,
-                         text=True, env=env, timeout=WARM_UP_TIMEOUT)
+    run = subprocess.run([python, "-c", TRIAL_SOURCE, str(stage), str(path_dir)], capture_output=True,
+                         text=True, env=_clean_python_env(), timeout=TRIAL_TIMEOUT)
     if run.returncode != 0:
         raise RuntimeError(f"the staged FMU code failed its trial step in {python} (the Python the FMU is for; "
                            f"install resources/requirements.txt there):\n{run.stdout}{run.stderr}")
-    return _fresh_numba_cache(stage / PACKAGE_DIR, target["numba"])
 
 
-WARM_UP_TIMEOUT = 900  # s, a cold numba compilation of every kernel takes well under this
-WARM_UP_SOURCE = """
+TRIAL_TIMEOUT = 300  # s; the trial step takes about a second
+TRIAL_SOURCE = """
 import sys
 from pathlib import Path
 stage = Path(sys.argv[1])
@@ -332,7 +314,7 @@ import continuum_arm
 if Path(continuum_arm.__file__).resolve().parent != (stage / "continuum_arm").resolve():
     sys.exit(f"imported {continuum_arm.__file__} instead of the staged package")
 from continuum_arm.fmu.slave import ContinuumArmSlave
-slave = ContinuumArmSlave(instance_name="warm-up", resources=str(stage))
+slave = ContinuumArmSlave(instance_name="trial", resources=str(stage))
 slave.setup_experiment(0.0)
 slave.enter_initialization_mode()
 slave.set_real([v.value_reference for v in slave.vars.values() if v.name == "p[1]"], [1.0])
@@ -342,36 +324,6 @@ errors = [m.msg for m in slave.log_queue if m.status >= 2]
 if not ok or errors:
     sys.exit("\\n".join(errors) or "do_step returned False")
 """
-
-
-def _fresh_numba_cache(package: Path, numba_version: str | None) -> list[Path]:
-    """The numba cache files (index .nbi and the data .nbc it names) that match the current sources.
-
-    Reads numba's index format (a pickled numba version, then a pickled (source stamp, {key: data
-    file})); anything unexpected leaves the entry out, which only costs a compilation at run time.
-    `numba_version` is that of the target Python (None: it has no numba, nothing is shipped).
-    """
-    import hashlib
-    import pickle
-
-    fresh: list[Path] = []
-    if numba_version is None:
-        return fresh
-    for index in package.rglob("__pycache__/*.nbi"):
-        source = index.parent.parent / f"{index.name.split('.')[0]}.py"
-        try:
-            with open(index, "rb") as f:
-                version = pickle.load(f)
-                stamp, overloads = pickle.loads(f.read())
-            if version != numba_version or not source.exists() \
-                    or stamp != hashlib.sha256(source.read_bytes()).digest():
-                continue
-            data = [index.parent / name for name in overloads.values()]
-        except Exception:  # noqa: BLE001 - another numba layout: ship nothing for this index
-            continue
-        if all(p.exists() for p in data):
-            fresh += [index, *data]
-    return fresh
 
 
 def _config(params: ArmParameters, order: int, model_identifier: str) -> dict:
@@ -390,11 +342,10 @@ def _config(params: ArmParameters, order: int, model_identifier: str) -> dict:
     }
 
 
-def _postprocess(fmu: Path, output: Path, n_sections: int, extra: dict[str, Path], loader: Path | None) -> None:
+def _postprocess(fmu: Path, output: Path, n_sections: int, loader: Path | None) -> None:
     """Copy `fmu` to `output` with units, UnitDefinitions and InitialUnknowns in its modelDescription.
 
-    `extra` maps archive names to files added as they are (the numba cache: pythonfmu leaves out
-    everything in __pycache__ folders). `loader` (if given) becomes binaries/linux64/<id>.so, and
+    `loader` (if given) becomes binaries/linux64/<id>.so, and
     pythonfmu's binary of that name moves beside it as PYTHONFMU_BINARY.
     """
     with zipfile.ZipFile(fmu) as z:
@@ -446,8 +397,6 @@ def _postprocess(fmu: Path, output: Path, n_sections: int, extra: dict[str, Path
         z.writestr(MODEL_DESCRIPTION, xml)
         for info, data in entries:
             z.writestr(info, data)
-        for name, path in sorted(extra.items()):
-            z.write(path, arcname=name)
     partial.replace(output)
 
 

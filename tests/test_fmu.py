@@ -418,6 +418,26 @@ def test_failed_integration_is_discarded(proto_fmu, instances):
     assert a.fmu.getRealStatus(FMI2_LAST_SUCCESSFUL_TIME) == 0.0
 
 
+def test_a_step_past_its_solver_budget_is_discarded_and_a_sane_one_runs(proto_fmu, instances):
+    """Issue 11, bounded work per doStep: past max_steps solver steps the doStep is discarded at once,
+    the log names the budget, the time reached and the likely cause, the state stays at the last good
+    communication point, and the next doStep with other inputs runs from there."""
+    a = instances(proto_fmu, {"max_steps": 1000.0})
+    start = a.all_outputs()
+    a.set({"tau[9]": 1e7})     # far beyond the 3.3e4 N that hold l33 at its limit: ~1e5 steps per 1/30 s
+    _assert_refused(a, a.step(), "CV_TOO_MUCH_WORK", "budget of 1000 steps", "parameter max_steps",
+                    "likely cause: the force of 1e+07 N on q[9] (l33) is beyond the 3.261e+04 N")
+    assert np.array_equal(a.all_outputs(), start)
+    a.set({"tau[9]": 0.0})     # from rest: ~300 steps over the first 1/30 s
+    assert a.step() == FMI2_OK, a.errors()
+    assert a.t == pytest.approx(H)
+
+
+def test_a_fractional_step_budget_is_refused(proto_fmu, instances):
+    a = instances(proto_fmu, {"max_steps": 0.5})
+    _assert_refused(a, a.step(), "max_steps = 0.5: expected a whole number >= 1")
+
+
 def test_infinite_parameter_is_refused_at_the_end_of_initialization(proto_fmu, instances):
     a = instances(proto_fmu, {"section[2].L0": math.inf})
     errors = [m for s, m in a.logs if s >= FMI2_ERROR]

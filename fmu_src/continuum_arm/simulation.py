@@ -31,13 +31,21 @@ HORIZON = 1e9         # s, t_bound handed to scipy's solvers: far beyond any sim
 # t_bound: at an exact rest (f = 0) that is ~1e6 s, and it fails on its convergence tests before it has
 # shrunk the step enough. 1e-6 s is below the fastest time constant (~3e-5 s); the solver grows it.
 FIRST_STEP = 1e-6
-MAX_STEPS = 10_000_000  # CVODE steps allowed within one advance (far beyond any run of the scenarios)
+# CVODE steps allowed within one advance (an FMU's communication step), the bound on the work of one
+# doStep: the scenarios take at most 827 steps per 1/30 s step (ten_sections; planar_bending 442), so
+# 100 times that. A force that drives an actuator into the stiff end of its limits (1e6 N on l33) would
+# otherwise keep the solver crawling for minutes.
+DEFAULT_MAX_STEPS = 100_000
 
 Force = Callable[[float], np.ndarray]
 
 
 class IntegrationError(RuntimeError):
     """The solver failed; the message says when and why."""
+
+
+class StepBudgetError(IntegrationError):
+    """CVODE took its `max_steps` steps within one advance without reaching its end."""
 
 
 def _check_settings(rtol: float, atol: float, method: str) -> None:
@@ -135,19 +143,24 @@ class ArmSimulator:
     (time, q, dq, the rate limiter) as plain Python data; the solver restarts after a restore.
     With method "CVODE" (the default) the whole integration runs in compiled code; its Jacobian comes
     from forward differences of the kernel, or with jacobian="central" from the more exact central ones
-    (`ContinuumArm.state_jacobian`; `make bench` compares the two).
+    (`ContinuumArm.state_jacobian`; `make bench` compares the two). An advance of CVODE takes at most
+    `max_steps` steps (IntegrationError past them; the state stays where it was).
     """
 
     def __init__(self, arm: ContinuumArm, t0: float, q0, dq0, rtol: float = DEFAULT_RTOL,
-                 atol: float = DEFAULT_ATOL, method: str = DEFAULT_METHOD, jacobian: str = "forward"):
+                 atol: float = DEFAULT_ATOL, method: str = DEFAULT_METHOD, jacobian: str = "forward",
+                 max_steps: int = DEFAULT_MAX_STEPS):
         _check_settings(rtol, atol, method)
+        if not (isinstance(max_steps, int) and max_steps >= 1):
+            raise ValueError(f"max_steps = {max_steps!r}: expected an integer >= 1")
+        self.max_steps = max_steps
         self.arm, self.method = arm, method
         zero = np.zeros(arm.n_dof)
         self.inputs = HeldInputs(arm, t0, zero, zero, zero)
         x0 = np.concatenate([arm._vector(q0, "q0"), arm._vector(dq0, "dq0")])
         if method == CVODE:
             self._cvode = native.Solver(arm._model, arm.params.per_actuator("area"), arm.params.pressure_rate,
-                                        rtol, atol, FIRST_STEP, MAX_STEPS, jacobian)
+                                        rtol, atol, FIRST_STEP, max_steps, jacobian)
             self._cvode.set_state(float(t0), x0)
             self._t = float(t0)
             self._held_to_solver()
@@ -217,6 +230,8 @@ class ArmSimulator:
         if not t1 >= self._t:
             raise ValueError(f"t1 = {t1}: expected a time >= the current time {self._t}")
         problem = self._cvode.advance(float(t1))
+        if problem and "CV_TOO_MUCH_WORK" in problem:
+            raise StepBudgetError(f"{problem}: its budget of {self.max_steps} steps per advance is used up")
         if problem:
             raise IntegrationError(problem)
         self._t = float(t1)

@@ -27,7 +27,7 @@ from pythonfmu.enums import Fmi2Status
 from .. import modal
 from ..arm import ContinuumArm
 from ..parameters import ArmParameters, ParameterError
-from ..simulation import ArmSimulator, IntegrationError
+from ..simulation import ArmSimulator, IntegrationError, StepBudgetError
 from . import variables as fmu_vars
 
 CONFIG_NAME = "continuum_arm_fmu.json"  # in the FMU's resources, written by the builder
@@ -164,7 +164,8 @@ class ContinuumArmSlave(Fmi2Slave):
 
     def _simulator(self, settings: dict[str, Any], t0: float) -> tuple[ArmSimulator, ContinuumArm]:
         arm = self._arm_for(settings)
-        sim = ArmSimulator(arm, t0, settings["q0"], settings["dq0"], rtol=settings["rtol"], atol=settings["atol"])
+        sim = ArmSimulator(arm, t0, settings["q0"], settings["dq0"], rtol=settings["rtol"], atol=settings["atol"],
+                           max_steps=int(settings["max_steps"]))
         return sim, arm
 
     def _parameter_problems(self, settings: dict[str, Any]) -> list[str]:
@@ -182,6 +183,9 @@ class ContinuumArmSlave(Fmi2Slave):
             for k, x in enumerate(settings[key]):
                 if not math.isfinite(x):
                     problems.append(f"{key}[{k + 1}] = {x!r}: expected a finite number ({unit})")
+        budget = settings["max_steps"]
+        if not (math.isfinite(budget) and budget >= 1 and budget == int(budget)):
+            problems.append(f"max_steps = {budget!r}: expected a whole number >= 1 (solver steps per doStep)")
         for key in ("rtol", "atol"):
             x = settings[key]
             if not (math.isfinite(x) and x > 0.0):
@@ -276,11 +280,30 @@ class ContinuumArmSlave(Fmi2Slave):
         except Exception as err:  # IntegrationError, or e.g. a singular matrix inside the solver
             self._restart_solver()
             cause = str(err) if isinstance(err, IntegrationError) else f"{type(err).__name__}: {err}"
+            if isinstance(err, StepBudgetError):
+                cause = f"{cause} (parameter max_steps); likely cause: {self._likely_cause(sim)}"
             self.log(f"{where} discarded: integration failed: {cause}; {kept} (the inputs held since then: "
                      f"tau = {tau.tolist()} N, p = {p.tolist()} bar)", Fmi2Status.error)
             return False
         self._outputs = self._outputs_of(sim, self._arm)
         return True
+
+    def _likely_cause(self, sim: ArmSimulator) -> str:
+        """Why the solver needed so many steps: the largest actuator force against the elastic force at
+        that actuator's length limit (beyond it the tanh law stiffens by Kmax, Sec. 4.3)."""
+        params = self._arm.params
+        force = sim.inputs(sim.t)
+        k = int(np.argmax(np.abs(force)))
+        Kmin, lmin, lmax = (params.per_actuator(name)[k] for name in ("Kmin", "lmin", "lmax"))
+        limit = max(abs((Kmin + params.Kmax / 2.0) * l) for l in (lmin, lmax))
+        name = f"q[{k + 1}] (l{k // 3 + 1}{k % 3 + 1})"
+        if abs(force[k]) > limit:
+            return (f"the force of {force[k]:.4g} N on {name} is beyond the {limit:.4g} N that hold it at its "
+                    f"length limit: it drives the actuator into the stiff end of its limit law (Kmax = "
+                    f"{params.Kmax:.3g} N/m), where the solver must take tiny steps; lower that input "
+                    f"(tau[{k + 1}] in N, p[{k + 1}] in bar) or raise max_steps")
+        return ("no actuator force is beyond its length limits (largest: "
+                f"{force[k]:.4g} N on {name}); the motion itself needs more steps: raise max_steps, or loosen rtol/atol")
 
     def _restart_solver(self) -> None:
         """Drop the live solver (it restarts from the last good state at the next step)."""

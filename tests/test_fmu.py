@@ -398,10 +398,14 @@ def test_step_size_not_positive_is_refused(proto_fmu, instances):
 
 
 def test_setting_outputs_or_fixed_parameters_after_init_is_logged_not_fatal(proto_fmu, instances):
+    """FMI 2.0: fmi2Error (not fmi2Fatal) and a log line each; the instance goes on."""
     a = instances(proto_fmu)
     a.run(1)
-    a.set({"Kmax": 5.0, "q[1]": 1.0})  # no exception: status OK, an error message each
-    assert a.get(["Kmax"])[0] == 1e6 and a.get(["q[1]"])[0] != 1.0
+    for name in ("Kmax", "q[1]"):
+        with pytest.raises(FMICallException) as info:
+            a.set({name: 5.0})
+        assert info.value.status == FMI2_ERROR
+    assert a.get(["Kmax"])[0] == 1e6 and a.get(["q[1]"])[0] != 5.0
     errors = " ".join(m for s, m in a.logs if s >= FMI2_ERROR)
     assert "Kmax is a fixed parameter" in errors and "q[1] is an output" in errors
     a.run(1)

@@ -306,18 +306,21 @@ def cycle(fatal):
     fmu.exitInitializationMode()
     statuses = []
     if fatal:
-        for _ in range(2):  # an unknown value reference: a Python exception in pythonfmu, fmi2Fatal
+        for _ in range(2):  # a Python exception in a callback: pythonfmu's fmi2Fatal, then the loader's refusal
             try:
-                fmu.getReal([10 ** 6])
+                fmu.getReal([0])
             except FMICallException as err:
                 statuses.append(err.status)
     fmu.freeInstance()
     gc.collect()
     return statuses
+def raising_get_real(self, vrs):
+    raise KeyError(f"value references {vrs}")  # the slave's own get_real never raises: make one that does
 cycle(False)  # the first instance imports the FMU's modules
 before = sys.getrefcount(slave.ContinuumArmSlave)
 normal = [cycle(False) for _ in range(3)]
 after_normal = sys.getrefcount(slave.ContinuumArmSlave)
+slave.ContinuumArmSlave.get_real = raising_get_real
 fatal = [cycle(True) for _ in range(3)]
 print("RESULT", before, after_normal, sys.getrefcount(slave.ContinuumArmSlave), fatal, flush=True)
 """

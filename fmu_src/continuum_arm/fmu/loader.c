@@ -36,6 +36,17 @@
  *   what is missing, where it looked and how to fix it, and returns a stand-in instance on which every
  *   call returns fmi2Error: no crash, no hang.
  *
+ * - pythonfmu passes the FMU's log messages to the host only while the host has debug logging on, so
+ *   a host that did not ask for it would never see a warning or an error. The loader gives pythonfmu
+ *   its own logger (`relay`) with debug logging always on, and relays to the host's logger every
+ *   message of status fmi2Warning or worse, the others only while the host asked for debug logging
+ *   (fmi2Instantiate's loggingOn, fmi2SetDebugLogging). pythonfmu passes each message as the format
+ *   argument; the relay passes it through "%s", so a '%' in a message cannot upset the host.
+ * - The getters and setters of pythonfmu return fmi2OK whatever the slave logged; the slave logs an
+ *   error for a call that FMI 2.0 refuses (an unknown value reference, a variable of another type,
+ *   setting an output, or a fixed parameter after initialization), and the loader returns fmi2Error for
+ *   a getter or setter during which an error was logged.
+ *
  * The recorded interpreter is in resources/python_env.txt (key=value lines, written by the builder).
  * Every fmi2 function is forwarded to pythonfmu's binary; the component is a small wrapper. */
 #define _GNU_SOURCE
@@ -59,6 +70,7 @@ typedef unsigned int fmi2ValueReference;
 typedef double fmi2Real;
 typedef int fmi2Integer;
 typedef int fmi2Boolean;
+#define fmi2True 1
 typedef char fmi2Char;
 typedef const fmi2Char *fmi2String;
 typedef char fmi2Byte;
@@ -145,6 +157,9 @@ typedef struct {
     unsigned magic;
     fmi2Component real;              /* pythonfmu's component; NULL in a stand-in instance */
     const fmi2CallbackFunctions *cb; /* the host's callbacks (FMI: valid until fmi2FreeInstance) */
+    fmi2CallbackFunctions *own;      /* those pythonfmu gets: the host's, the logger `relay` */
+    int host_debug;                  /* the host asked for debug logging */
+    int errors_logged;               /* errors relayed during the current call */
     char *name;
     char *why;                       /* stand-in: why the FMU cannot run */
     int fatal;                       /* a call returned fmi2Fatal: pythonfmu released the instance */
@@ -373,6 +388,19 @@ __attribute__((destructor)) static void unload(void)
 EXPORT const char *fmi2GetTypesPlatform(void) { return "default"; }
 EXPORT const char *fmi2GetVersion(void) { return "2.0"; }
 
+/* pythonfmu's logger (see the top of this file); env is the instance's Wrapper. */
+static void relay(fmi2ComponentEnvironment env, fmi2String name, fmi2Status status, fmi2String category,
+                  fmi2String message, ...)
+{
+    Wrapper *w = env;
+    if (w == NULL || w->magic != MAGIC) return;
+    if (status >= fmi2Error) w->errors_logged++;
+    if (status < fmi2Warning && !w->host_debug) return;
+    if (w->cb != NULL && w->cb->logger != NULL)
+        w->cb->logger(w->cb->componentEnvironment, name, status, category ? category : LOG_CATEGORY, "%s",
+                      message ? message : "");
+}
+
 static char *copy(const char *s)
 {
     char *out = malloc(strlen(s ? s : "") + 1);
@@ -403,9 +431,19 @@ EXPORT fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, 
         fprintf(stderr, "%s: %s\n", instanceName ? instanceName : "FMU", message);
         return w;
     }
-    w->real = real.fmi2Instantiate(instanceName, fmuType, fmuGUID, fmuResourceLocation, functions, visible,
-                                   loggingOn);
+    w->host_debug = loggingOn;
+    if (functions != NULL) {
+        const fmi2CallbackFunctions own = {relay, functions->allocateMemory, functions->freeMemory,
+                                           functions->stepFinished, w};
+        w->own = malloc(sizeof own);
+        if (w->own != NULL) memcpy(w->own, &own, sizeof own);
+    }
+    w->real = w->own == NULL && functions != NULL
+                  ? NULL
+                  : real.fmi2Instantiate(instanceName, fmuType, fmuGUID, fmuResourceLocation, w->own, visible,
+                                         fmi2True);
     if (w->real == NULL) {
+        free(w->own);
         free(w->name);
         free(w);
         return NULL;
@@ -439,6 +477,7 @@ EXPORT void fmi2FreeInstance(fmi2Component c)
     /* After fmi2Fatal pythonfmu has released the Python objects already (see the top of this file). */
     if (w->real != NULL && !w->fatal) real.fmi2FreeInstance(w->real);
     w->magic = 0;
+    free(w->own);
     free(w->name);
     free(w->why);
     free(w);
@@ -450,20 +489,29 @@ EXPORT fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean on, size_t n,
     if (w != NULL && w->magic == MAGIC && w->real == NULL) return fmi2OK; /* nothing to set on a stand-in */
     fmi2Status refused;
     w = unwrap(c, "fmi2SetDebugLogging", &refused);
-    return w ? real.fmi2SetDebugLogging(w->real, on, n, categories) : refused;
+    if (w == NULL) return refused;
+    w->host_debug = on;   /* pythonfmu keeps debug logging on: warnings and errors reach the host anyway */
+    (void)n;
+    (void)categories;
+    return fmi2OK;
 }
 
-/* Forwarders: the same arguments, the real component in place of the wrapper. */
-#define FORWARD(name, params, args)                                                                          \
+/* Forwarders: the same arguments, the real component in place of the wrapper. CHECKED ones (the getters
+ * and setters) return fmi2Error instead of fmi2OK when the slave logged an error during the call. */
+#define FORWARD_AS(checked, name, params, args)                                                             \
     EXPORT fmi2Status name params                                                                            \
     {                                                                                                        \
         fmi2Status status;                                                                                   \
         Wrapper *w = unwrap(c, #name, &status);                                                              \
         if (w == NULL) return status;                                                                        \
+        w->errors_logged = 0;                                                                                \
         status = real.name args;                                                                             \
         if (status == fmi2Fatal) w->fatal = 1;                                                               \
+        if ((checked) && status == fmi2OK && w->errors_logged > 0) status = fmi2Error;                       \
         return status;                                                                                       \
     }
+#define FORWARD(name, params, args) FORWARD_AS(0, name, params, args)
+#define CHECKED(name, params, args) FORWARD_AS(1, name, params, args)
 
 FORWARD(fmi2SetupExperiment, (fmi2Component c, fmi2Boolean td, fmi2Real tol, fmi2Real t0, fmi2Boolean sd,
                               fmi2Real t1), (w->real, td, tol, t0, sd, t1))
@@ -471,20 +519,20 @@ FORWARD(fmi2EnterInitializationMode, (fmi2Component c), (w->real))
 FORWARD(fmi2ExitInitializationMode, (fmi2Component c), (w->real))
 FORWARD(fmi2Terminate, (fmi2Component c), (w->real))
 FORWARD(fmi2Reset, (fmi2Component c), (w->real))
-FORWARD(fmi2GetReal, (fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Real v[]), (w->real, vr, n, v))
-FORWARD(fmi2GetInteger, (fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Integer v[]),
+CHECKED(fmi2GetReal, (fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Real v[]), (w->real, vr, n, v))
+CHECKED(fmi2GetInteger, (fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Integer v[]),
         (w->real, vr, n, v))
-FORWARD(fmi2GetBoolean, (fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Boolean v[]),
+CHECKED(fmi2GetBoolean, (fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Boolean v[]),
         (w->real, vr, n, v))
-FORWARD(fmi2GetString, (fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2String v[]),
+CHECKED(fmi2GetString, (fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2String v[]),
         (w->real, vr, n, v))
-FORWARD(fmi2SetReal, (fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Real v[]),
+CHECKED(fmi2SetReal, (fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Real v[]),
         (w->real, vr, n, v))
-FORWARD(fmi2SetInteger, (fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Integer v[]),
+CHECKED(fmi2SetInteger, (fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Integer v[]),
         (w->real, vr, n, v))
-FORWARD(fmi2SetBoolean, (fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Boolean v[]),
+CHECKED(fmi2SetBoolean, (fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Boolean v[]),
         (w->real, vr, n, v))
-FORWARD(fmi2SetString, (fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2String v[]),
+CHECKED(fmi2SetString, (fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2String v[]),
         (w->real, vr, n, v))
 FORWARD(fmi2GetFMUstate, (fmi2Component c, fmi2FMUstate *s), (w->real, s))
 FORWARD(fmi2SetFMUstate, (fmi2Component c, fmi2FMUstate s), (w->real, s))

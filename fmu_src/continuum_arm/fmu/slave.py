@@ -29,6 +29,7 @@ from ..arm import ContinuumArm
 from ..parameters import ArmParameters, ParameterError
 from ..simulation import ArmSimulator, IntegrationError, StepBudgetError
 from . import variables as fmu_vars
+from .guards import RangeGuard, actuator_name
 
 CONFIG_NAME = "continuum_arm_fmu.json"  # in the FMU's resources, written by the builder
 CONFIG_FORMAT = 1                       # layout version of that file
@@ -106,6 +107,7 @@ class ContinuumArmSlave(Fmi2Slave):
         self._arm_key: str | None = None      # the parameters and order self._arm was built from
         self._sim: ArmSimulator | None = None
         self._sim_settings: dict | None = None  # the settings the simulator was built from
+        self._guard: RangeGuard | None = None   # the range checks of the running simulation
         self._outputs = self._initial_outputs()
         for v in self._vars:
             self.register_variable(Real(v.name, causality=Fmi2Causality[v.causality],
@@ -131,6 +133,53 @@ class ContinuumArmSlave(Fmi2Slave):
             else:
                 self._values[v.name] = float(value)  # validated when initialization ends / at doStep
         return set_value
+
+    # pythonfmu's own get_* and set_* raise on an unknown value reference or a variable of another type,
+    # which it turns into fmi2Fatal. These log the error instead; the FMU's loader (loader.c) then
+    # returns fmi2Error for the call, as FMI 2.0 asks.
+    def _variable(self, call: str, vr) -> Any:
+        var = self.vars.get(vr)
+        if var is None:
+            self.log(f"{call}: value reference {vr!r}: no such variable (this FMU has 0 ... {len(self.vars) - 1})",
+                     Fmi2Status.error)
+        return var
+
+    def get_real(self, vrs):
+        values = []
+        for vr in vrs:
+            var = self._variable("getReal", vr)
+            values.append(math.nan if var is None else float(var.getter()))
+        return values
+
+    def set_real(self, vrs, values):
+        for vr, value in zip(vrs, values):
+            var = self._variable("setReal", vr)
+            if var is not None:
+                var.setter(value)
+
+    def _not_real(self, call: str, vrs) -> None:
+        self.log(f"{call}: value references {list(vrs)}: every variable of this FMU is a Real", Fmi2Status.error)
+
+    def get_integer(self, vrs):
+        self._not_real("getInteger", vrs)
+        return [0] * len(vrs)
+
+    def get_boolean(self, vrs):
+        self._not_real("getBoolean", vrs)
+        return [False] * len(vrs)
+
+    def get_string(self, vrs):
+        self._not_real("getString", vrs)
+        return [""] * len(vrs)
+
+    def set_integer(self, vrs, values):
+        self._not_real("setInteger", vrs)
+
+    def set_boolean(self, vrs, values):
+        self._not_real("setBoolean", vrs)
+
+    def set_string(self, vrs, values):
+        self._not_real("setString", vrs)
 
     def _initial_outputs(self) -> dict[str, Any]:
         """Outputs before initialization ends: the start pose of the configured arm, at rest."""
@@ -186,7 +235,7 @@ class ContinuumArmSlave(Fmi2Slave):
         budget = settings["max_steps"]
         if not (math.isfinite(budget) and budget >= 1 and budget == int(budget)):
             problems.append(f"max_steps = {budget!r}: expected a whole number >= 1 (solver steps per doStep)")
-        for key in ("rtol", "atol"):
+        for key in ("rtol", "atol", "p_max"):
             x = settings[key]
             if not (math.isfinite(x) and x > 0.0):
                 problems.append(f"{key} = {x!r}: expected a finite number > 0")
@@ -223,6 +272,7 @@ class ContinuumArmSlave(Fmi2Slave):
             if np.all(np.isfinite(tau)) and np.all(np.isfinite(p)):
                 sim.set_inputs(tau, p)  # otherwise the first doStep reports them
             self._sim, self._sim_settings = sim, settings
+            self._guard = RangeGuard(arm.params, settings["p_max"])
             self._outputs = self._outputs_of(sim, arm)
         except Exception as err:
             self._refuse([f"{type(err).__name__}: {err}"], traceback.format_exc())
@@ -274,6 +324,9 @@ class ContinuumArmSlave(Fmi2Slave):
         n = self._arm.n_dof
         tau = _unless_rounding(np.array([self._values[f"tau[{k + 1}]"] for k in range(n)]), sim.inputs.tau_cmd)
         p = _unless_rounding(np.array([self._values[f"p[{k + 1}]"] for k in range(n)]), sim.inputs.p_cmd)
+        for warning in self._guard.pressures(p):
+            self.log(f"{where}: {warning}", Fmi2Status.warning)
+        before = sim.state()
         sim.set_inputs(tau, p)  # restarts the solver only if an input changed
         try:
             sim.advance(max(t + h, sim.t))
@@ -285,6 +338,14 @@ class ContinuumArmSlave(Fmi2Slave):
             self.log(f"{where} discarded: integration failed: {cause}; {kept} (the inputs held since then: "
                      f"tau = {tau.tolist()} N, p = {p.tolist()} bar)", Fmi2Status.error)
             return False
+        outside = self._guard.outside_domain(sim.q)
+        if outside:
+            sim.restore(before)
+            self.log(f"{where} discarded: at t = {t + h!r} s {outside}; {kept} (lower the inputs: tau = "
+                     f"{tau.tolist()} N, p = {p.tolist()} bar)", Fmi2Status.error)
+            return False
+        for warning in self._guard.lengths(sim.q):
+            self.log(f"{where}: at t = {sim.t!r} s {warning}", Fmi2Status.warning)
         self._outputs = self._outputs_of(sim, self._arm)
         return True
 
@@ -296,7 +357,7 @@ class ContinuumArmSlave(Fmi2Slave):
         k = int(np.argmax(np.abs(force)))
         Kmin, lmin, lmax = (params.per_actuator(name)[k] for name in ("Kmin", "lmin", "lmax"))
         limit = max(abs((Kmin + params.Kmax / 2.0) * l) for l in (lmin, lmax))
-        name = f"q[{k + 1}] (l{k // 3 + 1}{k % 3 + 1})"
+        name = actuator_name(k)
         if abs(force[k]) > limit:
             return (f"the force of {force[k]:.4g} N on {name} is beyond the {limit:.4g} N that hold it at its "
                     f"length limit: it drives the actuator into the stiff end of its limit law (Kmax = "

@@ -10,7 +10,7 @@ FMI names are 1-based (DESIGN.md): actuator k = 3(i-1)+j is actuator j of sectio
 Where a value lives is a *path* into one of two plain dicts:
 
 - the settings (inputs and parameters): ``{"arm": ArmParameters.to_dict(), "q0": [...], "dq0": [...],
-  "rtol": r, "atol": a, "max_steps": m, "tau": [...], "p": [...]}``; the paths of parameters are those of
+  "rtol": r, "atol": a, "max_steps": m, "p_max": p, "tau": [...], "p": [...]}``; the paths of parameters are those of
   `ArmParameters.to_dict` (e.g. ``("arm", "sections", 0, "area", 2)`` for ``A[3]``);
 - the outputs: ``{"q": [...], "dq": [...], "tip": [[x, y, z], ...], "p_limited": [...]}``.
 """
@@ -157,6 +157,8 @@ def variables(n_sections: int) -> tuple[Variable, ...]:
     add(Variable("rtol", PARAMETER, FIXED, "1", "relative tolerance of the stiff solver (SUNDIALS CVODE, BDF) [1]", ("rtol",)))
     add(Variable("atol", PARAMETER, FIXED, "m",
                  "absolute tolerance of the stiff solver (CVODE), on q in m and on dq in m/s [m]", ("atol",)))
+    add(Variable("p_max", PARAMETER, FIXED, "bar",
+                 "plausible largest pressure command: above it (or below -1 bar) the log warns [bar]", ("p_max",)))
     add(Variable("max_steps", PARAMETER, FIXED, "1",
                  "most solver steps within one communication step; past it doStep is discarded, the state "
                  "kept (normal use: below 1000 per 1/30 s) [1]", ("max_steps",)))
@@ -167,6 +169,7 @@ def default_settings(params: ArmParameters, q0=None, dq0=None, rtol: float | Non
                      atol: float | None = None) -> dict[str, Any]:
     """The settings dict (see the module docstring) with zero inputs and the solver's default tolerances."""
     from ..simulation import DEFAULT_ATOL, DEFAULT_MAX_STEPS, DEFAULT_RTOL
+    from .guards import P_MAX_DEFAULT
 
     n = params.n_dof
     return {
@@ -176,6 +179,7 @@ def default_settings(params: ArmParameters, q0=None, dq0=None, rtol: float | Non
         "rtol": float(DEFAULT_RTOL if rtol is None else rtol),
         "atol": float(DEFAULT_ATOL if atol is None else atol),
         "max_steps": float(DEFAULT_MAX_STEPS),
+        "p_max": P_MAX_DEFAULT,
         "tau": [0.0] * n,
         "p": [0.0] * n,
     }

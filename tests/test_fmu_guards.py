@@ -1,0 +1,190 @@
+"""Issue 11 through the built FMU and fmpy's FMU2Slave: range guards whose warnings reach a host that did
+not ask for debug logging, the refusal of a state outside the modal kinematics' domain, and random FMI
+call sequences (never fmi2Fatal, the statuses FMI 2.0 asks for, the process survives)."""
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from fmpy import extract, read_model_description
+from fmpy.fmi1 import FMICallException
+from fmpy.simulation import instantiate_fmu
+
+from continuum_arm import ArmParameters
+from continuum_arm.fmu.builder import build_fmu
+
+H = 1.0 / 30.0
+OK, WARNING, DISCARD, ERROR, FATAL = 0, 1, 2, 3, 4
+SEQUENCES = 300       # random call sequences
+CALLS = 14            # calls per sequence
+
+
+@pytest.fixture(scope="module")
+def fmu(tmp_path_factory) -> Path:
+    return build_fmu(tmp_path_factory.mktemp("guards") / "ContinuumArm.fmu", ArmParameters.prototype())
+
+
+class Host:
+    """One instance, instantiated with debug logging OFF, as a host that did not ask for it."""
+
+    def __init__(self, fmu: Path):
+        self.md = read_model_description(str(fmu))
+        self.vr = {v.name: v.valueReference for v in self.md.modelVariables}
+        self.logs: list[tuple[int, str]] = []
+        self.fmu = instantiate_fmu(extract(str(fmu)), self.md, "CoSimulation", debug_logging=False,
+                                   logger=lambda c, name, status, cat, msg: self.logs.append((status, msg.decode())))
+        self.fmu.setupExperiment(startTime=0.0)
+        self.fmu.enterInitializationMode()
+        self.fmu.exitInitializationMode()
+        self.t = 0.0
+
+    def step(self, **inputs: float) -> int:
+        self.fmu.setReal([self.vr[k.replace("_", "[") + "]"] for k in inputs], list(inputs.values()))
+        try:
+            self.fmu.doStep(currentCommunicationPoint=self.t, communicationStepSize=H)
+        except FMICallException as err:
+            return err.status
+        self.t += H
+        return OK
+
+    def get(self, name: str) -> float:
+        return self.fmu.getReal([self.vr[name]])[0]
+
+    def messages(self, status: int) -> list[str]:
+        return [m for s, m in self.logs if s == status]
+
+
+def test_a_pressure_in_pascals_is_warned_once_per_excursion_without_debug_logging(fmu):
+    host = Host(fmu)
+    assert host.step(p_9=6e5) == OK and host.step(p_9=6e5) == OK
+    warned = [m for m in host.messages(WARNING) if "p[9] = 600000 bar" in m]
+    assert len(warned) == 1 and "outside [-1, 9] bar" in warned[0] and "pascals typed as bar" in warned[0]
+    assert host.step(p_9=3.0) == OK and host.step(p_9=-2.0) == OK   # back in range, then below -1 bar
+    assert len([m for m in host.messages(WARNING) if "p[9] = -2 bar" in m]) == 1
+    assert not host.messages(OK)   # no debug messages were asked for, none came
+
+
+def test_an_actuator_driven_onto_its_stop_is_warned_once(fmu):
+    """8e4 N on l33 (K(l) l = 8e4 N at l ~ 0.08 m, with K = Kmin + Kmax beyond lmax = 0.065 m) pushes it
+    ~15 mm beyond lmax: a warning naming q[9] (l33), its value and the limit; within the domain (30 mm),
+    so the steps go on."""
+    host = Host(fmu)
+    for _ in range(15):
+        assert host.step(tau_9=8e4) == OK, host.logs
+    assert 0.065 + 0.003 < host.get("q[9]") < 0.065 + 0.03
+    warned = [m for m in host.messages(WARNING) if "q[9] (l33)" in m]
+    assert len(warned) == 1 and "beyond lmax = 0.065 m by more than 3 mm" in warned[0], host.logs
+
+
+def test_a_state_outside_the_modal_domain_is_refused_and_the_state_kept(fmu):
+    """1e6 N on l33 would push it ~0.4 m beyond lmax within one step: refused, the state and outputs at
+    the last good time, and the next step with a sane input runs."""
+    host = Host(fmu)
+    assert host.step(tau_9=20.0) == OK
+    q_good = host.get("q[9]")
+    assert host.step(tau_9=1e6) == DISCARD
+    refusal = host.messages(ERROR)[-1]
+    assert "q[9] (l33)" in refusal and "outside the domain of the modal kinematics" in refusal
+    assert "more than 0.2 L0 = 30 mm" in refusal
+    assert host.get("q[9]") == q_good and host.t == pytest.approx(H)
+    assert host.step(tau_9=20.0) == OK and host.t == pytest.approx(2 * H)
+
+
+SEQUENCE_SOURCE = r'''
+import json, math, random, sys
+from fmpy import extract, read_model_description
+from fmpy.fmi1 import FMICallException
+from fmpy.simulation import instantiate_fmu
+
+OK, WARNING, DISCARD, ERROR, FATAL = 0, 1, 2, 3, 4
+fmu, sequences, calls = sys.argv[1], int(sys.argv[2]), int(sys.argv[3])
+md = read_model_description(fmu)
+folder = extract(fmu)
+variables = {v.valueReference: v for v in md.modelVariables}
+inputs = [v.valueReference for v in md.modelVariables if v.causality == "input"]
+params = [v.valueReference for v in md.modelVariables if v.causality == "parameter"]
+outputs = [v.valueReference for v in md.modelVariables if v.causality == "output"]
+unknown = [len(variables), len(variables) + 7, 10**6]
+rng = random.Random(11)
+mismatches, counts = [], {}
+
+
+def status_of(f, *args):
+    try:
+        f(*args)
+        return OK
+    except FMICallException as err:
+        return err.status
+
+
+for seq in range(sequences):
+    logs = []
+    inst = instantiate_fmu(folder, md, "CoSimulation", debug_logging=False,
+                           logger=lambda c, n, s, cat, m: logs.append(s))
+    mode, t, nan_inputs = "instantiated", 0.0, set()
+    for _ in range(calls):
+        call = rng.choice(["setup", "enter", "exit", "step", "step", "step", "set_input", "set_param",
+                           "set_output", "set_unknown", "get", "get_unknown", "get_integer", "terminate", "reset"])
+        n_logs = len(logs)
+        if call == "setup":
+            got, expected = status_of(inst.setupExperiment, None, 0.0), OK
+        elif call == "enter":
+            got, expected = status_of(inst.enterInitializationMode), OK
+            mode = "initialization"
+        elif call == "exit":
+            got, expected = status_of(inst.exitInitializationMode), OK
+            mode, t = "stepping", 0.0   # the simulation starts (again) at the start time
+        elif call == "step":
+            got = status_of(inst.doStep, t, 1.0 / 30.0)
+            expected = OK if mode == "stepping" and not nan_inputs else DISCARD
+            if got == OK:
+                t += 1.0 / 30.0
+        elif call == "set_input":
+            vr, value = rng.choice(inputs), rng.choice([rng.uniform(0.0, 5.0), float("nan")])
+            got, expected = status_of(inst.setReal, [vr], [value]), OK
+            (nan_inputs.add if math.isnan(value) else nan_inputs.discard)(vr)
+        elif call == "set_param":
+            vr = rng.choice(params)
+            got = status_of(inst.setReal, [vr], [float(variables[vr].start)])
+            expected = OK if mode in ("instantiated", "initialization") else ERROR
+        elif call == "set_output":
+            got, expected = status_of(inst.setReal, [rng.choice(outputs)], [1.0]), ERROR
+        elif call == "set_unknown":
+            got, expected = status_of(inst.setReal, [rng.choice(unknown)], [1.0]), ERROR
+        elif call == "get":
+            got, expected = status_of(inst.getReal, [rng.choice(list(variables))]), OK
+        elif call == "get_unknown":
+            got, expected = status_of(inst.getReal, [rng.choice(unknown)]), ERROR
+        elif call == "get_integer":
+            got, expected = status_of(inst.getInteger, [rng.choice(list(variables))]), ERROR
+        elif call == "terminate":
+            got, expected = status_of(inst.terminate), OK
+            mode = "terminated"
+        else:
+            got, expected = status_of(inst.reset), OK
+            mode, t, nan_inputs = "instantiated", 0.0, set()
+        counts[call] = counts.get(call, 0) + 1
+        logged = len(logs) > n_logs
+        if got != expected or got == FATAL or (got != OK and not logged):
+            mismatches.append({"sequence": seq, "call": call, "mode": mode, "got": got, "expected": expected,
+                               "logged": logged})
+    inst.freeInstance()
+print(json.dumps({"mismatches": mismatches[:20], "n_mismatches": len(mismatches), "counts": counts}))
+'''
+
+
+def test_random_call_sequences_get_the_fmi_statuses_and_the_process_survives(fmu, tmp_path):
+    """A few hundred random sequences of FMI calls, in and out of order (doStep before initialization
+    and after terminate, fixed parameters set while stepping, unknown value references, getInteger of a
+    Real, NaN inputs): every call gets the status FMI 2.0 asks for, never fmi2Fatal, a log line for every
+    non-OK one, and the process exits normally."""
+    run = subprocess.run([sys.executable, "-c", SEQUENCE_SOURCE, str(fmu), str(SEQUENCES), str(CALLS)],
+                         capture_output=True, text=True, timeout=900, cwd=tmp_path)
+    assert run.returncode == 0, run.stderr[-3000:]
+    report = json.loads(run.stdout.strip().splitlines()[-1])
+    assert report["n_mismatches"] == 0, report["mismatches"]
+    assert sum(report["counts"].values()) == SEQUENCES * CALLS and min(report["counts"].values()) > 100

@@ -179,6 +179,15 @@ def l_range():
     return bend_range
 
 
+# ------------------------------------------------------------------------------------ the header
+
+def pytest_report_header(config):
+    """Whether the tests that run Ecos can run here (tests/requirements_of_hosts.py)."""
+    from requirements_of_hosts import ECOS_MISSING
+
+    return [f"Ecos: {'available' if ECOS_MISSING is None else 'its tests are skipped: ' + ECOS_MISSING}"]
+
+
 # ------------------------------------------------------------------------------------ background runs
 
 def pytest_collection_finish(session):

@@ -8,6 +8,10 @@ FMU, so the slave runs this checkout's code and compiled kernel; the `ecos` prog
 kernel the FMU ships. The missing-dependency tests use venvs made of links to this one's packages, less
 scipy or scikit-sundae (SUNDIALS).
 
+Without Intel TBB (libtbb.so.12, which Ecos links; `make test` installs it as root) the two Ecos hosts are
+left out of the planar runs and the other tests that run Ecos are skipped, each with the reason
+(requirements_of_hosts.py); the other hosts and the library are compared as before.
+
 The planar scenario is the paper's Sec. 5.4 (p[9] = 6 bar from 0 s, p[5] = 5 bar from 3.2 s, p[1] = 5 bar
 from 7.55 s), on a communication grid of 1/32 s, so that every host's times are exact binary fractions
 (Ecos adds up its step sizes; at 0.05 s its times drift by 1e-17 s and the solver's restarts with them,
@@ -31,6 +35,7 @@ import pytest
 from continuum_arm import ArmParameters, hosts, modal
 from continuum_arm.fmu.builder import build_fmu
 from continuum_arm.simulation import simulate
+from requirements_of_hosts import ECOS_MISSING, requires_ecos
 
 STEP = 1.0 / 32.0      # s, communication step (a power of two: exact times in every host)
 STOP = 8.0             # s, after the third event
@@ -44,7 +49,8 @@ def _on_grid(t: float) -> float:
 # Sec. 5.4, planar bending: (paper time, input, bar).
 PLANAR = [hosts.InputEvent(_on_grid(t), name, value)
           for t, name, value in ((0.0, "p[9]", 6.0), (3.2, "p[5]", 5.0), (7.55, "p[1]", 5.0))]
-HOSTS = ("fmpy", "libcosim", "ecos", "ecos_cli")
+ECOS_HOSTS = ("ecos", "ecos_cli")
+HOSTS = ("fmpy", "libcosim") + (ECOS_HOSTS if ECOS_MISSING is None else ())  # Ecos needs libtbb.so.12
 HOST_TIMEOUT = 600.0   # s; the `ecos` program compiles the kernels first, slower under load
 TIP_TOL = 1e-6         # m, the agreement required between every pair of runs
 EXACT_TOL = 1e-12      # m, between runs that all hold doubles (all but the ecos CSV)
@@ -102,7 +108,8 @@ def _tail(path: Path, n: int = 6000) -> str:
 def planar_runs(fmu, tmp_path_factory, prototype_arm) -> dict[str, dict[str, np.ndarray]]:
     """The planar scenario in every host and in the library, keyed by host ("library" for the library)."""
     root = tmp_path_factory.mktemp("planar")
-    procs = {"ecos_cli": _start_host("ecos_cli", fmu, root / "ecos_cli")}  # the longest: compiles first
+    # the longest: compiles first
+    procs = {"ecos_cli": _start_host("ecos_cli", fmu, root / "ecos_cli")} if "ecos_cli" in HOSTS else {}
     runs = {}
     for host in HOSTS:
         if host not in procs:
@@ -114,7 +121,8 @@ def planar_runs(fmu, tmp_path_factory, prototype_arm) -> dict[str, dict[str, np.
     lib = simulate(arm, t, np.zeros(arm.n_dof), np.zeros(arm.n_dof), p=samples)
     runs["library"] = {"t": lib.t, "q": lib.q, "tips": lib.tips, "p_limited": lib.p_limited,
                        "wall": time.perf_counter() - start}
-    runs["ecos_cli"] = _finish_host(procs["ecos_cli"], "ecos_cli", root / "ecos_cli")
+    for host, proc in procs.items():
+        runs[host] = _finish_host(proc, host, root / host)
     return runs
 
 
@@ -127,6 +135,11 @@ def test_every_host_runs_the_whole_grid(planar_runs):
         np.testing.assert_allclose(run["t"], np.arange(n + 1) * STEP, rtol=0, atol=1e-12, err_msg=host)
         assert run["q"].shape == (n + 1, 9) and run["tips"].shape == (n + 1, 3, 3), host
         assert np.all(np.isfinite(run["tips"])) and np.all(np.isfinite(run["q"])), host
+
+
+@requires_ecos
+def test_the_ecos_hosts_take_part_in_the_planar_runs(planar_runs):
+    assert set(ECOS_HOSTS) <= set(planar_runs), sorted(planar_runs)
 
 
 def test_hosts_and_library_agree_in_the_tips(planar_runs):
@@ -359,6 +372,7 @@ def test_missing_dependency_is_logged_by_libcosim(venv_without, fmu, tmp_path):
     assert "STEP False" in out and "Step not complete" in out, out[-4000:]
 
 
+@requires_ecos
 def test_missing_dependency_leaves_ecos_running_with_frozen_outputs(venv_without, fmu, tmp_path):
     """Ecos does not crash, but it ignores fmi2Discard and shows no FMU log: only the outputs tell."""
     python, missing = venv_without

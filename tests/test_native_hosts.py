@@ -36,6 +36,7 @@ from fmpy import simulate_fmu  # noqa: E402
 from continuum_arm import ArmParameters, hosts, modal  # noqa: E402
 from continuum_arm.cli import main as cli_main  # noqa: E402
 from continuum_arm.fmu import builder  # noqa: E402
+from requirements_of_hosts import ECOS_MISSING, requires_ecos  # noqa: E402
 
 HERE = Path(__file__).resolve().parent
 CHECKER = HERE.parent.parent / "shared" / "tools" / "fmuchk" / "fmuCheck.linux64"
@@ -208,8 +209,8 @@ def test_checker_runs_20_times_in_a_row_and_exits_0(checker, fmus, tmp_path):
 
 # ------------------------------------------------------------------------------------- `ecos simulate`
 
+@requires_ecos
 def test_ecos_simulate_runs_20_times_with_no_extra_environment(fmus, tmp_path):
-    pytest.importorskip("ecospy")
     events = [hosts.InputEvent(0.0, "p[9]", 6.0), hosts.InputEvent(0.5, "p[5]", 5.0)]
     runs = [hosts.run_ecos_cli(fmus[3], events, 1.0, ECOS_STEP, workdir=tmp_path / str(k), env=CLEAN_ENV)
             for k in range(ECOS_RUNS)]  # each raises HostError on a non-zero exit code or a logged error
@@ -394,7 +395,8 @@ def test_a_moved_fmu_fails_cleanly_in_the_checker_and_in_ecos(checker, fmus, tmp
     log = run.stdout + run.stderr
     assert 0 <= run.returncode < 128, f"the checker died with {run.returncode}:\n{log[-3000:]}"
     assert "is not on this machine" in log and "FMU status:Error" in log, log[-3000:]
-    pytest.importorskip("ecospy")
+    if ECOS_MISSING:  # the checker's part passed
+        pytest.skip(ECOS_MISSING)
     ecos = _run([hosts.ecos_executable(), "simulate", "--path", moved, "--stepSize", "0.05", "--stopTime", "0.5",
                  "-l", "warn"], cwd=tmp_path)
     log = ecos.stdout + ecos.stderr

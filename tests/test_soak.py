@@ -1,0 +1,88 @@
+"""`python -m continuum_arm.soak` (`make soak`) run tiny, so that its code path is tested in the suite.
+
+The full run (an hour of simulated time, 1000 churn cycles: about 2.5 min) is `make soak`; its figures
+are in the README. Here: 60 s simulated (4 cycles of planar_bending and its rest) and 20 churn cycles,
+a refused doStep failing the run, and the verdict on the resident memory on made-up samples.
+"""
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from continuum_arm import ArmParameters, modal, soak
+from continuum_arm.fmu.builder import build_fmu
+
+TIMEOUT = 300  # s
+
+
+@pytest.fixture(scope="module")
+def fmu(tmp_path_factory, table_cache):
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv(modal.CACHE_ENV, str(table_cache))
+        return build_fmu(tmp_path_factory.mktemp("soak_fmu") / "ContinuumArm.fmu", ArmParameters.prototype())
+
+
+def _soak(fmu, tmp_path, *args: str) -> tuple[subprocess.CompletedProcess, dict]:
+    out = tmp_path / "figures.json"
+    proc = subprocess.run([sys.executable, "-m", "continuum_arm.soak", "--fmu", str(fmu), "--json", str(out),
+                           "--no-progress", *args], cwd=tmp_path, capture_output=True, text=True, timeout=TIMEOUT)
+    return proc, json.loads(out.read_text()) if out.is_file() else {}
+
+
+def test_a_tiny_soak_and_churn_pass_and_report_their_figures(fmu, tmp_path):
+    # 20 cycles are all warm-up (the first ~100 add ~0.1 MB each): the RSS bound is left out here and
+    # tested on samples below.
+    proc, f = _soak(fmu, tmp_path, "--hours", repr(60 / 3600), "--cycles", "20", "--sample", "5",
+                    "--warmup", "10", "--rss-bound", "1e6")
+    assert proc.returncode == 0, proc.stdout + proc.stderr[-4000:]
+    assert f["failures"] == [], f["failures"]
+    assert f["soak_steps"] == 1800 and f["soak_simulated_s"] == pytest.approx(60.0)
+    assert f["soak_cycle_s"] == pytest.approx(15.0)
+    assert 0.0 <= f["soak_drift_m"] <= soak.DRIFT_BOUND  # cycles 3 and 4 against the second
+    lo, hi = f["soak_q_range_m"]
+    assert -0.001 < lo < 0.0 < 0.06 < hi < 0.065  # the steps reach ~64 mm, the rest a hair below lmin = 0
+    assert f["churn_cycles"] == 20 and [c for c, _ in f["rss_samples"]] == [0, 5, 10, 15, 20]
+    assert all(mb > 10.0 for _, mb in f["rss_samples"])
+    for text in ("60.0 s simulated", "20 load/instantiate", "RSS:", "slope", "\nOK"):
+        assert text in proc.stdout, proc.stdout
+
+
+def test_a_discarded_step_fails_the_soak_with_the_fmus_message(fmu, tmp_path):
+    proc, f = _soak(fmu, tmp_path, "--hours", "0.01", "--cycles", "5", "--set", "max_steps=1")
+    assert proc.returncode == 1, proc.stdout + proc.stderr[-4000:]
+    assert len(f["failures"]) == 1 and f["churn_cycles"] == 0, f  # the churn does not run after a failure
+    assert "FAILED: soak: doStep(t = 0.0000 s) did not return fmi2OK" in proc.stdout, proc.stdout
+    assert "fmi2DoStep -> Discard" in proc.stdout and "max_steps" in proc.stdout, proc.stdout
+
+
+def test_unknown_start_values_are_refused(fmu, tmp_path):
+    proc, _ = _soak(fmu, tmp_path, "--hours", "0", "--cycles", "0", "--set", "nonsense=1")
+    assert proc.returncode == 2 and "nonsense: not a parameter or input" in proc.stderr, proc.stderr
+
+
+# ------------------------------------------------------------------------------------ the RSS verdict
+
+def _samples(mb_of_cycle, cycles=1000, every=50):
+    return [[c, mb_of_cycle(c)] for c in range(0, cycles + 1, every)]
+
+
+def test_flat_memory_after_the_warm_up_passes():
+    warm = lambda c: 80.0 + min(c, 100) * 0.1 + 0.5 * ((c // 50) % 2)  # 10 MB of warm-up, then +-0.5 MB
+    figures, problems = soak.rss_verdict(_samples(warm), 100, soak.RSS_BOUND_MB)
+    assert problems == [] and figures["rss_warmup_mb"] == pytest.approx(90.0)
+    assert abs(figures["rss_slope_mb_per_1000"]) < 1.0
+
+
+@pytest.mark.parametrize("kb_per_cycle", [12, 100, 580])  # just above the bound, the C host's, an instance
+def test_a_steady_leak_fails(kb_per_cycle):
+    leak = lambda c: 90.0 + c * kb_per_cycle / 1024
+    figures, problems = soak.rss_verdict(_samples(leak), 100, soak.RSS_BOUND_MB)
+    assert problems and "resident memory grew" in problems[0], (figures, problems)
+    assert figures["rss_slope_mb_per_1000"] == pytest.approx(kb_per_cycle * 1000 / 1024)
+
+
+def test_no_verdict_without_two_samples_after_the_warm_up():
+    assert soak.rss_verdict([[0, 80.0], [20, 200.0]], 20, 1.0)[1] == []

@@ -37,7 +37,7 @@ TAU_RANGE = (-20.0, 40.0)      # N, range of each random actuator force
 STIFF_EXCESS = 0.5e-3          # m, how far the stiff pose's actuator lies beyond lmax (1/mu at mu = 2000)
 
 # Tolerances, each relative to the magnitude of its own term.  "measured": the largest error of
-# today's kernel (numba, commit 229cf5d) over the cases of this file.
+# the kernel of commit 229cf5d (numba) over the cases of this file.
 TOL_M = 1e-10        # |dM_jk| / sqrt(M_jj M_kk), entry by entry; measured <= 2.3e-15
 TOL_G = 1e-10        # of max |G^g|; measured <= 1.4e-15
 # C dq oracle: brute-force dM/dq by central differences with step h = 1e-7 m.  Rounding: the

@@ -14,7 +14,6 @@ import ast
 import functools
 import json
 import math
-import os
 import subprocess
 import sys
 import zipfile
@@ -133,17 +132,23 @@ class Instance:
         self.fmu.freeInstance()
 
 
+# fmpy's logger proxy keeps one global target, the last logger given (see tests/test_fmu_guards.py):
+# the instances, with their loggers, stay alive to the end of the session.
+_ALIVE: list[Instance] = []
+
+
 @pytest.fixture
 def instances():
     """make(fmu, start_values) -> Instance; every instance is terminated and freed afterwards."""
-    made: list[Instance] = []
+    made: list[Instance] = _ALIVE
 
     def make(fmu, start_values=None, initialize=True) -> Instance:
         made.append(Instance(fmu, {"rtol": RTOL, "atol": ATOL, **(start_values or {})}, initialize))
         return made[-1]
 
+    first = len(made)
     yield make
-    for inst in made:
+    for inst in made[first:]:
         inst.close()
 
 

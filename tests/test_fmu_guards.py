@@ -8,7 +8,6 @@ import subprocess
 import sys
 from pathlib import Path
 
-import numpy as np
 import pytest
 from fmpy import extract, read_model_description
 from fmpy.fmi1 import FMICallException
@@ -28,10 +27,18 @@ def fmu(tmp_path_factory) -> Path:
     return build_fmu(tmp_path_factory.mktemp("guards") / "ContinuumArm.fmu", ArmParameters.prototype())
 
 
+# fmpy's logger proxy (fmpy.logging.addLoggerProxy) keeps one global target, the last Python logger
+# given to instantiate_fmu, for every FMU of the process, also those on fmpy's default callbacks: a
+# logger that is garbage collected while an FMU may still log crashes the process at that FMU's next
+# message (now that warnings reach the host without debug logging). So every Host stays alive.
+_ALIVE: list = []
+
+
 class Host:
     """One instance, instantiated with debug logging OFF, as a host that did not ask for it."""
 
     def __init__(self, fmu: Path):
+        _ALIVE.append(self)
         self.md = read_model_description(str(fmu))
         self.vr = {v.name: v.valueReference for v in self.md.modelVariables}
         self.logs: list[tuple[int, str]] = []

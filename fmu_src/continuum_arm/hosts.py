@@ -454,7 +454,7 @@ def run_ecos_cli(fmu: str | os.PathLike, events: Iterable[InputEvent], stop_time
         raise HostError(f"`ecos simulate` wrote no {result.name} in {workdir}:\n{log[-4000:]}")
     errors = [line for line in log.splitlines() if "] [error] " in line]
     if errors:  # a failed FMI call that `ecos` logged fails the run, whatever its exit code
-        raise HostError(f"`ecos simulate` logged errors:\n" + "\n".join(errors[:20]))
+        raise HostError("`ecos simulate` logged errors:\n" + "\n".join(errors[:20]))
     rows = _read_ecos_csv(result, iface.observed())
     if rows.shape[0] != n + 1:
         raise HostError(f"{result}: {rows.shape[0]} rows, expected {n + 1} (t = 0 and {n} steps)")

@@ -43,7 +43,7 @@ import os
 import sys
 import tempfile
 import time
-from ctypes import byref
+from ctypes import Array, byref
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -183,7 +183,7 @@ class Fmu:
             self.log.append((int(status), message.decode(errors="replace") if isinstance(message, bytes)
                              else str(message)))
 
-    def vrs(self, names) -> "ctypes.Array":
+    def vrs(self, names) -> Array:
         from fmpy.fmi2 import fmi2ValueReference
 
         return (fmi2ValueReference * len(names))(*(self.vr[n] for n in names))

@@ -74,15 +74,26 @@ def _unpacked(fmu: str):
     return read_model_description(fmu), extract(fmu)
 
 
-class Instance:
-    """One FMU2Slave instance with its log; `step` returns the FMI status instead of raising."""
+# fmpy's logger proxy (fmpy.logging.addLoggerProxy) keeps one global target, the last Python logger given
+# to instantiate_fmu, for every FMU of the process, also those on fmpy's default callbacks: a logger that
+# is garbage collected while an FMU may still log crashes the process at that FMU's next message (and
+# this FMU's warnings and errors reach the host without debug logging). So every Instance stays alive.
+_ALIVE: list["Instance"] = []
 
-    def __init__(self, fmu: Path, start_values: dict[str, float] | None = None, initialize: bool = True):
+
+class Instance:
+    """One FMU2Slave instance with its log; `step` returns the FMI status instead of raising.
+    debug_logging=False: as a host that did not ask for debug logging."""
+
+    def __init__(self, fmu: Path, start_values: dict[str, float] | None = None, initialize: bool = True,
+                 debug_logging: bool = True):
+        _ALIVE.append(self)
         self.md, unzipdir = _unpacked(str(fmu))
         self.vr = {v.name: v.valueReference for v in self.md.modelVariables}
         self.outputs = [v.name for v in self.md.modelVariables if v.causality == "output"]
         self.logs: list[tuple[int, str]] = []
-        self.fmu = instantiate_fmu(unzipdir, self.md, "CoSimulation", debug_logging=True, logger=self._log)
+        self.fmu = instantiate_fmu(unzipdir, self.md, "CoSimulation", debug_logging=debug_logging,
+                                   logger=self._log)
         self.t = 0.0
         if initialize:
             self.init(start_values or {})
@@ -132,23 +143,17 @@ class Instance:
         self.fmu.freeInstance()
 
 
-# fmpy's logger proxy keeps one global target, the last logger given (see tests/test_fmu_guards.py):
-# the instances, with their loggers, stay alive to the end of the session.
-_ALIVE: list[Instance] = []
-
-
 @pytest.fixture
 def instances():
     """make(fmu, start_values) -> Instance; every instance is terminated and freed afterwards."""
-    made: list[Instance] = _ALIVE
+    made: list[Instance] = []
 
     def make(fmu, start_values=None, initialize=True) -> Instance:
         made.append(Instance(fmu, {"rtol": RTOL, "atol": ATOL, **(start_values or {})}, initialize))
         return made[-1]
 
-    first = len(made)
     yield make
-    for inst in made[first:]:
+    for inst in made:
         inst.close()
 
 

@@ -9,15 +9,11 @@ import sys
 from pathlib import Path
 
 import pytest
-from fmpy import extract, read_model_description
-from fmpy.fmi1 import FMICallException
-from fmpy.simulation import instantiate_fmu
+from test_fmu import FMI2_DISCARD as DISCARD, FMI2_ERROR as ERROR, FMI2_OK as OK, FMI2_WARNING as WARNING, H, Instance
 
 from continuum_arm import ArmParameters
 from continuum_arm.fmu.builder import build_fmu
 
-H = 1.0 / 30.0
-OK, WARNING, DISCARD, ERROR, FATAL = 0, 1, 2, 3, 4
 SEQUENCES = 300       # random call sequences
 CALLS = 14            # calls per sequence
 
@@ -27,78 +23,55 @@ def fmu(tmp_path_factory) -> Path:
     return build_fmu(tmp_path_factory.mktemp("guards") / "ContinuumArm.fmu", ArmParameters.prototype())
 
 
-# fmpy's logger proxy (fmpy.logging.addLoggerProxy) keeps one global target, the last Python logger
-# given to instantiate_fmu, for every FMU of the process, also those on fmpy's default callbacks: a
-# logger that is garbage collected while an FMU may still log crashes the process at that FMU's next
-# message (now that warnings reach the host without debug logging). So every Host stays alive.
-_ALIVE: list = []
+def host(fmu: Path) -> Instance:
+    """An initialized instance with debug logging OFF, as a host that did not ask for it."""
+    return Instance(fmu, debug_logging=False)
 
 
-class Host:
-    """One instance, instantiated with debug logging OFF, as a host that did not ask for it."""
+def messages(inst: Instance, status: int) -> list[str]:
+    return [m for s, m in inst.logs if s == status]
 
-    def __init__(self, fmu: Path):
-        _ALIVE.append(self)
-        self.md = read_model_description(str(fmu))
-        self.vr = {v.name: v.valueReference for v in self.md.modelVariables}
-        self.logs: list[tuple[int, str]] = []
-        self.fmu = instantiate_fmu(extract(str(fmu)), self.md, "CoSimulation", debug_logging=False,
-                                   logger=lambda c, name, status, cat, msg: self.logs.append((status, msg.decode())))
-        self.fmu.setupExperiment(startTime=0.0)
-        self.fmu.enterInitializationMode()
-        self.fmu.exitInitializationMode()
-        self.t = 0.0
 
-    def step(self, **inputs: float) -> int:
-        self.fmu.setReal([self.vr[k.replace("_", "[") + "]"] for k in inputs], list(inputs.values()))
-        try:
-            self.fmu.doStep(currentCommunicationPoint=self.t, communicationStepSize=H)
-        except FMICallException as err:
-            return err.status
-        self.t += H
-        return OK
-
-    def get(self, name: str) -> float:
-        return self.fmu.getReal([self.vr[name]])[0]
-
-    def messages(self, status: int) -> list[str]:
-        return [m for s, m in self.logs if s == status]
+def step(inst: Instance, **inputs: float) -> int:
+    """Set inputs (p_9 for p[9]) and make one step; the FMI status."""
+    inst.set({name.replace("_", "[") + "]": value for name, value in inputs.items()})
+    return inst.step()
 
 
 def test_a_pressure_in_pascals_is_warned_once_per_excursion_without_debug_logging(fmu):
-    host = Host(fmu)
-    assert host.step(p_9=6e5) == OK and host.step(p_9=6e5) == OK
-    warned = [m for m in host.messages(WARNING) if "p[9] = 600000 bar" in m]
+    inst = host(fmu)
+    assert step(inst, p_9=6e5) == OK and step(inst, p_9=6e5) == OK
+    warned = [m for m in messages(inst, WARNING) if "p[9] = 600000 bar" in m]
     assert len(warned) == 1 and "outside [-1, 9] bar" in warned[0] and "pascals typed as bar" in warned[0]
-    assert host.step(p_9=3.0) == OK and host.step(p_9=-2.0) == OK   # back in range, then below -1 bar
-    assert len([m for m in host.messages(WARNING) if "p[9] = -2 bar" in m]) == 1
-    assert not host.messages(OK)   # no debug messages were asked for, none came
+    assert step(inst, p_9=3.0) == OK and step(inst, p_9=-2.0) == OK   # back in range, then below -1 bar
+    assert len([m for m in messages(inst, WARNING) if "p[9] = -2 bar" in m]) == 1
+    assert not messages(inst, OK)   # no debug messages were asked for, none came
 
 
 def test_an_actuator_driven_onto_its_stop_is_warned_once(fmu):
     """8e4 N on l33 (K(l) l = 8e4 N at l ~ 0.08 m, with K = Kmin + Kmax beyond lmax = 0.065 m) pushes it
     ~15 mm beyond lmax: a warning naming q[9] (l33), its value and the limit; within the domain (30 mm),
     so the steps go on."""
-    host = Host(fmu)
+    inst = host(fmu)
     for _ in range(15):
-        assert host.step(tau_9=8e4) == OK, host.logs
-    assert 0.065 + 0.003 < host.get("q[9]") < 0.065 + 0.03
-    warned = [m for m in host.messages(WARNING) if "q[9] (l33)" in m]
-    assert len(warned) == 1 and "beyond lmax = 0.065 m by more than 3 mm" in warned[0], host.logs
+        assert step(inst, tau_9=8e4) == OK, inst.logs
+    assert 0.065 + 0.003 < inst.get(["q[9]"])[0] < 0.065 + 0.03
+    warned = [m for m in messages(inst, WARNING) if "q[9] (l33)" in m]
+    assert len(warned) == 1 and "beyond lmax = 0.065 m by more than 3 mm" in warned[0], inst.logs
 
 
 def test_a_state_outside_the_modal_domain_is_refused_and_the_state_kept(fmu):
     """1e6 N on l33 would push it ~0.4 m beyond lmax within one step: refused, the state and outputs at
     the last good time, and the next step with a sane input runs."""
-    host = Host(fmu)
-    assert host.step(tau_9=20.0) == OK
-    q_good = host.get("q[9]")
-    assert host.step(tau_9=1e6) == DISCARD
-    refusal = host.messages(ERROR)[-1]
+    inst = host(fmu)
+    assert step(inst, tau_9=20.0) == OK
+    q_good = inst.get(["q[9]"])[0]
+    assert step(inst, tau_9=1e6) == DISCARD
+    refusal = messages(inst, ERROR)[-1]
     assert "q[9] (l33)" in refusal and "outside the domain of the modal kinematics" in refusal
     assert "more than 0.2 L0 = 30 mm" in refusal
-    assert host.get("q[9]") == q_good and host.t == pytest.approx(H)
-    assert host.step(tau_9=20.0) == OK and host.t == pytest.approx(2 * H)
+    assert inst.get(["q[9]"])[0] == q_good and inst.t == pytest.approx(H)
+    assert step(inst, tau_9=20.0) == OK and inst.t == pytest.approx(2 * H)
 
 
 SEQUENCE_SOURCE = r'''

@@ -136,8 +136,9 @@ class ContinuumArm:
 
     def state_jacobian(self, q, dq, tau) -> tuple[np.ndarray, np.ndarray]:
         """(d ddq/dq, d ddq/d dq) of Eq. 58, every term included, by central differences of the compiled
-        ddq (fourth order in q, step 1e-5 m; in dq, where ddq is quadratic, exact; about 1e-7 relative). CVODE gets the forward-difference one
-        (`native/solver.c`), half the cost; `make bench` shows the solver's counts with both."""
+        ddq (fourth order in q, step 1e-5 m; in dq, where ddq is quadratic, exact; about 1e-7 relative).
+        CVODE gets the forward-difference one (`native/solver.c`), a third of the cost; `make bench`
+        shows the solver's counts with both."""
         return self._model.state_jacobian(*self._state(q, dq, tau))
 
     # -- energy ------------------------------------------------------------------------------

@@ -156,7 +156,8 @@ def main() -> None:
     for name, row in new["fmu"].items():
         base = ((old or {}).get("fmu") or {}).get(name, {})
         before = f"; baseline {base['first_step']:.2f} s" if "first_step" in base else ""
-        print(f"  {name}: first doStep done {row['first_step']:.2f} s after a fresh Python started loading the FMU{before}")
+        print(f"  {name}: first doStep done {row['first_step']:.2f} s after a fresh Python started loading "
+              f"the FMU{before}")
     jacobian_figures(args.quick)
     brute_force_figures()
 

@@ -118,57 +118,39 @@ def reduced_tables(tables, m: float, Ixx: float) -> sparse.csr_matrix:
             combined[index] = combined.get(index, 0.0) + weight
         rows.append(combined)
 
-    r3 = range(3)
-    for a in r3:
-        add((1.0, row("Ip", a)))
-    for k in r3:
-        for a in r3:
-            add((1.0, row("Ipk", k, a)))
-    for k, s in PAIRS:
-        for a in r3:
-            add((0.5, row("Ipks", k, s, a)), (0.5, row("Ipks", s, k, a)))
-    for r, c in PAIRS:
-        add(*[(0.5 * w, row(name, *rc)) for w, name in ((m, "Ipp"), (Ixx, "IRR")) for rc in ((r, c), (c, r))])
-    for k in r3:
-        for r in r3:
-            for c in r3:
-                add((m, row("Ippk", k, r, c)), (Ixx, row("IRRk", k, r, c)))
-    for k in r3:
-        for s in r3:
-            for r in r3:
-                for c in r3:
-                    add((m, row("Ippks", k, s, r, c)), (Ixx, row("IRRks", k, s, r, c)))
+    def with_derivatives(name, element):
+        """The table `name` (cells of shape `element`), its first derivatives (name + "k") and its second
+        derivatives (name + "ks"), symmetric in k, s: each pair once."""
+        cells = list(np.ndindex(*element))
+        for cell in cells:
+            add((1.0, row(name, *cell)))
+        for k in range(3):
+            for cell in cells:
+                add((1.0, row(name + "k", k, *cell)))
+        for k, s in PAIRS:
+            for cell in cells:
+                add((0.5, row(name + "ks", k, s, *cell)), (0.5, row(name + "ks", s, k, *cell)))
 
     def symmetric(names, j, k, rest, r, c):
         return [(0.25 * w, row(name, *jk, *rest, *rc)) for w, name in zip((m, Ixx), names)
                 for jk in ((j, k), (k, j)) for rc in ((r, c), (c, r))]
 
-    for j, k in PAIRS:
+    with_derivatives("Ip", (3,))
+    for r, c in PAIRS:                                            # X
+        add(*[(0.5 * w, row(name, *rc)) for w, name in ((m, "Ipp"), (Ixx, "IRR")) for rc in ((r, c), (c, r))])
+    for cell in np.ndindex(3, 3, 3):                              # Y
+        add((m, row("Ippk", *cell)), (Ixx, row("IRRk", *cell)))
+    for cell in np.ndindex(3, 3, 3, 3):                           # Yks
+        add((m, row("Ippks", *cell)), (Ixx, row("IRRks", *cell)))
+    for j, k in PAIRS:                                            # S
         for r, c in PAIRS:
             add(*symmetric(("Iqq", "ISS"), j, k, (), r, c))
-    for j, k in PAIRS:
-        for s in r3:
+    for j, k in PAIRS:                                            # Ss
+        for s in range(3):
             for r, c in PAIRS:
                 add(*symmetric(("Iqqs", "ISSs"), j, k, (s,), r, c))
-    for r in r3:
-        for c in r3:
-            add((1.0, row("Rt", r, c)))
-    for k in r3:
-        for r in r3:
-            for c in r3:
-                add((1.0, row("Rtk", k, r, c)))
-    for k, s in PAIRS:
-        for r in r3:
-            for c in r3:
-                add((0.5, row("Rtks", k, s, r, c)), (0.5, row("Rtks", s, k, r, c)))
-    for a in r3:
-        add((1.0, row("pt", a)))
-    for k in r3:
-        for a in r3:
-            add((1.0, row("ptk", k, a)))
-    for k, s in PAIRS:
-        for a in r3:
-            add((0.5, row("ptks", k, s, a)), (0.5, row("ptks", s, k, a)))
+    with_derivatives("Rt", (3, 3))
+    with_derivatives("pt", (3,))
     if len(rows) != REDUCED_ROWS:
         raise RuntimeError(f"reduced_tables built {len(rows)} rows; kernel.c reads {REDUCED_ROWS}")
     data = [w for r in rows for w in r.values()]

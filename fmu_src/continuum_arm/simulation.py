@@ -74,10 +74,19 @@ class Integrator:
     def set_force(self, force: Force) -> None:
         """Use a new force law from the current time on; the solver restarts here."""
         self.force = force
-        self._solver = None
+        self.restart()
 
     def restart(self) -> None:
+        """Drop the live solver; the next advance starts a new one from the current state."""
         self._solver = None
+
+    def set_state(self, t: float, x: np.ndarray) -> None:
+        """Jump to the state x = [q, dq] at time t; the solver restarts there."""
+        self.t, self.x = float(t), np.array(x, dtype=float)
+        self.restart()
+
+    def stats(self) -> dict[str, int]:
+        return {"rhs_evaluations": self.nfev}
 
     def _rhs(self, t: float, x: np.ndarray) -> np.ndarray:
         self.nfev += 1
@@ -88,7 +97,8 @@ class Integrator:
     def _jac(self, t: float, x: np.ndarray) -> np.ndarray:
         n = self.arm.n_dof
         x = np.ascontiguousarray(x)
-        J_q, J_dq = self.arm._model.state_jacobian(x[:n], x[n:], np.asarray(self.force(t), dtype=float))
+        J_q, J_dq = self.arm._model.state_jacobian(x[:n], x[n:], np.asarray(self.force(t), dtype=float),
+                                                   central=False)   # as CVODE's: enough for Newton, 1/3 the cost
         return np.block([[np.zeros((n, n)), np.eye(n)], [J_q, J_dq]])
 
     def advance(self, t1: float) -> np.ndarray:
@@ -109,6 +119,52 @@ class Integrator:
                                        f"way to {t1:.6g} s: {message or 'non-finite state'}")
         x = solver.y if solver.t == t1 else solver.dense_output()(t1)
         self.t, self.x = float(t1), np.array(x)
+        return self.x
+
+
+class CvodeIntegrator:
+    """SUNDIALS CVODE in compiled code (`native.Solver`) behind Integrator's interface. Its force law
+    runs in the compiled code too, so it must be held inputs (HeldInputs); each advance takes at most
+    max_steps steps (StepBudgetError past them, the state kept)."""
+
+    def __init__(self, arm: ContinuumArm, t0: float, x0: np.ndarray, force: HeldInputs, rtol: float,
+                 atol: float, jacobian: str, max_steps: int):
+        self.max_steps = max_steps
+        self._solver = native.Solver(arm._model, arm.params.per_actuator("area"), arm.params.pressure_rate,
+                                     rtol, atol, FIRST_STEP, max_steps, jacobian)
+        self.set_state(t0, x0)
+        self.set_force(force)
+
+    @property
+    def x(self) -> np.ndarray:
+        return self._solver.x
+
+    def set_force(self, force: HeldInputs) -> None:
+        """Hold these inputs from the current time on; the solver restarts here."""
+        if not isinstance(force, HeldInputs):
+            raise TypeError(f"force: CVODE takes held inputs (HeldInputs), got {type(force).__name__}")
+        self._solver.set_inputs(force.t_ref, force.tau_cmd, force.p_cmd, force.p_ref)
+
+    def restart(self) -> None:
+        self._solver.restart()
+
+    def set_state(self, t: float, x: np.ndarray) -> None:
+        self.t = float(t)
+        self._solver.set_state(self.t, x)
+
+    def stats(self) -> dict[str, int]:
+        return self._solver.stats()
+
+    def advance(self, t1: float) -> np.ndarray:
+        """Integrate to t1 >= t and return x(t1); on failure the state stays at the last good time."""
+        if not t1 >= self.t:
+            raise ValueError(f"t1 = {t1}: expected a time >= the current time {self.t}")
+        problem = self._solver.advance(float(t1))
+        if problem and "CV_TOO_MUCH_WORK" in problem:
+            raise StepBudgetError(f"{problem}: its budget of {self.max_steps} steps per advance is used up")
+        if problem:
+            raise IntegrationError(problem)
+        self.t = float(t1)
         return self.x
 
 
@@ -159,29 +215,19 @@ class ArmSimulator:
         self.inputs = HeldInputs(arm, t0, zero, zero, zero)
         x0 = np.concatenate([arm._vector(q0, "q0"), arm._vector(dq0, "dq0")])
         if method == CVODE:
-            self._cvode = native.Solver(arm._model, arm.params.per_actuator("area"), arm.params.pressure_rate,
-                                        rtol, atol, FIRST_STEP, max_steps, jacobian)
-            self._cvode.set_state(float(t0), x0)
-            self._t = float(t0)
-            self._held_to_solver()
-            self.integrator = None
+            self.integrator = CvodeIntegrator(arm, t0, x0, self.inputs, rtol, atol, jacobian, max_steps)
         else:
-            self._cvode = None
             self.integrator = Integrator(arm, t0, x0[:arm.n_dof], x0[arm.n_dof:], self.inputs, rtol=rtol,
                                          atol=atol, method=method)
 
-    def _held_to_solver(self) -> None:
-        i = self.inputs
-        self._cvode.set_inputs(i.t_ref, i.tau_cmd, i.p_cmd, i.p_ref)
-
     @property
     def t(self) -> float:
-        return self._t if self._cvode is not None else self.integrator.t
+        return self.integrator.t
 
     @property
     def x(self) -> np.ndarray:
         """The state [q, dq] at time t."""
-        return self._cvode.x if self._cvode is not None else self.integrator.x
+        return self.integrator.x
 
     @property
     def q(self) -> np.ndarray:
@@ -199,9 +245,7 @@ class ArmSimulator:
     def stats(self) -> dict[str, int]:
         """Counts since the start: right-hand-side evaluations, and with CVODE its steps, Jacobians,
         Newton iterations and failures (`native.STATS`)."""
-        if self._cvode is not None:
-            return self._cvode.stats()
-        return {"rhs_evaluations": self.integrator.nfev}
+        return self.integrator.stats()
 
     def set_inputs(self, tau, p) -> None:
         """Hold actuator forces tau (N) and pressure commands p (bar) from now on."""
@@ -210,31 +254,15 @@ class ArmSimulator:
         if np.array_equal(tau, self.inputs.tau_cmd) and np.array_equal(p, self.inputs.p_cmd):
             return
         self.inputs = HeldInputs(self.arm, self.t, tau, p, self.p_limited)
-        if self._cvode is not None:
-            self._held_to_solver()
-        else:
-            self.integrator.set_force(self.inputs)
+        self.integrator.set_force(self.inputs)
 
     def restart(self) -> None:
         """Drop the live solver run; the next advance starts a new one from the current state."""
-        if self._cvode is not None:
-            self._cvode.restart()
-        else:
-            self.integrator.restart()
+        self.integrator.restart()
 
     def advance(self, t1: float) -> None:
         """Integrate to t1; on failure (IntegrationError) the state stays at the last good time."""
-        if self._cvode is None:
-            self.integrator.advance(t1)
-            return
-        if not t1 >= self._t:
-            raise ValueError(f"t1 = {t1}: expected a time >= the current time {self._t}")
-        problem = self._cvode.advance(float(t1))
-        if problem and "CV_TOO_MUCH_WORK" in problem:
-            raise StepBudgetError(f"{problem}: its budget of {self.max_steps} steps per advance is used up")
-        if problem:
-            raise IntegrationError(problem)
-        self._t = float(t1)
+        self.integrator.advance(t1)
 
     def state(self) -> dict:
         """Everything that decides the future, as JSON-serialisable data."""
@@ -245,14 +273,8 @@ class ArmSimulator:
     def restore(self, state: dict) -> None:
         """Go back to a `state()`; the solver restarts from it."""
         self.inputs = HeldInputs(self.arm, state["t_ref"], state["tau_cmd"], state["p_cmd"], state["p_ref"])
-        x = np.array(state["x"], dtype=float)
-        if self._cvode is not None:
-            self._t = float(state["t"])
-            self._cvode.set_state(self._t, x)
-            self._held_to_solver()
-        else:
-            self.integrator.t, self.integrator.x = float(state["t"]), x
-            self.integrator.set_force(self.inputs)
+        self.integrator.set_state(state["t"], state["x"])
+        self.integrator.set_force(self.inputs)
 
 
 @dataclass
@@ -286,7 +308,7 @@ def simulate(arm: ContinuumArm, t_eval, q0, dq0, tau=None, p=None, rtol: float =
         if p is not None:
             raise ValueError("p: pressures go with sampled forces, not with a callable tau")
         sim = ArmSimulator(arm, t_eval[0], q0, dq0, rtol=rtol, atol=atol, method=method or "LSODA")
-        if sim.integrator is None:
+        if sim.method == CVODE:
             raise ValueError(f"method = {method!r}: a callable tau needs one of scipy's {list(SOLVERS)}")
         sim.integrator.set_force(tau)
         samples = None

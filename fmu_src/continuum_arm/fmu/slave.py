@@ -364,7 +364,8 @@ class ContinuumArmSlave(Fmi2Slave):
                     f"{params.Kmax:.3g} N/m), where the solver must take tiny steps; lower that input "
                     f"(tau[{k + 1}] in N, p[{k + 1}] in bar) or raise max_steps")
         return ("no actuator force is beyond its length limits (largest: "
-                f"{force[k]:.4g} N on {name}); the motion itself needs more steps: raise max_steps, or loosen rtol/atol")
+                f"{force[k]:.4g} N on {name}); the motion itself needs more steps: raise max_steps, or loosen "
+                "rtol/atol")
 
     def _restart_solver(self) -> None:
         """Drop the live solver (it restarts from the last good state at the next step)."""

@@ -154,7 +154,8 @@ def variables(n_sections: int) -> tuple[Variable, ...]:
                      f"{axis} of the gravity vector in the task frame [m/s2]", ("arm", "gravity", a)))
     add(Variable("pressure_rate", PARAMETER, FIXED, "bar/s",
                  "rate limit of the pressure commands, 0 = no limit [bar/s]", ("arm", "pressure_rate")))
-    add(Variable("rtol", PARAMETER, FIXED, "1", "relative tolerance of the stiff solver (SUNDIALS CVODE, BDF) [1]", ("rtol",)))
+    add(Variable("rtol", PARAMETER, FIXED, "1", "relative tolerance of the stiff solver (SUNDIALS CVODE, BDF) [1]",
+                 ("rtol",)))
     add(Variable("atol", PARAMETER, FIXED, "m",
                  "absolute tolerance of the stiff solver (CVODE), on q in m and on dq in m/s [m]", ("atol",)))
     add(Variable("p_max", PARAMETER, FIXED, "bar",

@@ -48,7 +48,7 @@ struct ca_model {
     tables_t *cache;                       /* each section's tables at cache_w (N of each) */
     double *cache_w;
     int32_t *cached;
-    double *m, *Ixx, *RJ, *pJ, g[3], *B, *c, *Kmin, *lmin, *lmax, *D, Kmax, mu;
+    double *m, *Ixx, *RJ, *pJ, *g, *B, *c, *Kmin, *lmin, *lmax, *D, Kmax, mu;
     /* workspace */
     double *mono, *powers, *red;
     double *a, *A, *ad, *Ad, *a2, *A2, *ad2, *Ad2, *b, *ab, *AX, *Mw, *Gw, *Md, *grad;
@@ -104,6 +104,66 @@ static void *copy_of(const void *src, size_t bytes)
     return dst;
 }
 
+/* Carve `base` (NULL: only count) into the model's arrays, in order; returns the doubles used. */
+#define TAKE(field, count) do { if (base) M->field = base + used; used += (size_t)(count); } while (0)
+
+/* The packed parameters of ca_model_new (kernel.h), Kmax and mu last. */
+static size_t parameters(ca_model *M, double *base)
+{
+    const size_t N = M->N, n = M->n;
+    size_t used = 0;
+    TAKE(m, N);
+    TAKE(Ixx, N);
+    TAKE(RJ, 9 * N);
+    TAKE(pJ, 3 * N);
+    TAKE(g, 3);
+    TAKE(B, 9 * N);
+    TAKE(c, 3 * N);
+    TAKE(Kmin, n);
+    TAKE(lmin, n);
+    TAKE(lmax, n);
+    TAKE(D, n);
+    return used + 2;   /* Kmax, mu */
+}
+
+/* The workspace of the kernel (M->top must be set). */
+static size_t workspace(ca_model *M, double *base)
+{
+    const size_t N = M->N, n = M->n;
+    size_t used = 0;
+    TAKE(mono, M->n_mono);
+    TAKE(powers, 4 * (M->top + 1));
+    TAKE(red, CA_REDUCED_ROWS);
+    TAKE(a, 3 * n);
+    TAKE(A, 9 * n);
+    TAKE(ad, 3 * n);
+    TAKE(Ad, 9 * n);
+    TAKE(a2, 3 * n);
+    TAKE(A2, 9 * n);
+    TAKE(ad2, 3 * n);
+    TAKE(Ad2, 9 * n);
+    TAKE(b, 3 * n);
+    TAKE(ab, 3 * n);
+    TAKE(AX, 9 * n);
+    TAKE(Mw, n * n);
+    TAKE(Mq, n * n);
+    TAKE(Gw, n);
+    TAKE(Md, n);
+    TAKE(grad, n);
+    TAKE(w, 3 * N);
+    TAKE(Q, 9 * N);
+    TAKE(Bp, 9 * N);
+    TAKE(dw, n);
+    TAKE(rhs, n);
+    TAKE(x1, n);
+    TAKE(x2, n);
+    TAKE(f1, n);
+    TAKE(f2, n);
+    TAKE(f3, n);
+    return used;
+}
+#undef TAKE
+
 ca_model *ca_model_new(int32_t n_sections, int32_t n_mono, const int32_t *exponents, const int32_t *indptr,
                        const int32_t *indices, const double *data, const double *params)
 {
@@ -130,55 +190,15 @@ ca_model *ca_model_new(int32_t n_sections, int32_t n_mono, const int32_t *expone
     for (int i = 0; i < N; i++) M->start[i + 1] = M->start[i] + indptr[(size_t)i * (R + 1) + R];
     M->indices = copy_of(indices, sizeof(int32_t) * (size_t)M->start[N]);
     M->data = copy_of(data, sizeof(double) * (size_t)M->start[N]);
-    size_t n_params = (size_t)(2 * N + 12 * N + 3 + 12 * N + 4 * n + 2);
+    size_t n_params = parameters(M, NULL);
     double *p = copy_of(params, sizeof(double) * n_params);
     if (!M->indices || !M->data || !p) { free(p); ca_model_free(M); return NULL; }
-    M->m = p; p += N;
-    M->Ixx = p; p += N;
-    M->RJ = p; p += 9 * N;
-    M->pJ = p; p += 3 * N;
-    memcpy(M->g, p, sizeof M->g); p += 3;
-    M->B = p; p += 9 * N;
-    M->c = p; p += 3 * N;
-    M->Kmin = p; p += n;
-    M->lmin = p; p += n;
-    M->lmax = p; p += n;
-    M->D = p; p += n;
-    M->Kmax = p[0];
-    M->mu = p[1];
-    size_t work = (size_t)n_mono + 4 * (size_t)(M->top + 1) + R + 4 * (3 + 9) * (size_t)n + (3 + 3 + 9) * (size_t)n
-                  + 2 * (size_t)n * n + 3 * (size_t)n + 21 * (size_t)N + 8 * (size_t)n;
-    double *s = calloc(work, sizeof(double));
+    parameters(M, p);
+    M->Kmax = p[n_params - 2];
+    M->mu = p[n_params - 1];
+    double *s = calloc(workspace(M, NULL), sizeof(double));
     if (!s) { ca_model_free(M); return NULL; }
-    M->mono = s; s += n_mono;
-    M->powers = s; s += 4 * (M->top + 1);
-    M->red = s; s += R;
-    M->a = s; s += 3 * n;
-    M->A = s; s += 9 * n;
-    M->ad = s; s += 3 * n;
-    M->Ad = s; s += 9 * n;
-    M->a2 = s; s += 3 * n;
-    M->A2 = s; s += 9 * n;
-    M->ad2 = s; s += 3 * n;
-    M->Ad2 = s; s += 9 * n;
-    M->b = s; s += 3 * n;
-    M->ab = s; s += 3 * n;
-    M->AX = s; s += 9 * n;
-    M->Mw = s; s += (size_t)n * n;
-    M->Mq = s; s += (size_t)n * n;
-    M->Gw = s; s += n;
-    M->Md = s; s += n;
-    M->grad = s; s += n;
-    M->w = s; s += 3 * N;
-    M->Q = s; s += 9 * N;
-    M->Bp = s; s += 9 * N;
-    M->dw = s; s += n;
-    M->rhs = s; s += n;
-    M->x1 = s; s += n;
-    M->x2 = s; s += n;
-    M->f1 = s; s += n;
-    M->f2 = s; s += n;
-    M->f3 = s; s += n;
+    workspace(M, s);
     return M;
 }
 

@@ -73,7 +73,7 @@ def test_cvode_failure_is_reported_and_the_state_kept():
                            1e-6, 1e-9, FIRST_STEP, max_steps=20)
     x0 = np.zeros(18)
     solver.set_state(0.0, x0)
-    solver.set_inputs(0.0, np.zeros(9), np.full(9, 3.0), np.zeros(9))
+    solver.set_inputs(0.0, np.zeros(9), np.full(9, 3.0), np.zeros(9), np.zeros((3, 3)))
     assert solver.advance(2e-6) is None
     good = solver.x.copy()
     problem = solver.advance(1.0)

@@ -22,7 +22,7 @@ import numpy as np
 import pytest
 import ten_sections_rest
 
-from continuum_arm import ArmParameters
+from continuum_arm import ArmParameters, statics
 from continuum_arm.fmu import variables as fmu_vars
 from continuum_arm.scenarios import analysis, crosscheck, definitions, figures, runner, runs
 
@@ -111,16 +111,17 @@ def assert_matches_reference(result: np.ndarray, name: str, stop_time: float | N
     assert not far, f"{name}: further than {bound:g} m from data/{name}_ref.csv: {far}"
 
 
-def assert_static_equilibrium(arm, params, result: np.ndarray, k: int, tau=None, q_tol=1e-6, tip_tol=1e-5):
+def assert_static_equilibrium(arm, result: np.ndarray, k: int, tau=None, q_tol=1e-6, tip_tol=1e-5):
     """The pose at row k is the static equilibrium q* of the library's statics (Eq. 58 with ddq = dq = 0)."""
     n = arm.n_dof
     q = analysis.columns(result, "q[{}]", n)[k]
     p_limited = analysis.columns(result, "p_limited[{}]", n)[k]
     tau = np.zeros(n) if tau is None else tau
-    q_star = analysis.static_equilibrium(arm, params, q, p_limited, tau)
-    assert q_star is not None, f"t = {result['time'][k]}: no static equilibrium near the FMU's pose"
+    rest = statics.equilibrium(arm, tau=tau, p=p_limited, q0=q)
+    assert rest.converged, f"t = {result['time'][k]}: no static equilibrium near the FMU's pose"
+    q_star = rest.q
     # q* solves G(q*) + K(q*) q* = tau + A p_limited within 1e-4 N ...
-    assert np.abs(analysis.equilibrium_residual(arm, params, q_star, p_limited, tau)).max() < 1e-4
+    assert np.abs(statics.residual(arm, q_star, tau=tau, p=p_limited)).max() < 1e-4
     # ... and the FMU's pose is q*: within q_tol per actuator and tip_tol at every section tip.
     assert np.abs(q - q_star).max() < q_tol, f"t = {result['time'][k]}: |q - q*| = {np.abs(q - q_star).max()}"
     tip_error = np.linalg.norm(arm.tip_positions(q) - arm.tip_positions(q_star), axis=1).max()
@@ -291,18 +292,17 @@ def test_planar_bending_settles_after_every_step(planar):
 
 def test_planar_bending_ends_each_step_in_static_equilibrium(planar, arms):
     _, result, summary, _ = planar
-    arm, params = arms["planar_bending"]
+    arm, _ = arms["planar_bending"]
     for t_end in (7.55, 12.0):
         k = row_at(result, t_end)
-        assert_static_equilibrium(arm, params, result, k)
+        assert_static_equilibrium(arm, result, k)
         # The force residual of the FMU's own pose is small beside the actuator force A p (140 N): the
         # last 1e-8 m of the approach to rest sit on the ~5e5 N/m stiffness at l = 0.
         p_limited = analysis.columns(result, "p_limited[{}]", 9)[k]
-        residual = analysis.equilibrium_residual(arm, params, analysis.columns(result, "q[{}]", 9)[k], p_limited,
-                                                 np.zeros(9))
+        residual = statics.residual(arm, analysis.columns(result, "q[{}]", 9)[k], p=p_limited)
         assert np.abs(residual).max() < 0.05
     # The first stretch ends with the base still rocking: its pose is within 0.1 mm of q*.
-    assert_static_equilibrium(arm, params, result, row_at(result, 3.2), q_tol=1e-4, tip_tol=1e-3)
+    assert_static_equilibrium(arm, result, row_at(result, 3.2), q_tol=1e-4, tip_tol=1e-3)
     assert [seg["distance_to_equilibrium_q"] < 1e-6 for seg in summary["segments"]] == [False, True, True]
 
 
@@ -318,9 +318,9 @@ def test_each_step_held_to_rest_ends_in_static_equilibrium(name, fmus, arms):
     pose is a static equilibrium, G(q) + K(q) q = tau within 1e-4 N (Eq. 58 with dq = ddq = 0), at rest."""
     scenario = definitions.held(definitions.load_scenario(name), HOLDS[name])
     result = runner.simulate(scenario, fmus[3], progress=False)
-    arm, params = arms[name]
+    arm, _ = arms[name]
     inputs = runner.input_table(scenario, input_names(3))
-    segments = analysis.analyse(scenario, result, inputs, arm, params)["segments"]
+    segments = analysis.analyse(scenario, result, inputs, arm)["segments"]
     assert len(segments) == len(definitions.load_scenario(name).event_times())
     for seg in segments:  # max |G + K q - tau| of the FMU's pose at the end of the step (analysis)
         assert seg["equilibrium_residual_at_end"] < 1e-4, seg
@@ -348,7 +348,7 @@ def test_the_band_check_catches_a_different_result(planar):
 
 def test_spatial_two_sections_bends_in_the_plane_of_l23_then_leaves_it(short_run, arms):
     result = short_run("spatial_two_sections")
-    arm, params = arms["spatial_two_sections"]
+    arm, _ = arms["spatial_two_sections"]
     assert_matches_reference(result, "spatial_two_sections", SHORT["spatial_two_sections"])
     k = row_at(result, 3.3)
     tips = analysis.tips_of(result, 3)
@@ -356,7 +356,7 @@ def test_spatial_two_sections_bends_in_the_plane_of_l23_then_leaves_it(short_run
     # towards 120 degrees, and the straight sections keep that plane: every tip at azimuth 120 degrees.
     azimuth = np.degrees(np.arctan2(tips[k, :, 1], tips[k, :, 0]))
     assert np.allclose(azimuth, 120.0, atol=1e-3)
-    assert_static_equilibrium(arm, params, result, k)
+    assert_static_equilibrium(arm, result, k)
     # The unactuated base section bends only passively: visibly during the transients, back to straight.
     q = analysis.columns(result, "q[{}]", 9)
     assert 0.005 < np.abs(q[: k + 1, :3]).max() < 0.02 and np.abs(q[k, :3]).max() < 1e-4
@@ -367,9 +367,9 @@ def test_spatial_two_sections_bends_in_the_plane_of_l23_then_leaves_it(short_run
 
 def test_spatial_three_sections_settles_in_equilibrium_after_each_step(short_run, arms):
     result = short_run("spatial_three_sections")
-    arm, params = arms["spatial_three_sections"]
+    arm, _ = arms["spatial_three_sections"]
     assert_matches_reference(result, "spatial_three_sections", SHORT["spatial_three_sections"])
-    assert_static_equilibrium(arm, params, result, row_at(result, 5.05))
+    assert_static_equilibrium(arm, result, row_at(result, 5.05))
     tips = analysis.tips_of(result, 3)
     assert np.abs(tips[row_at(result, 5.05), 1:, 1]).min() > 0.01  # out of plane: y of tips 2, 3 non-zero
 
@@ -434,16 +434,18 @@ def ten_sections_at_rest(request):
 
 def test_ten_section_arm_comes_to_rest(ten_sections_at_rest, arms):
     result = ten_sections_at_rest
-    arm, params = arms["ten_sections"]
+    arm, _ = arms["ten_sections"]
     scenario = definitions.load_scenario("ten_sections")
     t = result["time"]
     assert t[-1] == pytest.approx(ten_sections_rest.REST_HORIZON)
     inputs = runner.input_table(scenario, input_names(10), ten_sections_rest.REST_HORIZON)
-    (segment,) = analysis.analyse(scenario, result, inputs, arm, params)["segments"]
+    (segment,) = analysis.analyse(scenario, result, inputs, arm)["segments"]
     # It settles: from ~195 s on every tip stays within 2 % of its travel (~33 mm) of the rest pose q*.
     assert segment["settling_time"] is not None and segment["settling_time"] < t[-1] - 20.0, segment
     q, dq = analysis.columns(result, "q[{}]", 30), analysis.columns(result, "dq[{}]", 30)
-    q_star = analysis.static_equilibrium(arm, params, q[-1], np.zeros(30), np.zeros(30))
+    rest = statics.equilibrium(arm, q0=q[-1])
+    assert rest.converged
+    q_star = rest.q
     energy = np.array([arm.kinetic_energy(q[k], dq[k]) + arm.gravity_energy(q[k]) + arm.elastic_energy(q[k])
                        for k in range(t.size)]) - arm.gravity_energy(q_star) - arm.elastic_energy(q_star)
     assert energy.min() > -1e-9 and np.diff(energy).max() < 1e-6  # above the rest energy, never rising

@@ -61,13 +61,13 @@ def test_an_input_step_from_an_exact_rest_integrates(prototype_arm):
     """At an exact rest f(x) = 0, and LSODA left to size its first step from |f| takes ~1e6 s and fails
     its convergence tests (seen after a long hold). The step must integrate and move the arm."""
     from continuum_arm.actuation import pressure_to_force
-    from continuum_arm.scenarios.analysis import static_equilibrium
     from continuum_arm.simulation import ArmSimulator
+    from continuum_arm.statics import equilibrium
 
     arm, n = prototype_arm, prototype_arm.n_dof
     p = np.zeros(n)
     p[8] = 6.0
-    q_rest = static_equilibrium(arm, arm.params, np.where(np.arange(n) == 8, 0.063, 0.0), p, np.zeros(n))
+    q_rest = equilibrium(arm, p=p, q0=np.where(np.arange(n) == 8, 0.063, 0.0)).q
     tau_rest = pressure_to_force(p, arm.params.per_actuator("area"))
     assert np.abs(arm.forward_dynamics(q_rest, np.zeros(n), tau_rest)).max() < 1e-8  # at rest: ddq = 0
     sim = ArmSimulator(arm, 0.0, q_rest, np.zeros(n))

@@ -59,12 +59,30 @@ class ContinuumArm:
             raise ValueError(f"{name}[{where}] = {x[bad]}: expected a finite number")
         return x
 
+    def _tip_forces(self, value, name: str = "tip_forces") -> np.ndarray | None:
+        """`value` (forces at the section tips, N, task frame) as a float array (N, 3), all finite; None
+        stays None (no forces)."""
+        if value is None:
+            return None
+        F = np.asarray(value, dtype=float)
+        if F.shape != (self.n_sections, 3):
+            raise ValueError(f"{name}: expected shape ({self.n_sections}, 3), one force per section tip, "
+                             f"got {F.shape}")
+        if not np.all(np.isfinite(F)):
+            i, a = (int(k) for k in np.argwhere(~np.isfinite(F))[0])
+            raise ValueError(f"{name}[{i}, {a}] = {F[i, a]}: expected a finite number (N)")
+        return np.ascontiguousarray(F)
+
+    def _section(self, i) -> int:
+        if isinstance(i, (bool, np.bool_)) or not isinstance(i, (int, np.integer)) or not 0 <= i < self.n_sections:
+            raise ValueError(f"i = {i!r}: expected a section index in 0..{self.n_sections - 1}")
+        return int(i)
+
     # -- kinematics --------------------------------------------------------------------------
     def slice_pose(self, q, i: int, xi: float) -> tuple[np.ndarray, np.ndarray]:
         """(R, p) of the slice at xi in [0, 1] of section i (0-based), in the task frame (Eq. 2)."""
         q = self._vector(q, "q")
-        if not 0 <= i < self.n_sections:
-            raise ValueError(f"i = {i}: expected a section index in 0..{self.n_sections - 1}")
+        i = self._section(i)
         if not 0.0 <= xi <= 1.0:
             raise ValueError(f"xi = {xi}: expected a number in [0, 1]")
         return kinematics.slice_pose(self.tables, self.params, q, i, xi)
@@ -79,6 +97,28 @@ class ContinuumArm:
         if q.ndim == 1:
             return self._model.tips(np.ascontiguousarray(q))
         return kinematics.tip_positions(self.tables, self.params, q)
+
+    def tip_jacobian(self, q, i: int) -> np.ndarray:
+        """J_i = d tip_i / dq (3, 3N), task frame; the columns of the sections beyond i are zero (Eq. 28-29:
+        the recursion's derivatives of the base frames, mapped to q)."""
+        i = self._section(i)
+        return self._model.tip_kinematics(np.ascontiguousarray(self._vector(q, "q")))["J"][i]
+
+    def tip_frames(self, q) -> np.ndarray:
+        """The section tips' frame rotations (N, 3, 3) in the task frame, as the modal kinematics give them
+        (Theta of prod_{k<=i} T_k(1) T_k^J, DESIGN.md): orthogonal only up to the truncation of the series."""
+        return self._model.tip_kinematics(np.ascontiguousarray(self._vector(q, "q")))["R"]
+
+    def tip_velocities(self, q, dq) -> np.ndarray:
+        """d tip_i / dt = J_i(q) dq for every section tip (N, 3), m/s, task frame."""
+        q, dq = (np.ascontiguousarray(self._vector(x, name)) for x, name in ((q, "q"), (dq, "dq")))
+        return self._model.tip_kinematics(q, dq)["v"]
+
+    def external_force(self, q, tip_forces) -> np.ndarray:
+        """tau_ext = sum_i J_i(q)^T F_i (3N,), the generalized force of forces F_i (N, task frame) at the
+        section tips (virtual work: tau_ext . dq = sum_i F_i . d tip_i); tip_forces has shape (N, 3)."""
+        q = np.ascontiguousarray(self._vector(q, "q"))
+        return self._model.terms(q, F=self._tip_forces(tip_forces))["tau_ext"]
 
     # -- dynamics ----------------------------------------------------------------------------
     # The compiled kernel (`native`) runs the recursion in the section coordinates w = (u, v, s), which are
@@ -127,19 +167,21 @@ class ContinuumArm:
         """D dq with D = Diag(D_i, D_i, D_i) per section (Eq. 58)."""
         return self._D * self._vector(dq, "dq")
 
-    def _state(self, q, dq, tau) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        return tuple(np.ascontiguousarray(self._vector(x, name)) for x, name in ((q, "q"), (dq, "dq"), (tau, "tau")))
+    def _state(self, q, dq, tau, tip_forces) -> tuple[np.ndarray, ...]:
+        return (*(np.ascontiguousarray(self._vector(x, name)) for x, name in ((q, "q"), (dq, "dq"), (tau, "tau"))),
+                self._tip_forces(tip_forces))
 
-    def forward_dynamics(self, q, dq, tau) -> np.ndarray:
-        """ddq solving M ddq + C dq + D dq + G = tau (Eq. 58)."""
-        return self._model.forward_dynamics(*self._state(q, dq, tau))
+    def forward_dynamics(self, q, dq, tau, tip_forces=None) -> np.ndarray:
+        """ddq solving M ddq + C dq + D dq + G = tau + tau_ext (Eq. 58), tau_ext the generalized force of
+        the forces at the section tips (`external_force`; tip_forces (N, 3) N, or None for none)."""
+        return self._model.forward_dynamics(*self._state(q, dq, tau, tip_forces))
 
-    def state_jacobian(self, q, dq, tau) -> tuple[np.ndarray, np.ndarray]:
+    def state_jacobian(self, q, dq, tau, tip_forces=None) -> tuple[np.ndarray, np.ndarray]:
         """(d ddq/dq, d ddq/d dq) of Eq. 58, every term included, by central differences of the compiled
         ddq (fourth order in q, step 1e-5 m; in dq, where ddq is quadratic, exact; about 1e-7 relative).
         CVODE gets the forward-difference one (`native/solver.c`), a third of the cost; `make bench`
         shows the solver's counts with both."""
-        return self._model.state_jacobian(*self._state(q, dq, tau))
+        return self._model.state_jacobian(*self._state(q, dq, tau, tip_forces))
 
     # -- energy ------------------------------------------------------------------------------
     def kinetic_energy(self, q, dq) -> float:

@@ -36,6 +36,17 @@ def slice_poses(arm: ContinuumArm, q: np.ndarray, xi: np.ndarray) -> tuple[np.nd
     return np.array(Theta), np.array(Psi)
 
 
+def tip_jacobians(arm: ContinuumArm, q) -> np.ndarray:
+    """d tip_i / dq (N, 3, 3N) by complex-step differentiation of the vectorised kinematics (Eq. 57)."""
+    q = np.asarray(q, dtype=float)
+    J = np.empty((arm.n_sections, 3, arm.n_dof))
+    for j in range(arm.n_dof):
+        qc = q.astype(complex)
+        qc[j] += 1j * COMPLEX_STEP
+        J[:, :, j] = kinematics.tip_positions(arm.tables, arm.params, qc).imag / COMPLEX_STEP
+    return J
+
+
 def mass_matrix(arm: ContinuumArm, q) -> np.ndarray:
     """M = sum_i int [m_i J_v^T J_v + Ixx_i T2(J_Theta^T J_Theta)] dxi (Eq. 20-23) by quadrature."""
     q = np.asarray(q, dtype=float)

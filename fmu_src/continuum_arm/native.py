@@ -75,11 +75,13 @@ def library() -> ctypes.CDLL:
     lib.ca_model_free.argtypes = [ctypes.c_void_p]
     lib.ca_model_free.restype = None
     # The hot calls take raw pointers (numpy's ndpointer checks cost ~5 us a call); Model checks instead.
-    lib.ca_forward_dynamics.argtypes = [ctypes.c_void_p] * 5
+    lib.ca_forward_dynamics.argtypes = [ctypes.c_void_p] * 6
     lib.ca_forward_dynamics.restype = ctypes.c_int32
-    lib.ca_terms.argtypes = [ctypes.c_void_p] * 9
+    lib.ca_terms.argtypes = [ctypes.c_void_p] * 11
     lib.ca_terms.restype = ctypes.c_int32
-    lib.ca_state_jacobian.argtypes = [ctypes.c_void_p] * 5 + [ctypes.c_int32] + [ctypes.c_void_p] * 2
+    lib.ca_tip_kinematics.argtypes = [ctypes.c_void_p] * 7
+    lib.ca_tip_kinematics.restype = ctypes.c_int32
+    lib.ca_state_jacobian.argtypes = [ctypes.c_void_p] * 6 + [ctypes.c_int32] + [ctypes.c_void_p] * 2
     lib.ca_state_jacobian.restype = ctypes.c_int32
     lib.ca_solver_new.restype = ctypes.c_void_p
     lib.ca_solver_new.argtypes = [ctypes.c_void_p, _double_p, ctypes.c_double, ctypes.c_double, ctypes.c_double,
@@ -88,7 +90,7 @@ def library() -> ctypes.CDLL:
     lib.ca_solver_free.restype = None
     lib.ca_solver_set_state.argtypes = [ctypes.c_void_p, ctypes.c_double, _double_p]
     lib.ca_solver_set_state.restype = None
-    lib.ca_solver_set_inputs.argtypes = [ctypes.c_void_p, ctypes.c_double, _double_p, _double_p, _double_p]
+    lib.ca_solver_set_inputs.argtypes = [ctypes.c_void_p, ctypes.c_double, _double_p, _double_p, _double_p, _double_p]
     lib.ca_solver_set_inputs.restype = None
     lib.ca_solver_restart.argtypes = [ctypes.c_void_p]
     lib.ca_solver_restart.restype = None
@@ -218,41 +220,65 @@ class Model:
                 raise ValueError(f"expected a contiguous float64 array of {self.n} entries, got {x.dtype} {x.shape}")
         return [x.ctypes.data for x in arrays]
 
-    def forward_dynamics(self, q: np.ndarray, dq: np.ndarray, tau: np.ndarray) -> np.ndarray:
-        """ddq of Eq. 58 (q, dq, tau float64 and contiguous, shape (n,))."""
+    def _forces(self, F: np.ndarray | None) -> int | None:
+        """The pointer to tip forces F (N, 3), or None for none."""
+        return None if F is None else self._pointers(F)[0]
+
+    def forward_dynamics(self, q: np.ndarray, dq: np.ndarray, tau: np.ndarray,
+                         F: np.ndarray | None = None) -> np.ndarray:
+        """ddq of Eq. 58 (q, dq, tau float64 and contiguous, shape (n,); F, forces at the tips, (N, 3))."""
         ddq = np.empty(self.n)
-        if self._lib.ca_forward_dynamics(self._ptr, *self._pointers(q, dq, tau, ddq)):
+        q_ptr, dq_ptr, tau_ptr, ddq_ptr = self._pointers(q, dq, tau, ddq)
+        if self._lib.ca_forward_dynamics(self._ptr, q_ptr, dq_ptr, tau_ptr, self._forces(F), ddq_ptr):
             raise np.linalg.LinAlgError(f"the mass matrix is not positive definite at q = {q.tolist()}")
         return ddq
 
-    def terms(self, q: np.ndarray, dq: np.ndarray | None = None) -> dict[str, np.ndarray | float]:
-        """M, G, elastic, tips and P_g at q, and C dq when a velocity is given (Eq. 9, 25, 55, 56)."""
+    def terms(self, q: np.ndarray, dq: np.ndarray | None = None,
+              F: np.ndarray | None = None) -> dict[str, np.ndarray | float]:
+        """M, G, elastic, tips and P_g at q, C dq when a velocity is given (Eq. 9, 25, 55, 56), and
+        tau_ext = sum_i J_i^T F_i when tip forces F (N, 3) are."""
         n, N = self.n, self.n // 3
         out = {"M": np.empty((n, n)), "G": np.empty(n), "elastic": np.empty(n), "tips": np.empty((N, 3))}
         if dq is not None:
             out["Cdq"] = np.empty(n)
+        if F is not None:
+            out["tau_ext"] = np.empty(n)
         P_g = ctypes.c_double()
         ptr = {k: v.ctypes.data for k, v in out.items()}
         q_ptr, = self._pointers(q)
         dq_ptr = None if dq is None else self._pointers(dq)[0]
-        self._lib.ca_terms(self._ptr, q_ptr, dq_ptr, ptr["M"], ptr["G"], ptr.get("Cdq"), ptr["elastic"],
-                           ptr["tips"], ctypes.addressof(P_g))
+        self._lib.ca_terms(self._ptr, q_ptr, dq_ptr, self._forces(F), ptr["M"], ptr["G"], ptr.get("Cdq"),
+                           ptr["elastic"], ptr.get("tau_ext"), ptr["tips"], ctypes.addressof(P_g))
         out["P_g"] = P_g.value
         return out
 
     def tips(self, q: np.ndarray) -> np.ndarray:
         """The section tips (N, 3) at q (Eq. 2, 57), from the recursion's frames."""
         tips = np.empty((self.n // 3, 3))
-        self._lib.ca_terms(self._ptr, *self._pointers(q), None, None, None, None, None, tips.ctypes.data, None)
+        self._lib.ca_tip_kinematics(self._ptr, *self._pointers(q), None, tips.ctypes.data, None, None, None)
         return tips
 
-    def state_jacobian(self, q: np.ndarray, dq: np.ndarray, tau: np.ndarray,
+    def tip_kinematics(self, q: np.ndarray, dq: np.ndarray | None = None) -> dict[str, np.ndarray]:
+        """The section tips "tips" (N, 3), their frames' rotations "R" (N, 3, 3), Jacobians "J" (N, 3, n)
+        and, with a velocity, their velocities "v" (N, 3), in one pass of the recursion."""
+        n, N = self.n, self.n // 3
+        out = {"tips": np.empty((N, 3)), "R": np.empty((N, 3, 3)), "J": np.empty((N, 3, n))}
+        if dq is not None:
+            out["v"] = np.empty((N, 3))
+        q_ptr, = self._pointers(q)
+        dq_ptr = None if dq is None else self._pointers(dq)[0]
+        self._lib.ca_tip_kinematics(self._ptr, q_ptr, dq_ptr, out["tips"].ctypes.data, out["R"].ctypes.data,
+                                    out["J"].ctypes.data, out["v"].ctypes.data if dq is not None else None)
+        return out
+
+    def state_jacobian(self, q: np.ndarray, dq: np.ndarray, tau: np.ndarray, F: np.ndarray | None = None,
                        central: bool = True) -> tuple[np.ndarray, np.ndarray]:
         """(d ddq/dq, d ddq/d dq) by central (or forward) differences of the compiled ddq (Eq. 58)."""
-        ddq = self.forward_dynamics(q, dq, tau)
+        ddq = self.forward_dynamics(q, dq, tau, F)
         J_q, J_dq = np.empty((self.n, self.n)), np.empty((self.n, self.n))
-        if self._lib.ca_state_jacobian(self._ptr, *self._pointers(q, dq, tau, ddq), int(central), J_q.ctypes.data,
-                                       J_dq.ctypes.data):
+        q_ptr, dq_ptr, tau_ptr, ddq_ptr = self._pointers(q, dq, tau, ddq)
+        if self._lib.ca_state_jacobian(self._ptr, q_ptr, dq_ptr, tau_ptr, self._forces(F), ddq_ptr, int(central),
+                                       J_q.ctypes.data, J_dq.ctypes.data):
             raise np.linalg.LinAlgError(f"the mass matrix is not positive definite near q = {q.tolist()}")
         return J_q, J_dq
 
@@ -290,9 +316,11 @@ class Solver:
         self.x = np.array(x, dtype=float)
         self._lib.ca_solver_set_state(self._ptr, t, self.x)
 
-    def set_inputs(self, t_ref: float, tau_cmd: np.ndarray, p_cmd: np.ndarray, p_ref: np.ndarray) -> None:
+    def set_inputs(self, t_ref: float, tau_cmd: np.ndarray, p_cmd: np.ndarray, p_ref: np.ndarray,
+                   F: np.ndarray) -> None:
+        """Hold these inputs (see HeldInputs; F the forces at the section tips, (N, 3) N)."""
         self._lib.ca_solver_set_inputs(self._ptr, t_ref, *(np.ascontiguousarray(v, dtype=float)
-                                                           for v in (tau_cmd, p_cmd, p_ref)))
+                                                           for v in (tau_cmd, p_cmd, p_ref, F)))
 
     def restart(self) -> None:
         self._lib.ca_solver_restart(self._ptr)

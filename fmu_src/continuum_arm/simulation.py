@@ -72,8 +72,10 @@ class Integrator:
         self.set_force(force)
 
     def set_force(self, force: Force) -> None:
-        """Use a new force law from the current time on; the solver restarts here."""
+        """Use a new force law from the current time on (held inputs bring their forces at the section
+        tips; a plain callable has none); the solver restarts here."""
         self.force = force
+        self.tip_forces = force.tip_forces if isinstance(force, HeldInputs) else None
         self.restart()
 
     def restart(self) -> None:
@@ -92,13 +94,13 @@ class Integrator:
         self.nfev += 1
         n = self.arm.n_dof
         x = np.ascontiguousarray(x)
-        return np.concatenate([x[n:], self.arm._model.forward_dynamics(x[:n], x[n:], self.force(t))])
+        return np.concatenate([x[n:], self.arm._model.forward_dynamics(x[:n], x[n:], self.force(t), self.tip_forces)])
 
     def _jac(self, t: float, x: np.ndarray) -> np.ndarray:
         n = self.arm.n_dof
         x = np.ascontiguousarray(x)
         J_q, J_dq = self.arm._model.state_jacobian(x[:n], x[n:], np.asarray(self.force(t), dtype=float),
-                                                   central=False)   # as CVODE's: enough for Newton, 1/3 the cost
+                                                   self.tip_forces, central=False)   # as CVODE's: 1/3 the cost
         return np.block([[np.zeros((n, n)), np.eye(n)], [J_q, J_dq]])
 
     def advance(self, t1: float) -> np.ndarray:
@@ -143,7 +145,7 @@ class CvodeIntegrator:
         """Hold these inputs from the current time on; the solver restarts here."""
         if not isinstance(force, HeldInputs):
             raise TypeError(f"force: CVODE takes held inputs (HeldInputs), got {type(force).__name__}")
-        self._solver.set_inputs(force.t_ref, force.tau_cmd, force.p_cmd, force.p_ref)
+        self._solver.set_inputs(force.t_ref, force.tau_cmd, force.p_cmd, force.p_ref, force.tip_forces)
 
     def restart(self) -> None:
         self._solver.restart()
@@ -172,14 +174,16 @@ class HeldInputs:
     """The force law over a stretch of time with the inputs held (Sec. 5.1, Eq. 58):
 
     tau(t) = tau_cmd + A * p_limited(t), where p_limited moves from p_ref (its value at t_ref) toward
-    the held command p_cmd at the arm's pressure rate (bar/s; 0 = no limit).
+    the held command p_cmd at the arm's pressure rate (bar/s; 0 = no limit); tip_forces (N, 3), forces
+    at the section tips (N, task frame), held as they are.
     """
 
-    def __init__(self, arm: ContinuumArm, t_ref: float, tau_cmd, p_cmd, p_ref):
+    def __init__(self, arm: ContinuumArm, t_ref: float, tau_cmd, p_cmd, p_ref, tip_forces=None):
         self.t_ref = float(t_ref)
         self.tau_cmd = np.array(tau_cmd, dtype=float)
         self.p_cmd = np.array(p_cmd, dtype=float)
         self.p_ref = np.array(p_ref, dtype=float)
+        self.tip_forces = np.zeros((arm.n_sections, 3)) if tip_forces is None else np.array(tip_forces, dtype=float)
         self._area = arm.params.per_actuator("area")
         self._rate = arm.params.pressure_rate
 
@@ -247,13 +251,16 @@ class ArmSimulator:
         Newton iterations and failures (`native.STATS`)."""
         return self.integrator.stats()
 
-    def set_inputs(self, tau, p) -> None:
-        """Hold actuator forces tau (N) and pressure commands p (bar) from now on."""
+    def set_inputs(self, tau, p, tip_forces=None) -> None:
+        """Hold actuator forces tau (N), pressure commands p (bar) and forces at the section tips
+        (N, 3) N (None: none) from now on."""
         tau = self.arm._vector(tau, "tau")
         p = self.arm._vector(p, "p")
-        if np.array_equal(tau, self.inputs.tau_cmd) and np.array_equal(p, self.inputs.p_cmd):
+        F = self.arm._tip_forces(np.zeros((self.arm.n_sections, 3)) if tip_forces is None else tip_forces)
+        held = self.inputs
+        if np.array_equal(tau, held.tau_cmd) and np.array_equal(p, held.p_cmd) and np.array_equal(F, held.tip_forces):
             return
-        self.inputs = HeldInputs(self.arm, self.t, tau, p, self.p_limited)
+        self.inputs = HeldInputs(self.arm, self.t, tau, p, self.p_limited, F)
         self.integrator.set_force(self.inputs)
 
     def restart(self) -> None:
@@ -268,11 +275,12 @@ class ArmSimulator:
         """Everything that decides the future, as JSON-serialisable data."""
         return {"t": self.t, "x": self.x.tolist(), "t_ref": self.inputs.t_ref,
                 "tau_cmd": self.inputs.tau_cmd.tolist(), "p_cmd": self.inputs.p_cmd.tolist(),
-                "p_ref": self.inputs.p_ref.tolist()}
+                "p_ref": self.inputs.p_ref.tolist(), "tip_forces": self.inputs.tip_forces.tolist()}
 
     def restore(self, state: dict) -> None:
         """Go back to a `state()`; the solver restarts from it."""
-        self.inputs = HeldInputs(self.arm, state["t_ref"], state["tau_cmd"], state["p_cmd"], state["p_ref"])
+        self.inputs = HeldInputs(self.arm, state["t_ref"], state["tau_cmd"], state["p_cmd"], state["p_ref"],
+                                 state["tip_forces"])
         self.integrator.set_state(state["t"], state["x"])
         self.integrator.set_force(self.inputs)
 
@@ -290,12 +298,13 @@ class SimulationResult:
 
 def simulate(arm: ContinuumArm, t_eval, q0, dq0, tau=None, p=None, rtol: float = DEFAULT_RTOL,
              atol: float = DEFAULT_ATOL, method: str | None = None, progress: bool = False,
-             jacobian: str = "forward") -> SimulationResult:
+             jacobian: str = "forward", tip_forces=None) -> SimulationResult:
     """Integrate Eq. 58 and sample q, dq and the section tips at the times t_eval.
 
     tau (N) is a callable tau(t) -> (3N,) or an array (len(t_eval), 3N) of samples; p (bar) is an
-    array of pressure-command samples.  Samples are held from their time to the next (zero-order
-    hold, as an FMU's inputs); pressures pass through the rate limiter and the effective areas.
+    array of pressure-command samples, tip_forces (N) one (len(t_eval), N, 3) of forces at the section
+    tips (task frame).  Samples are held from their time to the next (zero-order hold, as an FMU's
+    inputs); pressures pass through the rate limiter and the effective areas.
     method: "CVODE" (the default for samples), or one of scipy's "LSODA" (the default for a callable,
     which needs a Python call at every evaluation), "BDF", "Radau"; jacobian: that of CVODE
     (`ArmSimulator`).
@@ -305,8 +314,8 @@ def simulate(arm: ContinuumArm, t_eval, q0, dq0, tau=None, p=None, rtol: float =
         raise ValueError(f"t_eval: expected a non-empty, finite, increasing 1-D array, got {t_eval!r}")
     shape = (t_eval.size, arm.n_dof)
     if callable(tau):
-        if p is not None:
-            raise ValueError("p: pressures go with sampled forces, not with a callable tau")
+        if p is not None or tip_forces is not None:
+            raise ValueError("p, tip_forces: samples go with sampled forces, not with a callable tau")
         sim = ArmSimulator(arm, t_eval[0], q0, dq0, rtol=rtol, atol=atol, method=method or "LSODA")
         if sim.method == CVODE:
             raise ValueError(f"method = {method!r}: a callable tau needs one of scipy's {list(SOLVERS)}")
@@ -315,20 +324,21 @@ def simulate(arm: ContinuumArm, t_eval, q0, dq0, tau=None, p=None, rtol: float =
     else:
         sim = ArmSimulator(arm, t_eval[0], q0, dq0, rtol=rtol, atol=atol, method=method or DEFAULT_METHOD,
                            jacobian=jacobian)
-        samples = [_samples(x, name, shape) for x, name in ((tau, "tau"), (p, "p"))]
+        samples = [_samples(x, name, s) for x, name, s in ((tau, "tau", shape), (p, "p", shape),
+                                                           (tip_forces, "tip_forces", (*shape[:1], arm.n_sections, 3)))]
     xs = np.empty((t_eval.size, 2 * arm.n_dof))
     p_lim = np.zeros(shape)
     for k, t in enumerate(tqdm(t_eval, desc="simulate", disable=not progress, leave=False)):
         sim.advance(t)
         xs[k], p_lim[k] = sim.x, sim.p_limited
         if samples is not None:
-            sim.set_inputs(samples[0][k], samples[1][k])
+            sim.set_inputs(*(x[k] for x in samples))
     n = arm.n_dof
     return SimulationResult(t=t_eval, q=xs[:, :n], dq=xs[:, n:], tips=arm.tip_positions(xs[:, :n]),
                             p_limited=p_lim, nfev=sim.stats()["rhs_evaluations"], stats=sim.stats())
 
 
-def _samples(x, name: str, shape: tuple[int, int]) -> np.ndarray:
+def _samples(x, name: str, shape: tuple[int, ...]) -> np.ndarray:
     """Input samples of the given shape (zeros when x is None)."""
     if x is None:
         return np.zeros(shape)

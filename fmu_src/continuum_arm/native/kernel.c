@@ -51,7 +51,7 @@ struct ca_model {
     double *m, *Ixx, *RJ, *pJ, *g, *B, *c, *Kmin, *lmin, *lmax, *D, Kmax, mu;
     /* workspace */
     double *mono, *powers, *red;
-    double *a, *A, *ad, *Ad, *a2, *A2, *ad2, *Ad2, *b, *ab, *AX, *Mw, *Gw, *Md, *grad;
+    double *a, *A, *ad, *Ad, *a2, *A2, *ad2, *Ad2, *b, *ab, *AX, *Mw, *Gw, *Fw, *Md, *grad;
     double *w, *Q, *Bp, *dw, *Mq, *rhs, *x1, *x2, *f1, *f2, *f3;
 };
 
@@ -148,6 +148,7 @@ static size_t workspace(ca_model *M, double *base)
     TAKE(Mw, n * n);
     TAKE(Mq, n * n);
     TAKE(Gw, n);
+    TAKE(Fw, n);
     TAKE(Md, n);
     TAKE(grad, n);
     TAKE(w, 3 * N);
@@ -383,9 +384,50 @@ static void coriolis_terms(ca_model *M, const tables_t *t, int P, double mi, con
     }
 }
 
+/* What the recursion reports of the section tips besides the dynamics; each pointer may be NULL. */
+typedef struct {
+    double *tips;   /* N x 3, Psi after each section's joint (DESIGN.md) */
+    double *R;      /* N x 9, the tip frames' rotation Theta there, row-major */
+    double *J;      /* N x 3 x n, d tip_i / dq (zero beyond section i) */
+    double *v;      /* N x 3, d tip_i / dt = J_i dq */
+    double *P_g;    /* Eq. 25 */
+} tip_outputs;
+
+/* After section i: its tip frame and the tip's derivatives (a_j = d Psi / dw'_j, j < 3(i+1)) into out,
+ * and with F (N x 3, forces at the tips) the generalized force of F_i, sum_j a_j . F_i, added to M->Fw. */
+static void tip_terms(ca_model *M, int i, const double *Th, const double *Psi, const double *F,
+                      const tip_outputs *out)
+{
+    const int n = M->n, P = 3 * (i + 1);
+    const double *a = M->a;
+    if (F)
+        for (int j = 0; j < P; j++) M->Fw[j] += dot3(a + 3 * j, F + 3 * i);
+    if (out->tips) memcpy(out->tips + 3 * i, Psi, 3 * sizeof(double));
+    if (out->R) {                                        /* Theta turned by Q_{i+1} (to_w): turn it back */
+        if (i + 1 < M->N) mmt(Th, M->Q + 9 * (i + 1), out->R + 9 * i);
+        else memcpy(out->R + 9 * i, Th, 9 * sizeof(double));
+    }
+    if (out->v) {
+        double *v = out->v + 3 * i;
+        v[0] = v[1] = v[2] = 0.0;
+        for (int j = 0; j < P; j++) axpy(M->dw[j], a + 3 * j, v, 3);
+    }
+    if (out->J) {                                        /* d tip/dq = sum_b a_(3s+b) B'_s[b][c] per section s */
+        double *J = out->J + (size_t)3 * n * i;
+        memset(J, 0, sizeof(double) * 3 * (size_t)n);
+        for (int s = 0; s <= i; s++)
+            for (int r = 0; r < 3; r++)
+                for (int c = 0; c < 3; c++) {
+                    double v = 0.0;
+                    for (int b = 0; b < 3; b++) v += a[3 * (3 * s + b) + r] * M->Bp[9 * s + 3 * b + c];
+                    J[r * n + 3 * s + c] = v;
+                }
+    }
+}
+
 /* Algorithm 1 in w-coordinates: M->Mw, M->Gw, and with coriolis M->Md, M->grad (for C dw, velocity M->dw);
- * tips (N x 3) and P_g when not NULL. */
-static void recursion(ca_model *M, int coriolis, double *tips, double *P_g)
+ * with F (N x 3) the generalized force of the tip forces in M->Fw; the tip outputs asked for in out. */
+static void recursion(ca_model *M, int coriolis, const double *F, const tip_outputs *out)
 {
     const int N = M->N, n = M->n;
     double *Mw = M->Mw, *Gw = M->Gw;
@@ -394,6 +436,7 @@ static void recursion(ca_model *M, int coriolis, double *tips, double *P_g)
     memset(Gw, 0, sizeof(double) * n);
     memset(M->Md, 0, sizeof(double) * n);
     memset(M->grad, 0, sizeof(double) * n);
+    memset(M->Fw, 0, sizeof(double) * n);
     double Th[9], Psi[3] = {0, 0, 0}, Pg = 0.0;
     memcpy(Th, M->Q, sizeof Th);                         /* the base frame turned by Q_0 (see to_w) */
     for (int i = 0; i < N; i++) {
@@ -504,9 +547,9 @@ static void recursion(ca_model *M, int coriolis, double *tips, double *P_g)
         double Th2[9];
         mm(Th, E, Th2);
         memcpy(Th, Th2, sizeof Th);
-        if (tips) memcpy(tips + 3 * i, Psi, sizeof Psi);
+        tip_terms(M, i, Th, Psi, F, out);
     }
-    if (P_g) *P_g = Pg;
+    if (out->P_g) *out->P_g = Pg;
 }
 
 /* -- from w to q, the elastic law, the solve -- */
@@ -609,24 +652,28 @@ static int cholesky_solve(double *A, double *b, int n)
 
 /* -- the entry points -- */
 
-int32_t ca_forward_dynamics(ca_model *M, const double *q, const double *dq, const double *tau, double *ddq)
+static const tip_outputs NO_TIP_OUTPUTS = {NULL, NULL, NULL, NULL, NULL};
+
+int32_t ca_forward_dynamics(ca_model *M, const double *q, const double *dq, const double *tau, const double *F,
+                            double *ddq)
 {
     const int n = M->n;
     to_w(M, q, dq);
-    recursion(M, 1, NULL, NULL);
-    for (int k = 0; k < n; k++) M->Gw[k] += M->Md[k] - 0.5 * M->grad[k];     /* C dw + G, in w */
+    recursion(M, 1, F, &NO_TIP_OUTPUTS);
+    for (int k = 0; k < n; k++) M->Gw[k] += M->Md[k] - 0.5 * M->grad[k] - M->Fw[k];   /* C dw + G - J^T F, in w */
     force_to_q(M, M->Gw, ddq, 0);
     for (int k = 0; k < n; k++) ddq[k] = tau[k] - M->D[k] * dq[k] - elastic_force(M, k, q[k]) - ddq[k];
     inertia_to_q(M);
     return cholesky_solve(M->Mq, ddq, n);
 }
 
-int32_t ca_terms(ca_model *M, const double *q, const double *dq, double *Mq, double *G, double *Cdq,
-                 double *elastic, double *tips, double *P_g)
+int32_t ca_terms(ca_model *M, const double *q, const double *dq, const double *F, double *Mq, double *G,
+                 double *Cdq, double *elastic, double *tau_ext, double *tips, double *P_g)
 {
     const int n = M->n;
+    const tip_outputs out = {tips, NULL, NULL, NULL, P_g};
     to_w(M, q, dq);
-    recursion(M, dq != NULL, tips, P_g);
+    recursion(M, dq != NULL, F, &out);
     if (Mq) {
         inertia_to_q(M);
         memcpy(Mq, M->Mq, sizeof(double) * (size_t)n * n);
@@ -638,20 +685,31 @@ int32_t ca_terms(ca_model *M, const double *q, const double *dq, double *Mq, dou
     }
     if (elastic)
         for (int k = 0; k < n; k++) elastic[k] = elastic_force(M, k, q[k]);
+    if (tau_ext && F) force_to_q(M, M->Fw, tau_ext, 0);
+    return 0;
+}
+
+int32_t ca_tip_kinematics(ca_model *M, const double *q, const double *dq, double *tips, double *R, double *J,
+                          double *v)
+{
+    const tip_outputs out = {tips, R, J, dq ? v : NULL, NULL};
+    to_w(M, q, dq);
+    recursion(M, 0, NULL, &out);
     return 0;
 }
 
 /* f = ddq at (q, dq) with x[j] (x = q or dq, held in x1 or x2) moved by h; then x[j] is restored. */
-static int shifted(ca_model *M, double *x1, double *x2, double *xp, int j, double h, const double *tau, double *f)
+static int shifted(ca_model *M, double *x1, double *x2, double *xp, int j, double h, const double *tau,
+                   const double *F, double *f)
 {
     const double keep = xp[j];
     xp[j] = keep + h;
-    const int failed = ca_forward_dynamics(M, x1, x2, tau, f);
+    const int failed = ca_forward_dynamics(M, x1, x2, tau, F, f);
     xp[j] = keep;
     return failed;
 }
 
-int32_t ca_state_jacobian(ca_model *M, const double *q, const double *dq, const double *tau,
+int32_t ca_state_jacobian(ca_model *M, const double *q, const double *dq, const double *tau, const double *F,
                           const double *ddq0, int32_t central, double *J_q, double *J_dq)
 {
     const int n = M->n;
@@ -664,16 +722,16 @@ int32_t ca_state_jacobian(ca_model *M, const double *q, const double *dq, const 
         for (int j = 0; j < n; j++) {
             if (!central) {                              /* forward differences, steps sqrt(eps) max(|x|, 1e-3) */
                 const double h = (x[j] + 1.4901161193847656e-08 * fmax(fabs(x[j]), 1e-3)) - x[j];
-                if (shifted(M, x1, x2, xp, j, h, tau, f)) return 1;
+                if (shifted(M, x1, x2, xp, j, h, tau, F, f)) return 1;
                 for (int k = 0; k < n; k++) J[k * n + j] = (f[k] - ddq0[k]) / h;
             } else if (which) {                          /* ddq is quadratic in dq: central differences are exact */
                 const double h = (x[j] + 1e-2) - x[j];
-                if (shifted(M, x1, x2, xp, j, h, tau, f) || shifted(M, x1, x2, xp, j, -h, tau, fm)) return 1;
+                if (shifted(M, x1, x2, xp, j, h, tau, F, f) || shifted(M, x1, x2, xp, j, -h, tau, F, fm)) return 1;
                 for (int k = 0; k < n; k++) J[k * n + j] = (f[k] - fm[k]) / (2.0 * h);
             } else {                                     /* fourth-order central differences, step 1e-5 m */
                 const double h = (x[j] + 1e-5) - x[j];   /* (h mu)^4 ~ 2e-7 on the tanh law (mu = 2000 1/m) */
-                if (shifted(M, x1, x2, xp, j, h, tau, f) || shifted(M, x1, x2, xp, j, -h, tau, fm)
-                    || shifted(M, x1, x2, xp, j, 2.0 * h, tau, f2) || shifted(M, x1, x2, xp, j, -2.0 * h, tau, fm2))
+                if (shifted(M, x1, x2, xp, j, h, tau, F, f) || shifted(M, x1, x2, xp, j, -h, tau, F, fm)
+                    || shifted(M, x1, x2, xp, j, 2.0 * h, tau, F, f2) || shifted(M, x1, x2, xp, j, -2.0 * h, tau, F, fm2))
                     return 1;
                 for (int k = 0; k < n; k++) J[k * n + j] = (8.0 * (f[k] - fm[k]) - (f2[k] - fm2[k])) / (12.0 * h);
             }

@@ -26,19 +26,31 @@ ca_model *ca_model_new(int32_t n_sections, int32_t n_mono, const int32_t *expone
 void ca_model_free(ca_model *model);
 int32_t ca_model_dof(const ca_model *model);
 
-/* ddq of Eq. 58: M ddq + C dq + D dq + K(l) l + G = tau. Returns 0, or 1 when M is not positive definite. */
-int32_t ca_forward_dynamics(ca_model *model, const double *q, const double *dq, const double *tau, double *ddq);
+/* Forces at the section tips, F (N x 3, N, task frame; NULL: none), enter Eq. 58 as the generalized force
+ * tau_ext = sum_i J_i(q)^T F_i, J_i = d tip_i / dq (virtual work).
+ *
+ * ddq of Eq. 58: M ddq + C dq + D dq + K(l) l + G = tau + tau_ext. Returns 0, or 1 when M is not positive
+ * definite. */
+int32_t ca_forward_dynamics(ca_model *model, const double *q, const double *dq, const double *tau, const double *F,
+                            double *ddq);
 
 /* The terms of Eq. 58 in q-coordinates, each output optional (NULL): M (n x n), G (n, gravity, Eq. 55),
- * Cdq (n, Eq. 9; needs dq), elastic K(l) l (n, Eq. 56), tips (N x 3), P_g (Eq. 25). Returns 0. */
-int32_t ca_terms(ca_model *model, const double *q, const double *dq, double *M, double *G, double *Cdq,
-                 double *elastic, double *tips, double *P_g);
+ * Cdq (n, Eq. 9; needs dq), elastic K(l) l (n, Eq. 56), tau_ext (n; needs F), tips (N x 3), P_g (Eq. 25).
+ * Returns 0. */
+int32_t ca_terms(ca_model *model, const double *q, const double *dq, const double *F, double *M, double *G,
+                 double *Cdq, double *elastic, double *tau_ext, double *tips, double *P_g);
+
+/* The section tips and their frames (DESIGN.md: after each joint), each output optional (NULL): tips
+ * (N x 3), R (N x 3 x 3, the rotation of the modal kinematics, row-major), J (N x 3 x n, d tip_i / dq),
+ * v (N x 3, J_i dq; needs dq). Returns 0. */
+int32_t ca_tip_kinematics(ca_model *model, const double *q, const double *dq, double *tips, double *R, double *J,
+                          double *v);
 
 /* d ddq/dq and d ddq/d dq (n x n each) by finite differences of the compiled ddq: forward ones from
- * ddq0 = ddq(q, dq, tau) (2n evaluations), or with `central` central ones (6n evaluations, ~1e-7 relative):
- * fourth order in q, second order in dq (exact: ddq is quadratic in dq).
+ * ddq0 = ddq(q, dq, tau, F) (2n evaluations), or with `central` central ones (6n evaluations, ~1e-7
+ * relative): fourth order in q, second order in dq (exact: ddq is quadratic in dq).
  * Returns 0, or 1 when M is not positive definite at a perturbed state. */
-int32_t ca_state_jacobian(ca_model *model, const double *q, const double *dq, const double *tau,
+int32_t ca_state_jacobian(ca_model *model, const double *q, const double *dq, const double *tau, const double *F,
                           const double *ddq0, int32_t central, double *J_q, double *J_dq);
 
 #endif

@@ -3,9 +3,9 @@
  *
  * The state is x = [q, dq] (2n). The inputs are held (Sec. 5.1): tau(t) = tau_cmd + A p_limited(t), where
  * p_limited moves from p_ref (its value at t_ref) toward the command p_cmd at `rate` bar/s (0: no limit),
- * as simulation.HeldInputs defines it. One CVODE run lasts as long as the inputs stay the same; the states
- * asked for in between come from its interpolant (CV_NORMAL), so the trajectory depends only on where the
- * inputs change, not on how often it is read. New inputs or a new state restart it.
+ * as simulation.HeldInputs defines it; forces F at the section tips are held with them. One CVODE run
+ * lasts as long as the inputs stay the same; the states asked for in between come from its interpolant
+ * (CV_NORMAL), so the trajectory depends only on where the inputs change, not on how often it is read. New inputs or a new state restart it.
  */
 #include "solver.h"
 
@@ -23,7 +23,7 @@ struct ca_solver {
     int n, central;
     double rtol, atol, first_step;
     long max_steps;
-    double *area, *tau_cmd, *p_cmd, *p_ref, *tau, *Jq, *Jdq;
+    double *area, *tau_cmd, *p_cmd, *p_ref, *tau, *F, *Jq, *Jdq;
     double t_ref, rate;
     double t, *x;               /* the state, at time t */
     SUNContext ctx;
@@ -59,7 +59,7 @@ static int rhs(double t, N_Vector y, N_Vector ydot, void *user_data)
     const int n = s->n;
     held_force(s, t, s->tau);
     memcpy(f, x + n, sizeof(double) * n);
-    return ca_forward_dynamics(s->model, x, x + n, s->tau, f + n) ? 1 : 0;   /* 1: recoverable, step cut */
+    return ca_forward_dynamics(s->model, x, x + n, s->tau, s->F, f + n) ? 1 : 0;   /* 1: recoverable, step cut */
 }
 
 /* J = [[0, I], [d ddq/dq, d ddq/d dq]], column-major as SUNDIALS' dense matrix holds it. */
@@ -71,7 +71,7 @@ static int jacobian(double t, N_Vector y, N_Vector fy, SUNMatrix Jac, void *user
     const double *x = N_VGetArrayPointer(y), *f = N_VGetArrayPointer(fy);
     const int n = s->n, m = 2 * n;
     held_force(s, t, s->tau);
-    if (ca_state_jacobian(s->model, x, x + n, s->tau, f + n, s->central, s->Jq, s->Jdq)) return 1;
+    if (ca_state_jacobian(s->model, x, x + n, s->tau, s->F, f + n, s->central, s->Jq, s->Jdq)) return 1;
     double *J = SUNDenseMatrix_Data(Jac);
     memset(J, 0, sizeof(double) * (size_t)m * m);
     for (int j = 0; j < n; j++) {
@@ -131,7 +131,7 @@ ca_solver *ca_solver_new(ca_model *model, const double *area, double rate, doubl
     s->max_steps = max_steps;
     s->central = central;
     s->rate = rate;
-    double *buf = calloc((size_t)7 * n + 2 * (size_t)n * n, sizeof(double));
+    double *buf = calloc((size_t)8 * n + 2 * (size_t)n * n, sizeof(double));   /* F: n = 3N */
     s->area = buf;
     if (!buf || SUNContext_Create(0, &s->ctx) != 0) { ca_solver_free(s); return NULL; }
     s->tau_cmd = buf + n;
@@ -139,7 +139,8 @@ ca_solver *ca_solver_new(ca_model *model, const double *area, double rate, doubl
     s->p_ref = buf + 3 * n;
     s->tau = buf + 4 * n;
     s->x = buf + 5 * n;                                   /* 2n */
-    s->Jq = buf + 7 * n;
+    s->F = buf + 7 * n;
+    s->Jq = buf + 8 * n;
     s->Jdq = s->Jq + (size_t)n * n;
     memcpy(s->area, area, sizeof(double) * n);
     SUNContext_ClearErrHandlers(s->ctx);
@@ -179,13 +180,14 @@ void ca_solver_set_state(ca_solver *s, double t, const double *x)
 }
 
 void ca_solver_set_inputs(ca_solver *s, double t_ref, const double *tau_cmd, const double *p_cmd,
-                          const double *p_ref)
+                          const double *p_ref, const double *F)
 {
     end_run(s);
     s->t_ref = t_ref;
     memcpy(s->tau_cmd, tau_cmd, sizeof(double) * s->n);
     memcpy(s->p_cmd, p_cmd, sizeof(double) * s->n);
     memcpy(s->p_ref, p_ref, sizeof(double) * s->n);
+    memcpy(s->F, F, sizeof(double) * s->n);
 }
 
 void ca_solver_restart(ca_solver *s) { end_run(s); }

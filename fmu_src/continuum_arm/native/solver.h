@@ -19,9 +19,10 @@ ca_solver *ca_solver_new(ca_model *model, const double *area, double rate, doubl
 void ca_solver_free(ca_solver *s);
 /* Jump to the state x = [q, dq] at time t; the next advance starts a new run there. */
 void ca_solver_set_state(ca_solver *s, double t, const double *x);
-/* Hold new inputs from now on (tau_cmd in N, p_cmd and p_ref in bar, p_ref the limiter output at t_ref). */
+/* Hold new inputs from now on (tau_cmd in N, p_cmd and p_ref in bar, p_ref the limiter output at t_ref,
+ * F the forces at the section tips, N x 3 in N, see ca_forward_dynamics). */
 void ca_solver_set_inputs(ca_solver *s, double t_ref, const double *tau_cmd, const double *p_cmd,
-                          const double *p_ref);
+                          const double *p_ref, const double *F);
 /* Drop the live run; the next advance starts a new one from the current state. */
 void ca_solver_restart(ca_solver *s);
 /* Integrate to t1 >= t and write x(t1) (2n). 0 on success; otherwise the state stays at the last good

@@ -7,13 +7,12 @@ from typing import Any
 
 import numpy as np
 
+from .. import statics
 from ..parameters import ArmParameters
 from .definitions import TIME_EPS, Scenario
 from .runner import _fmu_sections
 
 SETTLE_FRACTION = 0.02        # settled: every tip within 2 % of the step's tip travel of its place at rest (q*)
-EQUILIBRIUM_FD_STEP = 1e-7    # m, central-difference step of dG/dq in the static equilibrium solve
-EQUILIBRIUM_FORCE_TOL = 1e-9  # N, q* is accepted where |G + K q - tau| is below this
 
 
 def arm_of(scenario: Scenario, fmu: Path):
@@ -53,50 +52,6 @@ def held_forces(inputs: np.ndarray, n_dof: int, t: float) -> np.ndarray:
                      for k in range(n_dof)])
 
 
-def equilibrium_residual(arm, params: ArmParameters, q: np.ndarray, p_limited: np.ndarray,
-                         tau: np.ndarray) -> np.ndarray:
-    """G(q) + K(q) q - tau_e per actuator (N), tau_e = tau + A p_limited: zero at rest (Eq. 58)."""
-    from ..actuation import pressure_to_force
-
-    tau_e = tau + pressure_to_force(p_limited, params.per_actuator("area"))
-    return arm.gravity_force(q) + arm.elastic_force(q) - tau_e
-
-
-def static_equilibrium(arm, params: ArmParameters, q_start: np.ndarray, p_limited: np.ndarray,
-                       tau: np.ndarray) -> np.ndarray | None:
-    """The pose q* nearest `q_start` with G(q*) + K(q*) q* = tau + A p_limited (Newton, scipy hybr).
-
-    The Jacobian is the elastic tangent stiffness plus dG/dq by central differences. Near l = 0 the
-    tangent stiffness of the tanh limit law is ~5e5 N/m, so a pose 1e-8 m from q* already leaves a
-    force residual of ~5e-3 N: the distance |q - q*| is the better measure of "at rest".
-    None when the solver finds none within EQUILIBRIUM_FORCE_TOL (far from rest, the elastic law has
-    several equilibria).
-    """
-    from scipy.optimize import root
-
-    from ..actuation import elastic_stiffness
-
-    law = (params.per_actuator("Kmin"), params.Kmax, params.mu, params.per_actuator("lmin"),
-           params.per_actuator("lmax"))
-    n = q_start.size
-
-    def residual(q):
-        return equilibrium_residual(arm, params, q, p_limited, tau)
-
-    def jacobian(q):
-        J = np.diag(elastic_stiffness(q, *law))
-        for j in range(n):
-            e = np.zeros(n)
-            e[j] = EQUILIBRIUM_FD_STEP
-            J[:, j] += (arm.gravity_force(q + e) - arm.gravity_force(q - e)) / (2.0 * EQUILIBRIUM_FD_STEP)
-        return J
-
-    solution = root(residual, np.asarray(q_start, dtype=float), jac=jacobian, method="hybr",
-                    options={"xtol": 1e-13})
-    # hybr's own step test can fail at a start already at rest (no progress left to make below round-off)
-    return solution.x if np.abs(solution.fun).max() < EQUILIBRIUM_FORCE_TOL else None
-
-
 def segments(scenario: Scenario, stop_time: float) -> list[tuple[float, float]]:
     """The stretches of time (start, end) over which the inputs are held."""
     times = [t for t in scenario.event_times() if t < stop_time - TIME_EPS]
@@ -104,7 +59,7 @@ def segments(scenario: Scenario, stop_time: float) -> list[tuple[float, float]]:
     return list(zip(starts, starts[1:] + [stop_time]))
 
 
-def analyse(scenario: Scenario, result: np.ndarray, inputs: np.ndarray, arm, params: ArmParameters) -> dict:
+def analyse(scenario: Scenario, result: np.ndarray, inputs: np.ndarray, arm) -> dict:
     """Final tips, and for every held stretch of the inputs: its static equilibrium q*, the settling
     time towards it, and |dq|, |q - q*| and the force residual at its end."""
     t = np.asarray(result["time"], dtype=float)
@@ -122,8 +77,9 @@ def analyse(scenario: Scenario, result: np.ndarray, inputs: np.ndarray, arm, par
         inside = np.flatnonzero((t >= start - TIME_EPS) & (t <= end + TIME_EPS))
         last = inside[-1]
         tau = held_forces(inputs, ndof, start)
-        residual = equilibrium_residual(arm, params, q[last], p_lim[last], tau)
-        q_star = static_equilibrium(arm, params, q[last], p_lim[last], tau)
+        residual = statics.residual(arm, q[last], tau=tau, p=p_lim[last])
+        rest = statics.equilibrium(arm, tau=tau, p=p_lim[last], q0=q[last])
+        q_star = rest.q if rest.converged else None
         segment: dict[str, Any] = {"start": start, "end": float(t[last]), "settling_time": None,
                                    "settling_band": None, "distance_to_equilibrium_q": None,
                                    "distance_to_equilibrium_tips": None}

@@ -34,7 +34,7 @@ def run(scenario: Scenario, fmu: Path | None = None, results_dir: Path = Path("r
     arm, params = arm_of(scenario, fmu)
     summary = {"scenario": scenario.name, "description": scenario.description, "notes": scenario.notes,
                "fmu": str(fmu), "stop_time": stop, "wall_time_s": round(wall, 2),
-               "wall_per_simulated_s": round(wall / stop, 3), **analyse(scenario, result, inputs, arm, params)}
+               "wall_per_simulated_s": round(wall / stop, 3), **analyse(scenario, result, inputs, arm)}
     if figures:
         written.append(plot_tips(scenario, result, inputs, out / f"{scenario.name}_tips.png"))
         written.append(plot_snapshots(scenario, result, arm, out / f"{scenario.name}_arm.png"))

@@ -31,7 +31,7 @@ from fmpy.simulation import instantiate_fmu  # noqa: E402
 from fmpy.validation import validate_fmu  # noqa: E402
 
 import continuum_arm.simulation  # noqa: E402,F401  (before any FMU: see the module docstring)
-from continuum_arm import ArmParameters, modal  # noqa: E402
+from continuum_arm import ArmParameters, modal, statics  # noqa: E402
 from continuum_arm.fmu import variables as fmu_vars  # noqa: E402
 from continuum_arm.fmu.builder import build_fmu  # noqa: E402
 from continuum_arm.simulation import DEFAULT_ATOL, DEFAULT_RTOL, simulate  # noqa: E402
@@ -199,7 +199,7 @@ def test_model_description_validates_with_units_and_start_values(proto_fmu):
     tags = [child.tag for child in root]
     assert tags[tags.index("CoSimulation") + 1] == "UnitDefinitions"
     unknowns = root.find("ModelStructure/InitialUnknowns")
-    assert len(unknowns) == sum(v.is_output for v in table) == 9 + 9 + 9 + 9
+    assert len(unknowns) == sum(v.is_output for v in table) == 9 + 9 + 9 + 9 + 9 + 27  # q dq tip p_limited v R
 
     # The prototype's parameters are the start values (Sec. 4.1, 4.3, 5.1).
     start = {v.name: float(v.start) for v in md.modelVariables if v.start is not None}
@@ -348,6 +348,74 @@ def test_12_bar_pressures_are_taken_and_the_limits_hold(proto_fmu):
 
 # -------------------------------------------------------------------------------------- FMU state
 
+# ------------------------------------------------------------------------------------- the tip ports
+
+TIP_FORCES = np.array([[0.0, 0.0, 0.0], [0.3, 0.0, 0.0], [0.1, 0.2, -0.49]])   # N; tip 3: 50 g hanging
+
+
+def _port_names(n_sections: int, kind: str) -> list[str]:
+    """The FMI names of the tip ports: kind "F" (forces in), "v" (velocities out) or "R" (frames out)."""
+    parts = {"F": [f"F{a}" for a in fmu_vars.AXES], "v": [f"v{a}" for a in fmu_vars.AXES],
+             "R": [f"R{r + 1}{c + 1}" for r, c in fmu_vars.FRAME]}[kind]
+    return [f"tip[{i + 1}].{part}" for i in range(n_sections) for part in parts]
+
+
+def test_under_held_tip_forces_and_pressures_the_fmu_comes_to_rest_at_the_static_solution(proto_fmu, make_arm):
+    """Issue 12, item 5: 3 bar on l33 and forces at tips 2 and 3, held from t = 0: after 40 s the FMU's
+    tips are within 1e-6 m of those of statics.equilibrium (the slowest bending mode decays at ~0.4 1/s),
+    and its orientation outputs are the kinematics' at its final pose."""
+    stop = 40.0
+    columns = {"p[9]": [3.0, 3.0]} | {name: [f, f] for name, f in zip(_port_names(3, "F"), TIP_FORCES.ravel())}
+    res = simulate_fmu(str(proto_fmu), stop_time=stop, output_interval=0.5, input=_input_signal([0.0, stop], columns),
+                       start_values={"rtol": 1e-8, "atol": 1e-12},
+                       output=_tip_names(3) + [f"q[{k + 1}]" for k in range(9)] + _port_names(3, "R"))
+    arm = make_arm(ArmParameters.prototype())
+    p = np.zeros(9)
+    p[8] = 3.0
+    rest = statics.equilibrium(arm, p=p, tip_forces=TIP_FORCES)
+    assert rest.converged
+    tips = np.array([res[name][-1] for name in _tip_names(3)]).reshape(3, 3)
+    assert np.linalg.norm(tips - arm.tip_positions(rest.q), axis=1).max() < 1e-6
+    free = statics.equilibrium(arm, p=p)
+    assert np.linalg.norm(arm.tip_positions(rest.q) - arm.tip_positions(free.q), axis=1).max() > 2e-3  # they act
+    q = np.array([res[f"q[{k + 1}]"][-1] for k in range(9)])
+    R = np.array([res[name][-1] for name in _port_names(3, "R")]).reshape(3, 3, 3)
+    assert np.abs(R - arm.tip_frames(q)).max() < 1e-15
+
+
+def test_the_velocity_outputs_are_the_time_derivative_of_the_positions(proto_fmu, instances):
+    """Central differences of tip[i].x.. against tip[i].vx.. at the middle sample, over 0.4 s after a 6 bar
+    step with forces at the tips (l33 passes the fold of the tanh law at ~0.3 s and swings at up to
+    2.7 m/s), from 50 ms on (before, the stiff modes the step excites are faster than the sampling).
+    The difference is the differences' truncation error, h^2/6 |d^3 x/dt^3|: it falls as h^2."""
+    inst = instances(proto_fmu)
+    inst.set({"p[9]": 6.0} | dict(zip(_port_names(3, "F"), TIP_FORCES.ravel())))
+    h, skip = 5e-4, 100
+    rows = []
+    for _ in range(800):
+        assert inst.step(h) == FMI2_OK, inst.errors()
+        rows.append(inst.get(_tip_names(3) + _port_names(3, "v")))
+    rows = np.array(rows)
+    x, v = rows[:, :9], rows[:, 9:]
+    speed = np.abs(v[skip:]).max()
+    assert speed > 1.0                                      # m/s: it moves fast
+    errors = [np.abs((x[2 * s:] - x[:-2 * s]) / (2 * s * h) - v[s:-s])[skip:].max() for s in (1, 2)]
+    assert errors[0] < 3e-3 * speed                         # measured 2.1e-3
+    assert errors[1] / errors[0] > 3.0                      # second order: 4 at h -> 0 (measured 3.8)
+
+
+def test_the_tip_ports_are_in_the_variable_table_with_units(proto_fmu):
+    md = read_model_description(str(proto_fmu))
+    by_name = {v.name: v for v in md.modelVariables}
+    for kind, causality, unit in (("F", "input", "N"), ("v", "output", "m/s"), ("R", "output", "1")):
+        for name in _port_names(3, kind):
+            var = by_name[name]
+            assert (var.causality, var.unit) == (causality, unit), name
+            assert var.description, name
+            if causality == "input":
+                assert float(var.start) == 0.0, name
+
+
 def test_state_rollback_is_bitwise_and_complete(proto_fmu, instances):
     a = instances(proto_fmu, {"section[1].D": 150.0})
     a.run(6, {"p[9]": 6.0})
@@ -386,7 +454,7 @@ def test_non_finite_input_is_refused_and_the_state_kept(proto_fmu, instances):
     a = instances(proto_fmu)
     good = a.run(3, {"p[9]": 6.0})[-1]
     t_good = a.t
-    for name, value in (("tau[2]", math.nan), ("p[4]", math.inf)):
+    for name, value in (("tau[2]", math.nan), ("p[4]", math.inf), ("tip[2].Fy", -math.inf)):
         a.set({name: value})
         _assert_refused(a, a.step(), name, repr(value), "expected a finite number")
         assert np.array_equal(a.all_outputs(), good)

@@ -185,18 +185,26 @@ class ContinuumArmSlave(Fmi2Slave):
         """Outputs before initialization ends: the start pose of the configured arm, at rest."""
         s = self._template
         n = len(s["q0"])
-        outputs = {"q": list(s["q0"]), "dq": list(s["dq0"]), "p_limited": [0.0] * n,
-                   "tip": [[math.nan] * 3 for _ in range(self._n)]}
+        nan = [[math.nan] * 3 for _ in range(self._n)]
+        outputs = {"q": list(s["q0"]), "dq": list(s["dq0"]), "p_limited": [0.0] * n, "tip": nan,
+                   "tip_velocity": nan, "tip_frame": [[math.nan] * 9 for _ in range(self._n)]}
         try:
-            arm = self._arm_for(s)
-            outputs["tip"] = arm.tip_positions(np.array(s["q0"], dtype=float)).tolist()
+            outputs.update(self._tip_outputs(self._arm_for(s), np.array(s["q0"], dtype=float),
+                                             np.array(s["dq0"], dtype=float)))
         except Exception as err:
             self.log(f"cannot compute the start tips: {type(err).__name__}: {err}", Fmi2Status.warning)
         return outputs
 
+    @staticmethod
+    def _tip_outputs(arm: ContinuumArm, q: np.ndarray, dq: np.ndarray) -> dict[str, Any]:
+        """The section tips' positions, velocities and frames at (q, dq), one pass of the recursion."""
+        tips = arm._model.tip_kinematics(np.ascontiguousarray(q), np.ascontiguousarray(dq))
+        return {"tip": tips["tips"].tolist(), "tip_velocity": tips["v"].tolist(),
+                "tip_frame": tips["R"].reshape(-1, 9).tolist()}
+
     def _outputs_of(self, sim: ArmSimulator, arm: ContinuumArm) -> dict[str, Any]:
         return {"q": sim.q.tolist(), "dq": sim.dq.tolist(), "p_limited": sim.p_limited.tolist(),
-                "tip": arm.tip_positions(sim.q).tolist()}
+                **self._tip_outputs(arm, sim.q, sim.dq)}
 
     # -- model construction ------------------------------------------------------------------
     def _arm_for(self, settings: dict[str, Any]) -> ContinuumArm:
@@ -268,9 +276,9 @@ class ContinuumArmSlave(Fmi2Slave):
                 self._refuse(problems)
                 return True
             sim, arm = self._simulator(settings, self._t0)
-            tau, p = np.array(settings["tau"]), np.array(settings["p"])
-            if np.all(np.isfinite(tau)) and np.all(np.isfinite(p)):
-                sim.set_inputs(tau, p)  # otherwise the first doStep reports them
+            inputs = [np.array(settings[key]) for key in ("tau", "p", "tip_force")]
+            if all(np.all(np.isfinite(x)) for x in inputs):
+                sim.set_inputs(*inputs)  # otherwise the first doStep reports them
             self._sim, self._sim_settings = sim, settings
             self._guard = RangeGuard(arm.params, settings["p_max"])
             self._outputs = self._outputs_of(sim, arm)
@@ -324,10 +332,12 @@ class ContinuumArmSlave(Fmi2Slave):
         n = self._arm.n_dof
         tau = _unless_rounding(np.array([self._values[f"tau[{k + 1}]"] for k in range(n)]), sim.inputs.tau_cmd)
         p = _unless_rounding(np.array([self._values[f"p[{k + 1}]"] for k in range(n)]), sim.inputs.p_cmd)
+        F = _unless_rounding(np.array([[self._values[f"tip[{i + 1}].F{axis}"] for axis in fmu_vars.AXES]
+                                       for i in range(self._n)]), sim.inputs.tip_forces)
         for warning in self._guard.pressures(p):
             self.log(f"{where}: {warning}", Fmi2Status.warning)
         before = sim.state()
-        sim.set_inputs(tau, p)  # restarts the solver only if an input changed
+        sim.set_inputs(tau, p, F)  # restarts the solver only if an input changed
         try:
             sim.advance(max(t + h, sim.t))
         except Exception as err:  # IntegrationError, or e.g. a singular matrix inside the solver
@@ -336,13 +346,13 @@ class ContinuumArmSlave(Fmi2Slave):
             if isinstance(err, StepBudgetError):
                 cause = f"{cause} (parameter max_steps); likely cause: {self._likely_cause(sim)}"
             self.log(f"{where} discarded: integration failed: {cause}; {kept} (the inputs held since then: "
-                     f"tau = {tau.tolist()} N, p = {p.tolist()} bar)", Fmi2Status.error)
+                     f"tau = {tau.tolist()} N, p = {p.tolist()} bar, tip forces = {F.tolist()} N)", Fmi2Status.error)
             return False
         outside = self._guard.outside_domain(sim.q)
         if outside:
             sim.restore(before)
             self.log(f"{where} discarded: at t = {t + h!r} s {outside}; {kept} (lower the inputs: tau = "
-                     f"{tau.tolist()} N, p = {p.tolist()} bar)", Fmi2Status.error)
+                     f"{tau.tolist()} N, p = {p.tolist()} bar, tip forces = {F.tolist()} N)", Fmi2Status.error)
             return False
         for warning in self._guard.lengths(sim.q):
             self.log(f"{where}: at t = {sim.t!r} s {warning}", Fmi2Status.warning)

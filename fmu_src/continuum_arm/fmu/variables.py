@@ -10,9 +10,16 @@ FMI names are 1-based (DESIGN.md): actuator k = 3(i-1)+j is actuator j of sectio
 Where a value lives is a *path* into one of two plain dicts:
 
 - the settings (inputs and parameters): ``{"arm": ArmParameters.to_dict(), "q0": [...], "dq0": [...],
-  "rtol": r, "atol": a, "max_steps": m, "p_max": p, "tau": [...], "p": [...]}``; the paths of parameters are those of
-  `ArmParameters.to_dict` (e.g. ``("arm", "sections", 0, "area", 2)`` for ``A[3]``);
-- the outputs: ``{"q": [...], "dq": [...], "tip": [[x, y, z], ...], "p_limited": [...]}``.
+  "rtol": r, "atol": a, "max_steps": m, "p_max": p, "tau": [...], "p": [...], "tip_force": [[Fx, Fy, Fz],
+  ...]}``; the paths of parameters are those of `ArmParameters.to_dict` (e.g.
+  ``("arm", "sections", 0, "area", 2)`` for ``A[3]``);
+- the outputs: ``{"q": [...], "dq": [...], "tip": [[x, y, z], ...], "tip_velocity": [[vx, vy, vz], ...],
+  "tip_frame": [[R11, R12, ..., R33], ...], "p_limited": [...]}``.
+
+The tip ports couple the arm to other FMUs as mechanical ones are: a force in (``tip[i].Fx``..), the
+motion out (``tip[i].x``.., ``tip[i].vx``.., the frame ``tip[i].R11``..). No moment inputs: the truncated
+modal rotation is orthogonal only up to its series remainder, so it has no exact angular velocity whose
+Jacobian a moment's virtual work could use (README, "Where this departs").
 """
 from __future__ import annotations
 
@@ -40,6 +47,7 @@ __all__ = [
 INPUT, OUTPUT, PARAMETER = "input", "output", "parameter"  # FMI causalities used here
 CONTINUOUS, FIXED = "continuous", "fixed"  # FMI variabilities used here
 AXES = ("x", "y", "z")  # components of a section tip in the task frame {O}
+FRAME = tuple((r, c) for r in range(3) for c in range(3))  # entries (row, column) of a tip frame, row-major
 
 # Every unit of the interface: name -> (exponents of the SI base units, factor to SI).
 # Written as <UnitDefinitions><Unit name=...><BaseUnit kg=.. m=.. s=.. factor=../></Unit> (FMI 2.0, 2.2.2).
@@ -112,6 +120,11 @@ def variables(n_sections: int) -> tuple[Variable, ...]:
     for k in range(n):
         add(Variable(f"p[{k + 1}]", INPUT, CONTINUOUS, "bar",
                      f"gauge pressure command of {_actuator(k)}, through the rate limiter [bar]", ("p", k)))
+    for i in range(n_sections):
+        for a, axis in enumerate(AXES):
+            add(Variable(f"tip[{i + 1}].F{axis}", INPUT, CONTINUOUS, "N",
+                         f"{axis} of an external force applied at the tip of section {i + 1}, task frame (e.g. "
+                         f"a payload's or a contact's) [N]", ("tip_force", i, a)))
     # Outputs.
     for k in range(n):
         add(Variable(f"q[{k + 1}]", OUTPUT, CONTINUOUS, "m", f"length change l of {_actuator(k)} [m]", ("q", k)))
@@ -123,6 +136,16 @@ def variables(n_sections: int) -> tuple[Variable, ...]:
             add(Variable(f"tip[{i + 1}].{axis}", OUTPUT, CONTINUOUS, "m",
                          f"{axis} of the tip of section {i + 1} (after its joint) in the task frame [m]",
                          ("tip", i, a)))
+    for i in range(n_sections):
+        for a, axis in enumerate(AXES):
+            add(Variable(f"tip[{i + 1}].v{axis}", OUTPUT, CONTINUOUS, "m/s",
+                         f"{axis} of the velocity of the tip of section {i + 1} in the task frame [m/s]",
+                         ("tip_velocity", i, a)))
+    for i in range(n_sections):
+        for e, (r, c) in enumerate(FRAME):
+            add(Variable(f"tip[{i + 1}].R{r + 1}{c + 1}", OUTPUT, CONTINUOUS, "1",
+                         f"row {r + 1}, column {c + 1} of the rotation of the tip frame of section {i + 1} (after "
+                         f"its joint) in the task frame, as the modal kinematics give it [1]", ("tip_frame", i, e)))
     for k in range(n):
         add(Variable(f"p_limited[{k + 1}]", OUTPUT, CONTINUOUS, "bar",
                      f"rate limiter output for {_actuator(k)}, the pressure that acts [bar]", ("p_limited", k)))
@@ -183,6 +206,7 @@ def default_settings(params: ArmParameters, q0=None, dq0=None, rtol: float | Non
         "p_max": P_MAX_DEFAULT,
         "tau": [0.0] * n,
         "p": [0.0] * n,
+        "tip_force": [[0.0] * 3 for _ in range(params.n_sections)],
     }
 
 

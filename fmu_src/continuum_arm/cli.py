@@ -4,6 +4,8 @@ Examples:
     continuum-arm build                       # build/ContinuumArm.fmu, the prototype at order 11
     continuum-arm build --sections 10 -o build/Arm10.fmu
     continuum-arm build --python /opt/venv/bin/python   # native hosts run the FMU in that Python
+    continuum-arm build-payload               # build/Payload.fmu, the 50 g mass on a spring for the arm's tip
+    continuum-arm build-payload --m 0.1 --k 200 -o build/Payload100g.fmu
     continuum-arm derive --order 9            # regenerate the modal tables of order 9
     continuum-arm scenario planar_bending     # a paper experiment through the FMU with fmpy
     continuum-arm check                       # re-simulate every scenario against data/*_ref.csv
@@ -17,6 +19,7 @@ import sys
 from pathlib import Path
 
 DEFAULT_FMU = Path("build/ContinuumArm.fmu")
+DEFAULT_PAYLOAD_FMU = Path("build/Payload.fmu")
 
 
 def _build(args: argparse.Namespace) -> int:
@@ -29,6 +32,17 @@ def _build(args: argparse.Namespace) -> int:
               else ArmParameters.uniform(args.sections) if args.sections else ArmParameters.prototype())
     path = build_fmu(args.output, params=params, order=args.order, python=args.python)
     print(f"built {path} ({params.n_sections} sections, order {args.order})")
+    return 0
+
+
+def _build_payload(args: argparse.Namespace) -> int:
+    from .fmu.builder import build_payload_fmu
+    from .payload import PayloadParameters
+
+    params = PayloadParameters(m=args.m, k=args.k, c=args.c, rest_length=args.rest_length)
+    path = build_payload_fmu(args.output, payload_params=params, python=args.python)
+    print(f"built {path} (m = {params.m:g} kg, k = {params.k:g} N/m, c = {params.c:g} N s/m, "
+          f"rest length {params.rest_length:g} m)")
     return 0
 
 
@@ -76,6 +90,20 @@ def main(argv: list[str] | None = None) -> int:
                                     "the FMU in; it needs the FMU's requirements (default: this Python, "
                                     f"{sys.executable})")
     p.set_defaults(func=_build)
+
+    from .payload import PayloadParameters  # its defaults are the options' defaults
+
+    payload = PayloadParameters()
+    p = sub.add_parser("build-payload", help="build the payload FMU: a mass on a spring-damper for the arm's tip")
+    p.add_argument("--m", type=float, default=payload.m, help=f"mass in kg (default {payload.m:g})")
+    p.add_argument("--k", type=float, default=payload.k, help=f"spring stiffness in N/m (default {payload.k:g})")
+    p.add_argument("--c", type=float, default=payload.c, help=f"damping in N s/m (default {payload.c:g})")
+    p.add_argument("--rest-length", type=float, default=payload.rest_length,
+                   help=f"unstretched spring length in m (default {payload.rest_length:g})")
+    p.add_argument("-o", "--output", type=Path, default=DEFAULT_PAYLOAD_FMU,
+                   help=f"FMU path (default {DEFAULT_PAYLOAD_FMU})")
+    p.add_argument("--python", help="the Python that native FMI hosts run the FMU in (as for build)")
+    p.set_defaults(func=_build_payload)
 
     p = sub.add_parser("derive", help="derive and cache the modal tables of an order (sympy)")
     p.add_argument("--order", type=int, default=11)

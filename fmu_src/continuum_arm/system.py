@@ -1,0 +1,223 @@
+"""Two-FMU systems run by co-simulation engines: the arm with the payload hanging from a section's tip.
+
+The engines connect the FMUs themselves (issue 12, item 4), no Python loop copies values between them:
+OSP libcosim with `CosimExecution.connect_real_variables` (`run_system_libcosim`), Ecos with
+`EcosSimulationStructure.make_real_connection` (`run_system_ecos`). One table, `connections`, lists
+what is connected, for both:
+
+    arm tip[N].x, .y, .z     ->  payload tip.x, .y, .z       (m)
+    arm tip[N].vx, .vy, .vz  ->  payload tip.vx, .vy, .vz    (m/s)
+    payload F.x, F.y, F.z    ->  arm tip[N].Fx, .Fy, .Fz     (N)
+
+N is the coupled section (default: the last). Input events (`hosts.InputEvent`) set the arm's other
+inputs (p[k], tau[k]) as `hosts.run_libcosim` and `hosts.run_ecos` do.
+
+The coupling scheme: both engines are Jacobi-type fixed-step masters. At each communication point t_k
+both FMUs step from t_k to t_k + h with the inputs the other FMU output at t_k (held over the step by
+the arm, followed as a first-order hold of the tip's position by the payload); only then are outputs
+copied to inputs. Read in their sources:
+
+- libcosim 0.11.2 (the one libcosimpy 0.0.6 ships), src/cosim/algorithm/fixed_step_algorithm.cpp:
+  `do_step` steps every simulator on a thread pool (each `slave_simulator::do_step` sets its cached
+  inputs, calls fmi2DoStep and reads its outputs into a cache), waits for all, then
+  `calculate_and_transfer` copies the cached outputs into the inputs' caches, which are set at the next
+  step. Initialization runs (number of simulators) iterations of set inputs / get outputs / transfer in
+  initialization mode, then exits initialization and transfers once more.
+- Ecos (libecos, src/ecos/simulation.cpp, `simulation::step`): the fixed-step algorithm steps every
+  instance (in parallel: set cached inputs, fmi2DoStep, get outputs), then every connection's
+  `transferData` runs, then every instance sets its new inputs and gets its outputs again.
+  Initialization: (number of instances) rounds of set / get / transfer in initialization mode, then
+  exit initialization, get, transfer, set, get.
+
+So neither engine sees an output change when an input is set between steps, and the payload FMU's
+outputs are a function of its state (not of the inputs set after its step, see
+`continuum_arm.fmu.payload_slave`), so that the two engines exchange the same values; they then run
+the same trajectory, up to the arm solver's restarts at times that differ by rounding (Ecos adds up its
+step sizes, see `continuum_arm.hosts`): a power-of-two step makes every time exact.
+"""
+from __future__ import annotations
+
+import dataclasses
+import os
+import zipfile
+from collections.abc import Iterable
+from dataclasses import dataclass
+from pathlib import Path
+from xml.etree import ElementTree as ET
+
+import numpy as np
+
+from . import hosts
+from .hosts import HostError, InputEvent
+
+__all__ = ["ARM", "PAYLOAD", "SystemRun", "connections", "run_system_ecos", "run_system_libcosim"]
+
+ARM, PAYLOAD = "arm", "payload"  # instance names in both engines
+AXES = ("x", "y", "z")
+
+
+@dataclass(frozen=True)
+class SystemRun:
+    """Outputs of both FMUs at the communication points t_0..t_n (t_0 = 0: after initialization)."""
+
+    host: str
+    section: int                # the coupled section, 1-based
+    t: np.ndarray               # (n+1,) s
+    q: np.ndarray               # (n+1, 3N) m, the arm's actuator length changes
+    tips: np.ndarray            # (n+1, N, 3) m, every section tip in the task frame
+    tip_velocity: np.ndarray    # (n+1, 3) m/s, of the coupled section's tip
+    mass: np.ndarray            # (n+1, 3) m, the payload's position
+    mass_velocity: np.ndarray   # (n+1, 3) m/s
+    force: np.ndarray           # (n+1, 3) N, the payload's force on the coupled tip
+    log: str = ""
+
+
+def connections(section: int) -> list[tuple[str, str, str, str]]:
+    """(source instance, output, sink instance, input) of every connection, for the coupled `section`."""
+    tip = f"tip[{section}]"
+    return ([(ARM, f"{tip}.{a}", PAYLOAD, f"tip.{a}") for a in AXES] +
+            [(ARM, f"{tip}.v{a}", PAYLOAD, f"tip.v{a}") for a in AXES] +
+            [(PAYLOAD, f"F.{a}", ARM, f"{tip}.F{a}") for a in AXES])
+
+
+def _causalities(fmu: str | os.PathLike) -> dict[str, str]:
+    """Variable name -> causality of an FMU's modelDescription."""
+    with zipfile.ZipFile(fmu) as z:
+        root = ET.fromstring(z.read("modelDescription.xml"))
+    return {sv.get("name"): sv.get("causality", "local") for sv in root.iter("ScalarVariable")}
+
+
+@dataclass(frozen=True)
+class _System:
+    """A checked system: the arm's interface, the coupled section, the connections, what is recorded."""
+
+    arm: hosts.FmuInterface     # the arm's interface, its connected inputs removed (events cannot set them)
+    section: int
+    links: list[tuple[str, str, str, str]]
+    observed: list[tuple[str, str]]  # (instance, variable), in the order `_system_run` reads them
+
+    @classmethod
+    def check(cls, arm_fmu, payload_fmu, section: int | None) -> _System:
+        arm = hosts.fmu_interface(arm_fmu)
+        if section is None:
+            section = arm.n_sections
+        if not (isinstance(section, int) and 1 <= section <= arm.n_sections):
+            raise ValueError(f"section = {section!r}: expected a section of the arm, 1 ... {arm.n_sections}")
+        links = connections(section)
+        kinds = {ARM: _causalities(arm_fmu), PAYLOAD: _causalities(payload_fmu)}
+        files = {ARM: arm_fmu, PAYLOAD: payload_fmu}
+        problems = []
+        for src, out, dst, inp in links:
+            for instance, name, causality in ((src, out, "output"), (dst, inp, "input")):
+                found = kinds[instance].get(name)
+                if found != causality:
+                    problems.append(f"{files[instance]}: {name} is {'missing' if found is None else 'a ' + found}, "
+                                    f"expected an {causality} (the {instance} FMU of issue 12's coupling ports)")
+        if problems:
+            raise ValueError("the FMUs cannot be connected:\n  " + "\n  ".join(problems))
+        connected = {inp for _, _, dst, inp in links if dst == ARM}
+        arm = dataclasses.replace(arm, inputs={k: v for k, v in arm.inputs.items() if k not in connected})
+        tip = f"tip[{section}]"
+        observed = ([(ARM, name) for name in arm.q_names() + arm.tip_names()] +
+                    [(ARM, f"{tip}.v{a}") for a in AXES] +
+                    [(PAYLOAD, f"mass.{a}") for a in AXES] + [(PAYLOAD, f"mass.v{a}") for a in AXES] +
+                    [(PAYLOAD, f"F.{a}") for a in AXES])
+        return cls(arm, section, links, observed)
+
+    def run(self, host: str, t: np.ndarray, rows: np.ndarray, log: str = "") -> SystemRun:
+        """A SystemRun from rows (n+1, len(observed)) in the order of `observed`."""
+        n, sections = self.arm.n_dof, self.arm.n_sections
+        columns = np.cumsum([0, n, 3 * sections, 3, 3, 3, 3])
+        q, tips, v_tip, mass, v_mass, force = (rows[:, a:b].copy() for a, b in zip(columns[:-1], columns[1:]))
+        return SystemRun(host=host, section=self.section, t=t, q=q, tips=tips.reshape(t.size, sections, 3),
+                         tip_velocity=v_tip, mass=mass, mass_velocity=v_mass, force=force, log=log)
+
+
+# ---------------------------------------------------------------------------------------- libcosim
+
+def run_system_libcosim(arm_fmu: str | os.PathLike, payload_fmu: str | os.PathLike, events: Iterable[InputEvent],
+                        stop_time: float, step_size: float, section: int | None = None,
+                        log_level: str | None = "WARNING") -> SystemRun:
+    """Run arm and payload in OSP libcosim, connected by `CosimExecution.connect_real_variables`.
+
+    Input events act on the arm as in `hosts.run_libcosim` (an override manipulator); a time-series
+    observer records both FMUs. `log_level` as there.
+    """
+    from libcosimpy._internal import get_last_error_message
+    from libcosimpy.CosimEnums import CosimVariableType
+    from libcosimpy.CosimExecution import CosimExecution
+    from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
+    from libcosimpy.CosimManipulator import CosimManipulator
+    from libcosimpy.CosimObserver import CosimObserver
+    from libcosimpy.CosimSlave import CosimLocalSlave
+
+    system = _System.check(arm_fmu, payload_fmu, section)
+    n, t = hosts._grid(stop_time, step_size)
+    h_ns = round(step_size * hosts.NS_PER_S)
+    if abs(h_ns - step_size * hosts.NS_PER_S) > 1e-3:
+        raise ValueError(f"step_size = {step_size!r} s: libcosim needs a whole number of nanoseconds")
+    changes = hosts._changes_by_step(events, step_size, n, system.arm)
+    if log_level is not None:
+        log_output_level(CosimLogLevel[log_level])
+
+    ex = CosimExecution.from_step_size(step_size=h_ns)
+    index, vr = {}, {}
+    for instance, fmu in ((ARM, arm_fmu), (PAYLOAD, payload_fmu)):
+        index[instance] = ex.add_local_slave(local_slave=CosimLocalSlave(fmu_path=str(Path(fmu).resolve()),
+                                                                         instance_name=instance))
+        if index[instance] < 0:
+            raise HostError(f"libcosim could not load {fmu}: {get_last_error_message()}")
+        vr[instance] = {v.name.decode(): v.reference for v in ex.slave_variables(index[instance])}
+    for src, out, dst, inp in system.links:
+        if ex.connect_real_variables(index[src], vr[src][out], index[dst], vr[dst][inp]) != 0:
+            raise HostError(f"libcosim could not connect {src}.{out} to {dst}.{inp}: {get_last_error_message()}")
+    manipulator = CosimManipulator.create_override()
+    ex.add_manipulator(manipulator=manipulator)
+    series = CosimObserver.create_time_series()
+    ex.add_observer(observer=series)
+    for instance, name in system.observed:
+        series.start_time_series(index[instance], vr[instance][name], CosimVariableType.REAL)
+    arm = index[ARM]
+    for k in range(n):
+        if k in changes:  # overrides act from the next step on (the first step initializes first)
+            names = list(changes[k])
+            manipulator.slave_real_values(arm, [vr[ARM][x] for x in names], [changes[k][x] for x in names])
+        if not ex.step():
+            raise HostError(f"libcosim: the step from t = {t[k]!r} s failed: {get_last_error_message()}")
+    data = np.column_stack([hosts._libcosim_samples(series, index[instance], vr[instance][name], n)
+                            for instance, name in system.observed])
+    return system.run("libcosim", t, data)
+
+
+# -------------------------------------------------------------------------------- Ecos, Python API
+
+def run_system_ecos(arm_fmu: str | os.PathLike, payload_fmu: str | os.PathLike, events: Iterable[InputEvent],
+                    stop_time: float, step_size: float, section: int | None = None) -> SystemRun:
+    """Run arm and payload in Ecos (ecospy), connected by `EcosSimulationStructure.make_real_connection`.
+
+    Input events act on the arm as in `hosts.run_ecos` (`set_real` before the step); the outputs are read
+    with `get_real` after each step. Ecos ignores fmi2Discard, as there.
+    """
+    from ecospy import EcosLib, EcosSimulation, EcosSimulationStructure
+
+    system = _System.check(arm_fmu, payload_fmu, section)
+    n, t = hosts._grid(stop_time, step_size)
+    changes = hosts._changes_by_step(events, step_size, n, system.arm)
+    observed = [f"{instance}::{name}" for instance, name in system.observed]
+    rows = np.empty((n + 1, len(observed)))
+    with EcosSimulationStructure() as structure:
+        structure.add_model(ARM, str(Path(arm_fmu).resolve()))
+        structure.add_model(PAYLOAD, str(Path(payload_fmu).resolve()))
+        for src, out, dst, inp in system.links:
+            structure.make_real_connection(f"{src}::{out}", f"{dst}::{inp}")
+        with EcosSimulation(structure=structure, step_size=step_size) as sim:
+            if not sim.init():
+                raise HostError(f"Ecos could not initialize {arm_fmu} and {payload_fmu}: {EcosLib.get_last_error()}")
+            rows[0] = [sim.get_real(x) for x in observed]
+            for k in range(n):
+                for name, value in changes.get(k, {}).items():
+                    sim.set_real(f"{ARM}::{name}", value)
+                sim.step()
+                rows[k + 1] = [sim.get_real(x) for x in observed]
+            sim.terminate()
+    return system.run("ecos", t, rows)

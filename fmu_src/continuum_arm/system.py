@@ -39,18 +39,21 @@ from __future__ import annotations
 
 import dataclasses
 import os
+import subprocess
 import zipfile
 from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
 from xml.etree import ElementTree as ET
+from xml.sax.saxutils import quoteattr
 
 import numpy as np
 
 from . import hosts
 from .hosts import HostError, InputEvent
 
-__all__ = ["ARM", "PAYLOAD", "SystemRun", "connections", "run_system_ecos", "run_system_libcosim"]
+__all__ = ["ARM", "PAYLOAD", "SystemRun", "connections", "run_system_ecos", "run_system_ecos_cli", "run_system_libcosim",
+           "system_structure_xml", "write_ssp"]
 
 ARM, PAYLOAD = "arm", "payload"  # instance names in both engines
 AXES = ("x", "y", "z")
@@ -198,11 +201,11 @@ def run_system_ecos(arm_fmu: str | os.PathLike, payload_fmu: str | os.PathLike, 
     Input events act on the arm as in `hosts.run_ecos` (`set_real` before the step); the outputs are read
     with `get_real` after each step. Ecos ignores fmi2Discard, as there.
     """
-    from ecospy import EcosLib, EcosSimulation, EcosSimulationStructure
-
     system = _System.check(arm_fmu, payload_fmu, section)
     n, t = hosts._grid(stop_time, step_size)
     changes = hosts._changes_by_step(events, step_size, n, system.arm)
+    from ecospy import EcosLib, EcosSimulation, EcosSimulationStructure  # loads libecosc.so (needs TBB)
+
     observed = [f"{instance}::{name}" for instance, name in system.observed]
     rows = np.empty((n + 1, len(observed)))
     with EcosSimulationStructure() as structure:
@@ -221,3 +224,86 @@ def run_system_ecos(arm_fmu: str | os.PathLike, payload_fmu: str | os.PathLike, 
                 rows[k + 1] = [sim.get_real(x) for x in observed]
             sim.terminate()
     return system.run("ecos", t, rows)
+
+
+# ------------------------------------------------------------------------ Ecos, the `ecos` program
+
+SSD_NS = "http://ssp-standard.org/SSP1/SystemStructureDescription"
+SSC_NS = "http://ssp-standard.org/SSP1/SystemStructureCommon"
+SSP_NAME = "ArmPayload.ssp"  # the archive `ecos simulate` runs; its CSV is named after it
+
+
+def system_structure_xml(system: _System, fmu_names: dict[str, str]) -> str:
+    """SystemStructure.ssd (SSP 1.0) of the system: both FMUs from resources/, every connection."""
+    lines = ['<?xml version="1.0" encoding="UTF-8"?>',
+             f'<ssd:SystemStructureDescription xmlns:ssd="{SSD_NS}" xmlns:ssc="{SSC_NS}" name="arm_payload" '
+             f'version="1.0">', '  <ssd:System name="arm_payload">', "    <ssd:Elements>"]
+    for instance in (ARM, PAYLOAD):
+        lines.append(f'      <ssd:Component name={quoteattr(instance)} source='
+                     f'{quoteattr("resources/" + fmu_names[instance])} type="application/x-fmu-sharedlibrary">')
+        lines.append("        <ssd:Connectors>")
+        for src, out, dst, inp in system.links:
+            if instance in (src, dst):
+                name, kind = (out, "output") if instance == src else (inp, "input")
+                lines.append(f"          <ssd:Connector name={quoteattr(name)} kind={quoteattr(kind)}>"
+                             "<ssc:Real/></ssd:Connector>")
+        lines += ["        </ssd:Connectors>", "      </ssd:Component>"]
+    lines += ["    </ssd:Elements>", "    <ssd:Connections>"]
+    lines += [f"      <ssd:Connection startElement={quoteattr(src)} startConnector={quoteattr(out)} "
+              f"endElement={quoteattr(dst)} endConnector={quoteattr(inp)}/>" for src, out, dst, inp in system.links]
+    lines += ["    </ssd:Connections>", "  </ssd:System>", "</ssd:SystemStructureDescription>"]
+    return "\n".join(lines) + "\n"
+
+
+def write_ssp(output: str | os.PathLike, arm_fmu: str | os.PathLike, payload_fmu: str | os.PathLike,
+              section: int | None = None) -> Path:
+    """An SSP archive at `output`: SystemStructure.ssd and the two FMUs in resources/."""
+    system = _System.check(arm_fmu, payload_fmu, section)
+    files = {ARM: Path(arm_fmu), PAYLOAD: Path(payload_fmu)}
+    names = {ARM: f"{ARM}_{files[ARM].name}", PAYLOAD: f"{PAYLOAD}_{files[PAYLOAD].name}"}  # never the same
+    output = Path(output)
+    with zipfile.ZipFile(output, "w", zipfile.ZIP_DEFLATED) as z:
+        z.writestr("SystemStructure.ssd", system_structure_xml(system, names))
+        for instance, path in files.items():
+            z.write(path, f"resources/{names[instance]}")
+    return output
+
+
+def run_system_ecos_cli(arm_fmu: str | os.PathLike, payload_fmu: str | os.PathLike, events: Iterable[InputEvent],
+                        stop_time: float, step_size: float, workdir: str | os.PathLike, section: int | None = None,
+                        timeout: float = hosts.ECOS_CLI_TIMEOUT) -> SystemRun:
+    """Run `ecos simulate` (a native process) on an SSP of the system (`write_ssp`); read its CSV.
+
+    The events act on the arm through a ScenarioConfig, as in `hosts.run_ecos_cli`; the program logs every
+    variable of both FMUs, with 6 decimals. Writes the SSP, scenario.xml and the CSV into `workdir`.
+    """
+    system = _System.check(arm_fmu, payload_fmu, section)
+    n, t = hosts._grid(stop_time, step_size)
+    if n < hosts.ECOS_MIN_STEPS:
+        raise ValueError(f"stop_time / step_size = {n}: `ecos simulate` needs at least {hosts.ECOS_MIN_STEPS} steps")
+    hosts._changes_by_step(events, step_size, n, system.arm)  # checks the events against the arm's inputs
+    workdir = Path(workdir)
+    workdir.mkdir(parents=True, exist_ok=True)
+    ssp = write_ssp(workdir / SSP_NAME, arm_fmu, payload_fmu, system.section)
+    scenario = workdir / "scenario.xml"
+    scenario.write_text(hosts.scenario_config_xml(events, step_size, stop_time, instance=ARM), encoding="utf-8")
+    result = workdir / f"{ssp.stem}.csv"
+    result.unlink(missing_ok=True)
+    # Half a step of slack on the stop time gives exactly n steps (see hosts.run_ecos_cli).
+    command = [str(hosts.ecos_executable()), "simulate", "--path", str(ssp), "--stepSize", repr(step_size),
+               "--stopTime", repr(float(t[-1]) + step_size / 2), "--scenarioConfig", scenario.name, "-l", "warn"]
+    proc = subprocess.run(command, cwd=workdir, capture_output=True, text=True, timeout=timeout)
+    log = proc.stdout + proc.stderr
+    if proc.returncode != 0:
+        raise HostError(f"`{' '.join(command)}` in {workdir} exited with {proc.returncode}:\n{log[-4000:]}")
+    errors = [line for line in log.splitlines() if "] [error] " in line]
+    if errors:
+        raise HostError("`ecos simulate` logged errors:\n" + "\n".join(errors[:20]))
+    if not result.is_file():
+        raise HostError(f"`ecos simulate` wrote no {result.name} in {workdir}:\n{log[-4000:]}")
+    names = {instance: [name for i, name in system.observed if i == instance] for instance in (ARM, PAYLOAD)}
+    tables = {instance: hosts._read_ecos_csv(result, names[instance], instance) for instance in names}
+    rows = np.column_stack([tables[i][:, names[i].index(name)] for i, name in system.observed])
+    if rows.shape[0] != n + 1:
+        raise HostError(f"{result}: {rows.shape[0]} rows, expected {n + 1} (t = 0 and {n} steps)")
+    return system.run("ecos-cli", t, rows, log)

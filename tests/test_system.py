@@ -1,0 +1,177 @@
+"""The arm and the payload as one system, connected by the engines: OSP libcosim and Ecos (continuum_arm.system).
+
+Every engine runs in a Python process of its own, as in tests/test_hosts.py (an engine that crashes then
+fails one test with its output); those processes import this checkout's `continuum_arm` before they load
+the FMUs, so both slaves run this checkout's code.
+
+Two runs per engine on a grid of 1/256 s (3.9 ms, a power of two: every engine's times are exact, see
+`continuum_arm.hosts`): the arm at rest with zero pressures (1 s), where the mass must settle with its
+weight on the tip, and a bend (p[9] = 3 bar from 0 s, 0.5 s), where everything moves. Both engines are
+Jacobi-type fixed-step masters (see `continuum_arm.system`): they must run the same trajectory.
+"""
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from test_hosts import _finish_host
+
+from continuum_arm import ArmParameters, hosts, modal, payload, system
+from continuum_arm.fmu.builder import build_fmu, build_payload_fmu
+from continuum_arm.payload import PayloadParameters
+from requirements_of_hosts import ECOS_MISSING
+
+STEP = 1.0 / 256.0   # s, communication step (a power of two: exact times in both engines)
+ENGINES = ("libcosim",) + (("ecos",) if ECOS_MISSING is None else ())  # Ecos needs libtbb.so.12
+SCENARIOS = {
+    "rest": ([], 1.0),                                    # zero pressures: the arm and the mass settle
+    "bend": ([hosts.InputEvent(0.0, "p[9]", 3.0)], 0.5),  # the rate limiter ramps p[9] to 3 bar in 0.24 s
+}
+ENGINE_TOL = 1e-12   # m, m/s, N: between the engines (both Jacobi, the same exchanged values, exact times)
+PAYLOAD = PayloadParameters()
+WEIGHT = PAYLOAD.m * PAYLOAD.g  # N, (0, 0, -0.4905): the force on the tip of a mass at rest
+# At rest after 1 s: the mass's oscillation (7.1 Hz, damping ratio 0.2) decays as exp(-8.9 t), to 1.3e-4 of
+# its start in 1 s; it starts at about the arm's sag under the weight, a few mm, so k * 1.3e-4 * 5 mm is
+# below 1e-4 N; the arm's own settling (its actuator damping, Sec. 4.3) is faster. 1e-3 N (0.2 % of the
+# weight) leaves a margin of ten.
+REST_FORCE_TOL = 1e-3    # N
+REST_SPEED_TOL = 1e-3    # m/s, of the mass and of the tip at the end of the rest run
+
+HOST_SCRIPT = """
+import dataclasses, json, sys, time
+import numpy as np
+import continuum_arm.simulation  # this checkout's package and compiled kernels, before the FMUs
+from continuum_arm import hosts, system
+engine, arm, payload, events, stop, step, out = sys.argv[1:]
+events = [hosts.InputEvent(*e) for e in json.loads(events)]
+start = time.perf_counter()
+run = getattr(system, "run_system_" + engine)(arm, payload, events, float(stop), float(step))
+wall = time.perf_counter() - start
+np.savez(out, wall=wall, **{f.name: getattr(run, f.name) for f in dataclasses.fields(run)
+                            if isinstance(getattr(run, f.name), np.ndarray)})
+"""
+
+
+@pytest.fixture(scope="session")
+def system_fmus(tmp_path_factory, table_cache) -> tuple[Path, Path]:
+    """The prototype's FMU (order 11) and the payload's, built once per session."""
+    folder = tmp_path_factory.mktemp("system_fmus")
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv(modal.CACHE_ENV, str(table_cache))  # a missing table is derived there, not in fmu_src/
+        arm = build_fmu(folder / "ContinuumArm.fmu", ArmParameters.prototype())
+    return arm, build_payload_fmu(folder / "Payload.fmu", PAYLOAD)
+
+
+def _start(engine: str, scenario: str, fmus: tuple[Path, Path], folder: Path) -> subprocess.Popen:
+    events, stop = SCENARIOS[scenario]
+    folder.mkdir(parents=True, exist_ok=True)
+    args = [sys.executable, "-c", HOST_SCRIPT, engine, str(fmus[0]), str(fmus[1]),
+            json.dumps([list(e) for e in events]), repr(stop), repr(STEP), str(folder / "run.npz")]
+    with (folder / "log.txt").open("w") as log:  # the child keeps its own copy of the descriptor
+        return subprocess.Popen(args, cwd=folder, stdout=log, stderr=subprocess.STDOUT, text=True)
+
+
+@pytest.fixture(scope="module")
+def runs(system_fmus, tmp_path_factory) -> dict[tuple[str, str], dict[str, np.ndarray]]:
+    """Every scenario in every engine, keyed by (engine, scenario); two processes at a time (2 cores)."""
+    root = tmp_path_factory.mktemp("system_runs")
+    out = {}
+    for scenario in SCENARIOS:
+        procs = {engine: _start(engine, scenario, system_fmus, root / f"{engine}_{scenario}") for engine in ENGINES}
+        for engine, proc in procs.items():
+            out[engine, scenario] = _finish_host(proc, f"{engine} ({scenario})", root / f"{engine}_{scenario}")
+    print("wall times:", ", ".join(f"{e} {s}: {r['wall']:.2f} s" for (e, s), r in out.items()))
+    return out
+
+
+# ---------------------------------------------------------------------------------------- the runs
+
+def test_every_engine_runs_the_whole_grid(runs):
+    for (engine, scenario), run in runs.items():
+        n = round(SCENARIOS[scenario][1] / STEP)
+        np.testing.assert_allclose(run["t"], np.arange(n + 1) * STEP, rtol=0, atol=1e-12)
+        assert run["q"].shape == (n + 1, 9) and run["tips"].shape == (n + 1, 3, 3), engine
+        for key in ("tip_velocity", "mass", "mass_velocity", "force"):
+            assert run[key].shape == (n + 1, 3), (engine, key)
+            assert np.all(np.isfinite(run[key])), (engine, scenario, key)
+        assert int(run["section"]) == 3
+
+
+def test_the_engines_run_the_same_trajectory(runs):
+    if len(ENGINES) < 2:
+        pytest.skip(ECOS_MISSING)
+    report = []
+    for scenario in SCENARIOS:
+        a, b = runs["libcosim", scenario], runs["ecos", scenario]
+        for key in ("q", "tips", "tip_velocity", "mass", "mass_velocity", "force"):
+            diff = float(np.abs(a[key] - b[key]).max())
+            report.append(f"{scenario} {key}: {diff:.1e}")
+            assert diff <= ENGINE_TOL, f"libcosim and ecos differ by {diff:.3g} in {key} ({scenario})"
+    print("libcosim - ecos:", "; ".join(report))
+
+
+@pytest.mark.parametrize("engine", ENGINES)
+def test_the_payload_sees_the_tip_of_the_previous_communication_point(runs, engine):
+    """The engine's exchange, checked from outside: the force at t_k is the spring-damper's with the mass
+    at t_k and the tip the payload was given at t_(k-1), moved on at its velocity for h (Jacobi: both FMUs
+    step from t_(k-1) with each other's outputs at t_(k-1))."""
+    run = runs[engine, "bend"]
+    tip, v_tip = run["tips"][:, 2], run["tip_velocity"]
+    expected = payload.tip_force(PAYLOAD, tip[:-1] + v_tip[:-1] * STEP, v_tip[:-1], run["mass"][1:],
+                                 run["mass_velocity"][1:])
+    np.testing.assert_allclose(run["force"][1:], expected, rtol=0, atol=1e-9)
+    assert np.abs(run["force"] - WEIGHT).max() > 0.1, "the bend moved nothing"
+
+
+@pytest.mark.parametrize("engine", ENGINES)
+def test_the_mass_starts_at_rest_below_the_arms_tip(runs, engine):
+    """Initialization passes the arm's tip to the payload before it places its mass."""
+    for scenario in SCENARIOS:
+        run = runs[engine, scenario]
+        np.testing.assert_allclose(run["mass"][0], payload.rest_position(PAYLOAD, run["tips"][0, 2]), rtol=0,
+                                   atol=1e-15)
+        np.testing.assert_allclose(run["force"][0], WEIGHT, rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize("engine", ENGINES)
+def test_with_zero_pressures_the_system_settles_with_the_weight_on_the_tip(runs, engine):
+    run = runs[engine, "rest"]
+    np.testing.assert_allclose(run["force"][-1], WEIGHT, rtol=0, atol=REST_FORCE_TOL)
+    np.testing.assert_allclose(run["mass"][-1], payload.rest_position(PAYLOAD, run["tips"][-1, 2]), rtol=0,
+                               atol=REST_FORCE_TOL / PAYLOAD.k)
+    assert np.abs(run["mass_velocity"][-1]).max() < REST_SPEED_TOL
+    assert np.abs(run["tip_velocity"][-1]).max() < REST_SPEED_TOL
+    # Not a trivial rest: the weight moved the tip down (the arm sags under it) and the mass followed.
+    assert run["tips"][-1, 2, 2] < run["tips"][0, 2, 2] - 1e-5
+
+
+# ------------------------------------------------------------------------------------ refusals
+
+def test_fmus_without_the_coupling_ports_are_refused_before_any_engine_runs(system_fmus):
+    arm, _ = system_fmus
+    with pytest.raises(ValueError, match="the FMUs cannot be connected") as err:
+        system.run_system_libcosim(arm, arm, [], 0.1, STEP)  # the arm is no payload
+    assert "tip.x is missing, expected an input" in str(err.value)
+    assert "F.x is missing, expected an output" in str(err.value)
+
+
+def test_a_section_outside_the_arm_is_refused(system_fmus):
+    for section in (0, 4, 2.0):
+        with pytest.raises(ValueError, match=rf"section = {section!r}: expected a section of the arm, 1 \.\.\. 3"):
+            system.run_system_ecos(*system_fmus, [], 0.1, STEP, section=section)
+
+
+def test_events_on_connected_inputs_are_refused(system_fmus):
+    with pytest.raises(ValueError, match=r"'tip\[3\]\.Fz' is not an input of the FMU"):
+        system.run_system_libcosim(*system_fmus, [hosts.InputEvent(0.0, "tip[3].Fz", 1.0)], 0.1, STEP)
+
+
+def test_the_connection_table_couples_the_chosen_section():
+    links = system.connections(2)
+    assert len(links) == 9 and len(set(links)) == 9
+    assert (system.ARM, "tip[2].vy", system.PAYLOAD, "tip.vy") in links
+    assert (system.PAYLOAD, "F.z", system.ARM, "tip[2].Fz") in links

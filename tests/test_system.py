@@ -4,6 +4,9 @@ Every engine runs in a Python process of its own, as in tests/test_hosts.py (an 
 fails one test with its output); those processes import this checkout's `continuum_arm` before they load
 the FMUs, so both slaves run this checkout's code.
 
+The engines: libcosim and Ecos through their Python APIs, and the `ecos` program (a native host) on an SSP
+of the system; its CSV has 6 decimals, so it agrees with the others to that rounding only.
+
 Two runs per engine on a grid of 1/256 s (3.9 ms, a power of two: every engine's times are exact, see
 `continuum_arm.hosts`): the arm at rest with zero pressures (1 s), where the mass must settle with its
 weight on the tip, and a bend (p[9] = 3 bar from 0 s, 0.5 s), where everything moves. Both engines are
@@ -26,12 +29,15 @@ from continuum_arm.payload import PayloadParameters
 from requirements_of_hosts import ECOS_MISSING
 
 STEP = 1.0 / 256.0   # s, communication step (a power of two: exact times in both engines)
-ENGINES = ("libcosim",) + (("ecos",) if ECOS_MISSING is None else ())  # Ecos needs libtbb.so.12
+ENGINES = ("libcosim",) + (("ecos", "ecos_cli") if ECOS_MISSING is None else ())  # Ecos needs libtbb.so.12
+IN_DOUBLES = tuple(e for e in ENGINES if e != "ecos_cli")  # the engines whose results are not rounded
 SCENARIOS = {
     "rest": ([], 1.0),                                    # zero pressures: the arm and the mass settle
     "bend": ([hosts.InputEvent(0.0, "p[9]", 3.0)], 0.5),  # the rate limiter ramps p[9] to 3 bar in 0.24 s
 }
 ENGINE_TOL = 1e-12   # m, m/s, N: between the engines (both Jacobi, the same exchanged values, exact times)
+PARALLEL = 2         # engine processes at a time (this machine has 2 cores)
+CSV_ROUNDING = 5e-7  # half the last digit of the ecos CSV (6 decimals), in its units
 PAYLOAD = PayloadParameters()
 WEIGHT = PAYLOAD.m * PAYLOAD.g  # N, (0, 0, -0.4905): the force on the tip of a mass at rest
 # At rest after 1 s: the mass's oscillation (7.1 Hz, damping ratio 0.2) decays as exp(-8.9 t), to 1.3e-4 of
@@ -46,10 +52,11 @@ import dataclasses, json, sys, time
 import numpy as np
 import continuum_arm.simulation  # this checkout's package and compiled kernels, before the FMUs
 from continuum_arm import hosts, system
-engine, arm, payload, events, stop, step, out = sys.argv[1:]
+engine, arm, payload, events, stop, step, out, workdir = sys.argv[1:]
 events = [hosts.InputEvent(*e) for e in json.loads(events)]
+extra = {"workdir": workdir} if engine == "ecos_cli" else {}
 start = time.perf_counter()
-run = getattr(system, "run_system_" + engine)(arm, payload, events, float(stop), float(step))
+run = getattr(system, "run_system_" + engine)(arm, payload, events, float(stop), float(step), **extra)
 wall = time.perf_counter() - start
 np.savez(out, wall=wall, **{f.name: getattr(run, f.name) for f in dataclasses.fields(run)
                             if isinstance(getattr(run, f.name), np.ndarray)})
@@ -70,20 +77,28 @@ def _start(engine: str, scenario: str, fmus: tuple[Path, Path], folder: Path) ->
     events, stop = SCENARIOS[scenario]
     folder.mkdir(parents=True, exist_ok=True)
     args = [sys.executable, "-c", HOST_SCRIPT, engine, str(fmus[0]), str(fmus[1]),
-            json.dumps([list(e) for e in events]), repr(stop), repr(STEP), str(folder / "run.npz")]
+            json.dumps([list(e) for e in events]), repr(stop), repr(STEP), str(folder / "run.npz"),
+            str(folder / "ecos")]
     with (folder / "log.txt").open("w") as log:  # the child keeps its own copy of the descriptor
         return subprocess.Popen(args, cwd=folder, stdout=log, stderr=subprocess.STDOUT, text=True)
 
 
 @pytest.fixture(scope="module")
 def runs(system_fmus, tmp_path_factory) -> dict[tuple[str, str], dict[str, np.ndarray]]:
-    """Every scenario in every engine, keyed by (engine, scenario); two processes at a time (2 cores)."""
+    """Every scenario in every engine, keyed by (engine, scenario); PARALLEL processes at a time."""
     root = tmp_path_factory.mktemp("system_runs")
-    out = {}
-    for scenario in SCENARIOS:
-        procs = {engine: _start(engine, scenario, system_fmus, root / f"{engine}_{scenario}") for engine in ENGINES}
-        for engine, proc in procs.items():
-            out[engine, scenario] = _finish_host(proc, f"{engine} ({scenario})", root / f"{engine}_{scenario}")
+    out, running = {}, []
+
+    def finish() -> None:
+        (engine, scenario), proc = running.pop(0)
+        out[engine, scenario] = _finish_host(proc, f"{engine} ({scenario})", root / f"{engine}_{scenario}")
+
+    for job in [(engine, scenario) for scenario in SCENARIOS for engine in ENGINES]:
+        if len(running) == PARALLEL:
+            finish()
+        running.append((job, _start(*job, system_fmus, root / f"{job[0]}_{job[1]}")))
+    while running:
+        finish()
     print("wall times:", ", ".join(f"{e} {s}: {r['wall']:.2f} s" for (e, s), r in out.items()))
     return out
 
@@ -101,20 +116,21 @@ def test_every_engine_runs_the_whole_grid(runs):
         assert int(run["section"]) == 3
 
 
-def test_the_engines_run_the_same_trajectory(runs):
-    if len(ENGINES) < 2:
-        pytest.skip(ECOS_MISSING)
+@pytest.mark.parametrize("engine", ENGINES[1:] or [pytest.param("ecos", marks=pytest.mark.skip(ECOS_MISSING))])
+def test_the_engines_run_the_same_trajectory(runs, engine):
+    """Ecos (API and program) against libcosim: equal in doubles, within the CSV's rounding for the program."""
+    tol = ENGINE_TOL + (CSV_ROUNDING if engine == "ecos_cli" else 0.0)
     report = []
     for scenario in SCENARIOS:
-        a, b = runs["libcosim", scenario], runs["ecos", scenario]
+        a, b = runs["libcosim", scenario], runs[engine, scenario]
         for key in ("q", "tips", "tip_velocity", "mass", "mass_velocity", "force"):
             diff = float(np.abs(a[key] - b[key]).max())
             report.append(f"{scenario} {key}: {diff:.1e}")
-            assert diff <= ENGINE_TOL, f"libcosim and ecos differ by {diff:.3g} in {key} ({scenario})"
-    print("libcosim - ecos:", "; ".join(report))
+            assert diff <= tol, f"libcosim and {engine} differ by {diff:.3g} in {key} ({scenario})"
+    print(f"libcosim - {engine}:", "; ".join(report))
 
 
-@pytest.mark.parametrize("engine", ENGINES)
+@pytest.mark.parametrize("engine", IN_DOUBLES)
 def test_the_payload_sees_the_tip_of_the_previous_communication_point(runs, engine):
     """The engine's exchange, checked from outside: the force at t_k is the spring-damper's with the mass
     at t_k and the tip the payload was given at t_(k-1), moved on at its velocity for h (Jacobi: both FMUs
@@ -127,7 +143,7 @@ def test_the_payload_sees_the_tip_of_the_previous_communication_point(runs, engi
     assert np.abs(run["force"] - WEIGHT).max() > 0.1, "the bend moved nothing"
 
 
-@pytest.mark.parametrize("engine", ENGINES)
+@pytest.mark.parametrize("engine", IN_DOUBLES)
 def test_the_mass_starts_at_rest_below_the_arms_tip(runs, engine):
     """Initialization passes the arm's tip to the payload before it places its mass."""
     for scenario in SCENARIOS:

@@ -115,7 +115,7 @@ class _System:
                 found = kinds[instance].get(name)
                 if found != causality:
                     problems.append(f"{files[instance]}: {name} is {'missing' if found is None else 'a ' + found}, "
-                                    f"expected an {causality} (the {instance} FMU of issue 12's coupling ports)")
+                                    f"expected an {causality} of the {instance} FMU (issue 12's coupling ports)")
         if problems:
             raise ValueError("the FMUs cannot be connected:\n  " + "\n  ".join(problems))
         connected = {inp for _, _, dst, inp in links if dst == ARM}

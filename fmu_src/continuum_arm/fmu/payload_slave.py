@@ -48,7 +48,7 @@ def _vector(prefix: str, causality: str, variability: str, unit: str, text: str,
 
 # Every variable of the payload FMU, in value-reference order (the builder writes units from it).
 VARIABLES: tuple[Variable, ...] = (
-    *_vector("tip", INPUT, CONTINUOUS, "m", "the arm's tip position, where the spring hangs"),
+    *_vector("tip", INPUT, CONTINUOUS, "m", "the arm's tip position (where the spring hangs)"),
     *_vector("tip", INPUT, CONTINUOUS, "m/s", "the arm's tip velocity", velocity=True),
     *_vector("F", OUTPUT, CONTINUOUS, "N", "the force of the spring-damper on the arm's tip"),
     *_vector("mass", OUTPUT, CONTINUOUS, "m", "the mass's position"),

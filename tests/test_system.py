@@ -23,7 +23,7 @@ import numpy as np
 import pytest
 from test_hosts import _finish_host
 
-from continuum_arm import ArmParameters, hosts, modal, payload, system
+from continuum_arm import ArmParameters, hosts, modal, payload, statics, system
 from continuum_arm.fmu.builder import build_fmu, build_payload_fmu
 from continuum_arm.payload import PayloadParameters
 from requirements_of_hosts import ECOS_MISSING
@@ -36,16 +36,20 @@ SCENARIOS = {
     "bend": ([hosts.InputEvent(0.0, "p[9]", 3.0)], 0.5),  # the rate limiter ramps p[9] to 3 bar in 0.24 s
 }
 ENGINE_TOL = 1e-12   # m, m/s, N: between the engines (both Jacobi, the same exchanged values, exact times)
+SHORT = 32 * STEP    # s, the runs that must be refused before they start
 PARALLEL = 2         # engine processes at a time (this machine has 2 cores)
 CSV_ROUNDING = 5e-7  # half the last digit of the ecos CSV (6 decimals), in its units
 PAYLOAD = PayloadParameters()
 WEIGHT = PAYLOAD.m * PAYLOAD.g  # N, (0, 0, -0.4905): the force on the tip of a mass at rest
-# At rest after 1 s: the mass's oscillation (7.1 Hz, damping ratio 0.2) decays as exp(-8.9 t), to 1.3e-4 of
-# its start in 1 s; it starts at about the arm's sag under the weight, a few mm, so k * 1.3e-4 * 5 mm is
-# below 1e-4 N; the arm's own settling (its actuator damping, Sec. 4.3) is faster. 1e-3 N (0.2 % of the
-# weight) leaves a margin of ten.
-REST_FORCE_TOL = 1e-3    # N
-REST_SPEED_TOL = 1e-3    # m/s, of the mass and of the tip at the end of the rest run
+# At rest after 1 s. The arm starts straight, q = 0, at its lower length limits (lmin = 0), where the tanh
+# law (Sec. 4.3) is stiff: it sags by 4.8 um in a few ms under its weight and the payload's, which sets the
+# mass swinging; the force's transient peaks at 2.1e-3 N from the weight (measured) and decays with the
+# mass's damping as exp(-zeta omega t) = exp(-8.9 t), to 1.3e-4 of that, 3e-7 N, in 1 s (measured:
+# 7e-8 N). The pose then is the arm's static equilibrium under the weight on its tip
+# (`statics.equilibrium`): the force's remainder over the tanh law's stiffness (~5e5 N/m) is 1e-13 m,
+# far below the weight's own effect on q, 3.3e-7 m.
+REST_FORCE_TOL = 1e-6    # N
+REST_Q_TOL = 1e-10       # m, from the equilibrium under the weight (measured: 5e-14 m)
 
 HOST_SCRIPT = """
 import dataclasses, json, sys, time
@@ -58,8 +62,7 @@ extra = {"workdir": workdir} if engine == "ecos_cli" else {}
 start = time.perf_counter()
 run = getattr(system, "run_system_" + engine)(arm, payload, events, float(stop), float(step), **extra)
 wall = time.perf_counter() - start
-np.savez(out, wall=wall, **{f.name: getattr(run, f.name) for f in dataclasses.fields(run)
-                            if isinstance(getattr(run, f.name), np.ndarray)})
+np.savez(out, wall=wall, **{f.name: getattr(run, f.name) for f in dataclasses.fields(run) if f.name != "log"})
 """
 
 
@@ -156,13 +159,23 @@ def test_the_mass_starts_at_rest_below_the_arms_tip(runs, engine):
 @pytest.mark.parametrize("engine", ENGINES)
 def test_with_zero_pressures_the_system_settles_with_the_weight_on_the_tip(runs, engine):
     run = runs[engine, "rest"]
-    np.testing.assert_allclose(run["force"][-1], WEIGHT, rtol=0, atol=REST_FORCE_TOL)
+    rounding = CSV_ROUNDING if engine == "ecos_cli" else 0.0
+    np.testing.assert_allclose(run["force"][-1], WEIGHT, rtol=0, atol=REST_FORCE_TOL + rounding)
+    assert np.abs(run["force"][:20] - WEIGHT).max() > 10 * REST_FORCE_TOL, "no transient: nothing was at stake"
     np.testing.assert_allclose(run["mass"][-1], payload.rest_position(PAYLOAD, run["tips"][-1, 2]), rtol=0,
-                               atol=REST_FORCE_TOL / PAYLOAD.k)
-    assert np.abs(run["mass_velocity"][-1]).max() < REST_SPEED_TOL
-    assert np.abs(run["tip_velocity"][-1]).max() < REST_SPEED_TOL
-    # Not a trivial rest: the weight moved the tip down (the arm sags under it) and the mass followed.
-    assert run["tips"][-1, 2, 2] < run["tips"][0, 2, 2] - 1e-5
+                               atol=REST_FORCE_TOL / PAYLOAD.k + 2 * rounding)
+
+
+@pytest.mark.parametrize("engine", IN_DOUBLES)
+def test_at_rest_the_arm_holds_the_weight_as_its_statics_say(runs, engine, prototype_arm):
+    """The force reached the arm: its pose is the static equilibrium under the weight on tip 3, not the
+    one without (statics.equilibrium, an independent solver of G + K q = J^T F)."""
+    q = runs[engine, "rest"]["q"][-1]
+    loaded = statics.equilibrium(prototype_arm, tip_forces=[[0.0] * 3, [0.0] * 3, WEIGHT])
+    free = statics.equilibrium(prototype_arm)
+    assert loaded.converged and free.converged
+    np.testing.assert_allclose(q, loaded.q, rtol=0, atol=REST_Q_TOL)
+    assert np.abs(free.q - loaded.q).max() > 1000 * REST_Q_TOL
 
 
 # ------------------------------------------------------------------------------------ refusals
@@ -170,7 +183,7 @@ def test_with_zero_pressures_the_system_settles_with_the_weight_on_the_tip(runs,
 def test_fmus_without_the_coupling_ports_are_refused_before_any_engine_runs(system_fmus):
     arm, _ = system_fmus
     with pytest.raises(ValueError, match="the FMUs cannot be connected") as err:
-        system.run_system_libcosim(arm, arm, [], 0.1, STEP)  # the arm is no payload
+        system.run_system_libcosim(arm, arm, [], SHORT, STEP)  # the arm is no payload
     assert "tip.x is missing, expected an input" in str(err.value)
     assert "F.x is missing, expected an output" in str(err.value)
 
@@ -178,12 +191,12 @@ def test_fmus_without_the_coupling_ports_are_refused_before_any_engine_runs(syst
 def test_a_section_outside_the_arm_is_refused(system_fmus):
     for section in (0, 4, 2.0):
         with pytest.raises(ValueError, match=rf"section = {section!r}: expected a section of the arm, 1 \.\.\. 3"):
-            system.run_system_ecos(*system_fmus, [], 0.1, STEP, section=section)
+            system.run_system_ecos(*system_fmus, [], SHORT, STEP, section=section)
 
 
 def test_events_on_connected_inputs_are_refused(system_fmus):
     with pytest.raises(ValueError, match=r"'tip\[3\]\.Fz' is not an input of the FMU"):
-        system.run_system_libcosim(*system_fmus, [hosts.InputEvent(0.0, "tip[3].Fz", 1.0)], 0.1, STEP)
+        system.run_system_libcosim(*system_fmus, [hosts.InputEvent(0.0, "tip[3].Fz", 1.0)], SHORT, STEP)
 
 
 def test_the_connection_table_couples_the_chosen_section():

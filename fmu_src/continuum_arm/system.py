@@ -97,7 +97,7 @@ class _System:
     arm: hosts.FmuInterface     # the arm's interface, its connected inputs removed (events cannot set them)
     section: int
     links: list[tuple[str, str, str, str]]
-    observed: list[tuple[str, str]]  # (instance, variable), in the order `_system_run` reads them
+    observed: list[tuple[str, str]]  # (instance, variable), in the order `run` splits them
 
     @classmethod
     def check(cls, arm_fmu, payload_fmu, section: int | None) -> _System:

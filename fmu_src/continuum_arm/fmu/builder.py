@@ -199,8 +199,7 @@ def arm_recipe(params: ArmParameters, order: int, model_identifier: str) -> Reci
         "order": order,
         "n_sections": params.n_sections,
         "settings": settings,
-        # For the stand-in slave of the entry module, which cannot import this package.
-        "variables": [[v.name, v.causality, v.variability, starts.get(v.name, 0.0)] for v in table],
+        "variables": _stand_in_variables(table, starts),
     }
     return Recipe(model_identifier, ENTRY_MODULE, "continuum_arm.fmu.slave", "ContinuumArmSlave", "build",
                   CONFIG_NAME, config, table, trial_input=("p[1]", 1.0), modal_orders=(order,))
@@ -216,12 +215,17 @@ def payload_recipe(payload_params: PayloadParameters, arm: ArmParameters) -> Rec
         "format": payload_slave.CONFIG_FORMAT,
         "model_identifier": PAYLOAD_MODEL_IDENTIFIER,
         "start": starts,
-        "variables": [[v.name, v.causality, v.variability, starts.get(v.name, 0.0)]
-                      for v in payload_slave.VARIABLES],
+        "variables": _stand_in_variables(payload_slave.VARIABLES, starts),
     }
     return Recipe(PAYLOAD_MODEL_IDENTIFIER, PAYLOAD_ENTRY_MODULE, "continuum_arm.fmu.payload_slave", "PayloadSlave",
                   "build-payload", payload_slave.CONFIG_NAME, config, payload_slave.VARIABLES,
                   trial_input=("tip.vz", -0.01))
+
+
+def _stand_in_variables(table: Sequence[fmu_vars.Variable], starts: dict[str, float]) -> list[list]:
+    """[name, causality, variability, start] of every variable, for the stand-in slave of the entry module
+    (which cannot import this package); outputs start at 0."""
+    return [[v.name, v.causality, v.variability, starts.get(v.name, 0.0)] for v in table]
 
 
 def _build(output: Path, recipe: Recipe, python: str | os.PathLike | None = None) -> Path:

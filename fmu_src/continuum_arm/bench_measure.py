@@ -133,7 +133,8 @@ def fmu_figures(sim_time: float) -> dict:
             stop = min(scenario.stop_time if stop is None else stop, sim_time)
             path = build_fmu(Path(tmp) / f"{name}.fmu", params)
             md = read_model_description(str(path))
-            inputs = runner.input_table(scenario, runner._fmu_inputs(md), stop)
+            # every input of the FMU (written here: the baseline's runner names its helper differently)
+            inputs = runner.input_table(scenario, [v.name for v in md.modelVariables if v.causality == "input"], stop)
             folder = extract(str(path))
             walls = []
             for _ in range(2):

@@ -56,9 +56,14 @@ __all__ = [
     "HostError",
     "HostRun",
     "InputEvent",
+    "changes_by_step",
     "csv_config_xml",
     "ecos_executable",
+    "event_steps",
     "fmu_interface",
+    "grid",
+    "libcosim_samples",
+    "read_ecos_csv",
     "run_ecos",
     "run_ecos_cli",
     "run_fmpy",
@@ -152,7 +157,7 @@ def fmu_interface(fmu: str | os.PathLike) -> FmuInterface:
 
 # ------------------------------------------------------------------------------------------ inputs
 
-def _grid(stop_time: float, step_size: float) -> tuple[int, np.ndarray]:
+def grid(stop_time: float, step_size: float) -> tuple[int, np.ndarray]:
     """(n, t) with t_k = k h, k = 0..n, n h = stop_time."""
     if not (math.isfinite(step_size) and step_size > 0):
         raise ValueError(f"step_size = {step_size!r}: expected a finite number > 0 (s)")
@@ -164,7 +169,7 @@ def _grid(stop_time: float, step_size: float) -> tuple[int, np.ndarray]:
     return n, np.arange(n + 1) * step_size
 
 
-def _event_steps(events: Iterable[InputEvent], step_size: float, n: int,
+def event_steps(events: Iterable[InputEvent], step_size: float, n: int,
                  inputs: Mapping[str, float] | None) -> list[tuple[int, str, float]]:
     """(step index, name, value) of every event, checked: on the grid, inside the run, a known input."""
     problems, out = [], []
@@ -196,7 +201,7 @@ def zero_order_hold(events: Iterable[InputEvent], names: Sequence[str], t: np.nd
     values = np.array([float((start or {}).get(name, 0.0)) for name in names])
     column = {name: j for j, name in enumerate(names)}
     out = np.empty((t.size, len(names)))
-    changes = _event_steps(events, step, t.size, None)
+    changes = event_steps(events, step, t.size, None)
     i = 0
     for k in range(t.size):
         while i < len(changes) and changes[i][0] == k:
@@ -208,9 +213,9 @@ def zero_order_hold(events: Iterable[InputEvent], names: Sequence[str], t: np.nd
     return out
 
 
-def _changes_by_step(events, step_size, n, iface) -> dict[int, dict[str, float]]:
+def changes_by_step(events, step_size, n, iface) -> dict[int, dict[str, float]]:
     by_step: dict[int, dict[str, float]] = {}
-    for k, name, value in _event_steps(events, step_size, n, iface.inputs):
+    for k, name, value in event_steps(events, step_size, n, iface.inputs):
         by_step.setdefault(k, {})[name] = value
     return by_step
 
@@ -230,8 +235,8 @@ def run_fmpy(fmu: str | os.PathLike, events: Iterable[InputEvent], stop_time: fl
     from fmpy import simulate_fmu
 
     iface = fmu_interface(fmu)
-    n, t = _grid(stop_time, step_size)
-    changes = _changes_by_step(events, step_size, n, iface)
+    n, t = grid(stop_time, step_size)
+    changes = changes_by_step(events, step_size, n, iface)
     names = list(iface.inputs)
     current = dict(iface.inputs)
     rows = []
@@ -275,11 +280,11 @@ def run_libcosim(fmu: str | os.PathLike, events: Iterable[InputEvent], stop_time
         log_output_level(CosimLogLevel[log_level])
 
     iface = fmu_interface(fmu)
-    n, t = _grid(stop_time, step_size)
+    n, t = grid(stop_time, step_size)
     h_ns = round(step_size * NS_PER_S)
     if abs(h_ns - step_size * NS_PER_S) > 1e-3:
         raise ValueError(f"step_size = {step_size!r} s: libcosim needs a whole number of nanoseconds")
-    changes = _changes_by_step(events, step_size, n, iface)
+    changes = changes_by_step(events, step_size, n, iface)
 
     ex = CosimExecution.from_step_size(step_size=h_ns)
     index = ex.add_local_slave(local_slave=CosimLocalSlave(fmu_path=str(Path(fmu).resolve()),
@@ -300,11 +305,11 @@ def run_libcosim(fmu: str | os.PathLike, events: Iterable[InputEvent], stop_time
             manipulator.slave_real_values(index, [vr[x] for x in names], [changes[k][x] for x in names])
         if not ex.step():
             raise HostError(f"libcosim: the step from t = {t[k]!r} s failed: {get_last_error_message()}")
-    data = np.column_stack([_libcosim_samples(series, index, vr[name], n) for name in observed])
+    data = np.column_stack([libcosim_samples(series, index, vr[name], n) for name in observed])
     return _run("libcosim", iface, t, data)
 
 
-def _libcosim_samples(series, index: int, reference: int, n: int) -> np.ndarray:
+def libcosim_samples(series, index: int, reference: int, n: int) -> np.ndarray:
     """Samples of steps 0..n from a time-series observer.
 
     libcosimpy 0.0.6 trims a reply by counting the step numbers equal to 0, which drops one sample
@@ -338,8 +343,8 @@ def run_ecos(fmu: str | os.PathLike, events: Iterable[InputEvent], stop_time: fl
     from ecospy import EcosLib, EcosSimulation, EcosSimulationStructure
 
     iface = fmu_interface(fmu)
-    n, t = _grid(stop_time, step_size)
-    changes = _changes_by_step(events, step_size, n, iface)
+    n, t = grid(stop_time, step_size)
+    changes = changes_by_step(events, step_size, n, iface)
     observed = [f"{INSTANCE}::{name}" for name in iface.observed()]
     rows = np.empty((n + 1, len(observed)))
     with EcosSimulationStructure() as structure:
@@ -392,9 +397,9 @@ def ecos_executable() -> Path:
 def scenario_config_xml(events: Iterable[InputEvent], step_size: float, stop_time: float,
                         instance: str = ECOS_CLI_INSTANCE, name: str = "inputs") -> str:
     """An Ecos ScenarioConfig (``ecos simulate --scenarioConfig``) that applies the events."""
-    n, t = _grid(stop_time, step_size)
+    n, t = grid(stop_time, step_size)
     by_step: dict[int, list[tuple[str, float]]] = {}
-    for k, var, value in _event_steps(events, step_size, n, None):
+    for k, var, value in event_steps(events, step_size, n, None):
         by_step.setdefault(k, []).append((var, value))
     lines = ['<?xml version="1.0" encoding="UTF-8"?>',
              f'<ecos:Scenario xmlns:ecos="{SCENARIO_NS}" name={quoteattr(name)}>']
@@ -427,11 +432,11 @@ def run_ecos_cli(fmu: str | os.PathLike, events: Iterable[InputEvent], stop_time
     program needs at least 10 steps.
     """
     iface = fmu_interface(fmu)
-    n, t = _grid(stop_time, step_size)
+    n, t = grid(stop_time, step_size)
     if n < ECOS_MIN_STEPS:
         raise ValueError(f"stop_time / step_size = {n}: `ecos simulate` needs at least {ECOS_MIN_STEPS} steps "
                          f"(it divides by numSteps // 10 and dies of SIGFPE)")
-    _changes_by_step(events, step_size, n, iface)  # checks the events against the FMU's inputs
+    changes_by_step(events, step_size, n, iface)  # checks the events against the FMU's inputs
     workdir = Path(workdir)
     workdir.mkdir(parents=True, exist_ok=True)
     scenario = workdir / "scenario.xml"
@@ -455,13 +460,13 @@ def run_ecos_cli(fmu: str | os.PathLike, events: Iterable[InputEvent], stop_time
     errors = [line for line in log.splitlines() if "] [error] " in line]
     if errors:  # a failed FMI call that `ecos` logged fails the run, whatever its exit code
         raise HostError("`ecos simulate` logged errors:\n" + "\n".join(errors[:20]))
-    rows = _read_ecos_csv(result, iface.observed())
+    rows = read_ecos_csv(result, iface.observed())
     if rows.shape[0] != n + 1:
         raise HostError(f"{result}: {rows.shape[0]} rows, expected {n + 1} (t = 0 and {n} steps)")
     return _run("ecos-cli", iface, t, rows, log)
 
 
-def _read_ecos_csv(path: Path, names: Sequence[str], instance: str = ECOS_CLI_INSTANCE) -> np.ndarray:
+def read_ecos_csv(path: Path, names: Sequence[str], instance: str = ECOS_CLI_INSTANCE) -> np.ndarray:
     """The columns ``<instance>::<name>[REAL]`` of an Ecos CSV, in the order of `names`."""
     with path.open(newline="", encoding="utf-8") as f:
         reader = csv.reader(f, skipinitialspace=True)

@@ -41,7 +41,7 @@ import dataclasses
 import os
 import subprocess
 import zipfile
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from xml.etree import ElementTree as ET
@@ -67,6 +67,8 @@ class SystemRun:
     section: int                # the coupled section, 1-based
     t: np.ndarray               # (n+1,) s
     q: np.ndarray               # (n+1, 3N) m, the arm's actuator length changes
+    dq: np.ndarray              # (n+1, 3N) m/s, their rates
+    p_limited: np.ndarray       # (n+1, 3N) bar, the arm's rate limiter output
     tips: np.ndarray            # (n+1, N, 3) m, every section tip in the task frame
     tip_velocity: np.ndarray    # (n+1, 3) m/s, of the coupled section's tip
     mass: np.ndarray            # (n+1, 3) m, the payload's position
@@ -121,7 +123,8 @@ class _System:
         connected = {inp for _, _, dst, inp in links if dst == ARM}
         arm = dataclasses.replace(arm, inputs={k: v for k, v in arm.inputs.items() if k not in connected})
         tip = f"tip[{section}]"
-        observed = ([(ARM, name) for name in arm.q_names() + arm.tip_names()] +
+        dq_names = [f"dq[{k + 1}]" for k in range(arm.n_dof)]
+        observed = ([(ARM, name) for name in arm.q_names() + dq_names + arm.p_limited_names() + arm.tip_names()] +
                     [(ARM, f"{tip}.v{a}") for a in AXES] +
                     [(PAYLOAD, f"mass.{a}") for a in AXES] + [(PAYLOAD, f"mass.v{a}") for a in AXES] +
                     [(PAYLOAD, f"F.{a}") for a in AXES])
@@ -130,9 +133,11 @@ class _System:
     def run(self, host: str, t: np.ndarray, rows: np.ndarray, log: str = "") -> SystemRun:
         """A SystemRun from rows (n+1, len(observed)) in the order of `observed`."""
         n, sections = self.arm.n_dof, self.arm.n_sections
-        columns = np.cumsum([0, n, 3 * sections, 3, 3, 3, 3])
-        q, tips, v_tip, mass, v_mass, force = (rows[:, a:b].copy() for a, b in zip(columns[:-1], columns[1:]))
-        return SystemRun(host=host, section=self.section, t=t, q=q, tips=tips.reshape(t.size, sections, 3),
+        columns = np.cumsum([0, n, n, n, 3 * sections, 3, 3, 3, 3])
+        q, dq, p_limited, tips, v_tip, mass, v_mass, force = (rows[:, a:b].copy()
+                                                            for a, b in zip(columns[:-1], columns[1:]))
+        return SystemRun(host=host, section=self.section, t=t, q=q, dq=dq, p_limited=p_limited,
+                         tips=tips.reshape(t.size, sections, 3),
                          tip_velocity=v_tip, mass=mass, mass_velocity=v_mass, force=force, log=log)
 
 
@@ -140,11 +145,15 @@ class _System:
 
 def run_system_libcosim(arm_fmu: str | os.PathLike, payload_fmu: str | os.PathLike, events: Iterable[InputEvent],
                         stop_time: float, step_size: float, section: int | None = None,
-                        log_level: str | None = "WARNING") -> SystemRun:
+                        log_level: str | None = "WARNING",
+                        start_values: Mapping[str, float] | None = None,
+                        step_finished: Callable[[float], None] | None = None) -> SystemRun:
     """Run arm and payload in OSP libcosim, connected by `CosimExecution.connect_real_variables`.
 
     Input events act on the arm as in `hosts.run_libcosim` (an override manipulator); a time-series
-    observer records both FMUs. `log_level` as there.
+    observer records both FMUs. `log_level` as there. `start_values` (arm variable name -> value, e.g.
+    its rtol) are set as initial values before initialization; `step_finished(t)` is called after
+    every step (a progress bar's hook).
     """
     from libcosimpy._internal import get_last_error_message
     from libcosimpy.CosimEnums import CosimVariableType
@@ -155,11 +164,11 @@ def run_system_libcosim(arm_fmu: str | os.PathLike, payload_fmu: str | os.PathLi
     from libcosimpy.CosimSlave import CosimLocalSlave
 
     system = _System.check(arm_fmu, payload_fmu, section)
-    n, t = hosts._grid(stop_time, step_size)
+    n, t = hosts.grid(stop_time, step_size)
     h_ns = round(step_size * hosts.NS_PER_S)
     if abs(h_ns - step_size * hosts.NS_PER_S) > 1e-3:
         raise ValueError(f"step_size = {step_size!r} s: libcosim needs a whole number of nanoseconds")
-    changes = hosts._changes_by_step(events, step_size, n, system.arm)
+    changes = hosts.changes_by_step(events, step_size, n, system.arm)
     if log_level is not None:
         log_output_level(CosimLogLevel[log_level])
 
@@ -171,6 +180,10 @@ def run_system_libcosim(arm_fmu: str | os.PathLike, payload_fmu: str | os.PathLi
         if index[instance] < 0:
             raise HostError(f"libcosim could not load {fmu}: {get_last_error_message()}")
         vr[instance] = {v.name.decode(): v.reference for v in ex.slave_variables(index[instance])}
+    for name, value in (start_values or {}).items():
+        if name not in vr[ARM] or not ex.real_initial_value(index[ARM], vr[ARM][name], float(value)):
+            raise HostError(f"libcosim could not set the start value {name} = {value!r} of the arm: "
+                            f"{get_last_error_message() if name in vr[ARM] else 'no such variable'}")
     for src, out, dst, inp in system.links:
         if ex.connect_real_variables(index[src], vr[src][out], index[dst], vr[dst][inp]) != 0:
             raise HostError(f"libcosim could not connect {src}.{out} to {dst}.{inp}: {get_last_error_message()}")
@@ -187,7 +200,9 @@ def run_system_libcosim(arm_fmu: str | os.PathLike, payload_fmu: str | os.PathLi
             manipulator.slave_real_values(arm, [vr[ARM][x] for x in names], [changes[k][x] for x in names])
         if not ex.step():
             raise HostError(f"libcosim: the step from t = {t[k]!r} s failed: {get_last_error_message()}")
-    data = np.column_stack([hosts._libcosim_samples(series, index[instance], vr[instance][name], n)
+        if step_finished is not None:
+            step_finished(float(t[k + 1]))
+    data = np.column_stack([hosts.libcosim_samples(series, index[instance], vr[instance][name], n)
                             for instance, name in system.observed])
     return system.run("libcosim", t, data)
 
@@ -202,8 +217,8 @@ def run_system_ecos(arm_fmu: str | os.PathLike, payload_fmu: str | os.PathLike, 
     with `get_real` after each step. Ecos ignores fmi2Discard, as there.
     """
     system = _System.check(arm_fmu, payload_fmu, section)
-    n, t = hosts._grid(stop_time, step_size)
-    changes = hosts._changes_by_step(events, step_size, n, system.arm)
+    n, t = hosts.grid(stop_time, step_size)
+    changes = hosts.changes_by_step(events, step_size, n, system.arm)
     from ecospy import EcosLib, EcosSimulation, EcosSimulationStructure  # loads libecosc.so (needs TBB)
 
     observed = [f"{instance}::{name}" for instance, name in system.observed]
@@ -278,10 +293,10 @@ def run_system_ecos_cli(arm_fmu: str | os.PathLike, payload_fmu: str | os.PathLi
     variable of both FMUs, with 6 decimals. Writes the SSP, scenario.xml and the CSV into `workdir`.
     """
     system = _System.check(arm_fmu, payload_fmu, section)
-    n, t = hosts._grid(stop_time, step_size)
+    n, t = hosts.grid(stop_time, step_size)
     if n < hosts.ECOS_MIN_STEPS:
         raise ValueError(f"stop_time / step_size = {n}: `ecos simulate` needs at least {hosts.ECOS_MIN_STEPS} steps")
-    hosts._changes_by_step(events, step_size, n, system.arm)  # checks the events against the arm's inputs
+    hosts.changes_by_step(events, step_size, n, system.arm)  # checks the events against the arm's inputs
     workdir = Path(workdir)
     workdir.mkdir(parents=True, exist_ok=True)
     ssp = write_ssp(workdir / SSP_NAME, arm_fmu, payload_fmu, system.section)
@@ -302,7 +317,7 @@ def run_system_ecos_cli(arm_fmu: str | os.PathLike, payload_fmu: str | os.PathLi
     if not result.is_file():
         raise HostError(f"`ecos simulate` wrote no {result.name} in {workdir}:\n{log[-4000:]}")
     names = {instance: [name for i, name in system.observed if i == instance] for instance in (ARM, PAYLOAD)}
-    tables = {instance: hosts._read_ecos_csv(result, names[instance], instance) for instance in names}
+    tables = {instance: hosts.read_ecos_csv(result, names[instance], instance) for instance in names}
     rows = np.column_stack([tables[i][:, names[i].index(name)] for i, name in system.observed])
     if rows.shape[0] != n + 1:
         raise HostError(f"{result}: {rows.shape[0]} rows, expected {n + 1} (t = 0 and {n} steps)")

@@ -1,5 +1,6 @@
 """Post-processing of FMU results with the library: the arm of an FMU, result columns, section tips, and
-the static equilibrium at the end of every held stretch of the inputs."""
+the static equilibrium at the end of every held stretch of the inputs (with a payload, its weight on its
+tip: `Scenario.rest_tip_forces`)."""
 from __future__ import annotations
 
 from pathlib import Path
@@ -46,10 +47,7 @@ def tips_of(result: np.ndarray, n_sections: int) -> np.ndarray:
 
 def held_forces(inputs: np.ndarray, n_dof: int, t: float) -> np.ndarray:
     """The tau inputs (N) held at time t (the value after any step at t)."""
-    rows = np.flatnonzero(inputs["time"] <= t + TIME_EPS)
-    row = inputs[rows[-1]]
-    return np.array([row[f"tau[{k + 1}]"] if f"tau[{k + 1}]" in inputs.dtype.names else 0.0
-                     for k in range(n_dof)])
+    return held_inputs(inputs, [f"tau[{k + 1}]" for k in range(n_dof)], t)
 
 
 def segments(scenario: Scenario, stop_time: float) -> list[tuple[float, float]]:
@@ -77,8 +75,9 @@ def analyse(scenario: Scenario, result: np.ndarray, inputs: np.ndarray, arm) -> 
         inside = np.flatnonzero((t >= start - TIME_EPS) & (t <= end + TIME_EPS))
         last = inside[-1]
         tau = held_forces(inputs, ndof, start)
-        residual = statics.residual(arm, q[last], tau=tau, p=p_lim[last])
-        rest = statics.equilibrium(arm, tau=tau, p=p_lim[last], q0=q[last])
+        loads = {"tau": tau, "p": p_lim[last], "tip_forces": scenario.rest_tip_forces()}   # a payload: its weight
+        residual = statics.residual(arm, q[last], **loads)
+        rest = statics.equilibrium(arm, q0=q[last], **loads)
         q_star = rest.q if rest.converged else None
         segment: dict[str, Any] = {"start": start, "end": float(t[last]), "settling_time": None,
                                    "settling_band": None, "distance_to_equilibrium_q": None,
@@ -105,3 +104,36 @@ def analyse(scenario: Scenario, result: np.ndarray, inputs: np.ndarray, arm) -> 
         })
         out["segments"].append(segment)
     return out
+
+
+BOUND_WINDOW = 2.0      # s, how long from the start the coupling error bound is computed (its cost grows as t^2)
+BOUND_GRID = 1.0 / 256  # s, sample interval of the monolithic run the bound is computed on
+
+
+def compare_with_monolithic(scenario: Scenario, result: np.ndarray, inputs: np.ndarray, arm,
+                            progress: bool = False) -> dict[str, Any]:
+    """A two-FMU run (a payload scenario) against the monolithic library simulation of arm and payload in
+    one ODE (`coupled.simulate_with_payload`) on the same held inputs: the payload tip's deviation at
+    the result's times, and over the first BOUND_WINDOW s the first-order bound on it for the scenario's
+    coupling step (`coupled.coupling_error_bound`)."""
+    from ..coupled import coupling_error_bound, simulate_with_payload
+
+    section = scenario.coupled_section - 1
+    t = np.asarray(result["time"], dtype=float)
+    names = [f"p[{k + 1}]" for k in range(scenario.n_dof)], [f"tau[{k + 1}]" for k in range(scenario.n_dof)]
+    p, tau = (np.array([held_inputs(inputs, cols, s) for s in t]) for cols in names)
+    mono = simulate_with_payload(arm, scenario.payload, t, np.zeros(arm.n_dof), np.zeros(arm.n_dof), tau=tau, p=p,
+                                 section=section, progress=progress)
+    deviation = np.linalg.norm(tips_of(result, scenario.n_sections)[:, section] - mono.tips[:, section], axis=1)
+    fine = np.arange(0.0, min(BOUND_WINDOW, t[-1]) + TIME_EPS, BOUND_GRID)
+    p_fine, tau_fine = (np.array([held_inputs(inputs, cols, s) for s in fine]) for cols in names)
+    mono_fine = simulate_with_payload(arm, scenario.payload, fine, np.zeros(arm.n_dof), np.zeros(arm.n_dof),
+                                      tau=tau_fine, p=p_fine, section=section)
+    bound = coupling_error_bound(arm, scenario.payload, mono_fine, scenario.coupling_step, section=section)
+    return {"monolithic": mono, "deviation": deviation, "bound_t": fine, "bound": bound}
+
+
+def held_inputs(inputs: np.ndarray, names: list[str], t: float) -> np.ndarray:
+    """The inputs `names` held at time t (the value after any step at t; absent columns are 0)."""
+    row = inputs[np.flatnonzero(inputs["time"] <= t + TIME_EPS)[-1]]
+    return np.array([row[name] if name in inputs.dtype.names else 0.0 for name in names])

@@ -11,7 +11,7 @@ from typing import Sequence
 import numpy as np
 
 from .definitions import REPO_ROOT, TIME_EPS, load_scenario, scenario_names
-from .runner import (OUTPUT_INTERVAL, FMUSimulationError, _fmu_inputs, ensure_fmu, input_table, read_csv,
+from .runner import (FMUSimulationError, fmu_inputs, ensure_fmu, input_table, read_csv,
                      simulate, write_csv)
 
 DATA_DIR = REPO_ROOT / "data"            # the FMI cross-check files
@@ -42,7 +42,7 @@ def write_references(names: Sequence[str] | None = None, fmu: Path | None = None
         path = ensure_fmu(scenario, fmu, progress=progress)
         files = _ref_paths(name, data_dir)
         data_dir.mkdir(parents=True, exist_ok=True)
-        inputs = input_table(scenario, _fmu_inputs(read_model_description(str(path))))
+        inputs = input_table(scenario, fmu_inputs(scenario, read_model_description(str(path))))
         start_values = {**scenario.start_values, "rtol": REF_RTOL}
         result = simulate(scenario, path, inputs=inputs, start_values=start_values, progress=progress)
         missing = [v for v in scenario.reference if v not in result.dtype.names]
@@ -50,7 +50,7 @@ def write_references(names: Sequence[str] | None = None, fmu: Path | None = None
             raise ValueError(f"scenario {name!r}: reference variables {missing} are not outputs of {path}")
         written.append(write_csv(files["in"], inputs))
         written.append(write_csv(files["ref"], result[["time", *scenario.reference]]))
-        written.append(write_opt(files["ref_opt"], 0.0, scenario.stop_time, OUTPUT_INTERVAL, REF_RTOL))
+        written.append(write_opt(files["ref_opt"], 0.0, scenario.stop_time, scenario.output_interval, REF_RTOL))
         if scenario.start_values:
             lines = ['"name","value"'] + [f'"{k}",{v!r}' for k, v in scenario.start_values.items()]
             files["start"].write_text("\n".join(lines) + "\n", encoding="utf-8")
@@ -124,12 +124,13 @@ def check_scenario(name: str, fmu: Path | None = None, stop_time: float | None =
                               f"--write-references {name}")]
     path = ensure_fmu(scenario, fmu, progress=progress)
     opts = read_ref_opt_file(str(files["ref_opt"]))
-    if not math.isclose(opts["StepSize"], OUTPUT_INTERVAL, rel_tol=1e-9):
-        raise ValueError(f"{files['ref_opt']}: StepSize = {opts['StepSize']!r}, expected {OUTPUT_INTERVAL!r}")
+    if not math.isclose(opts["StepSize"], scenario.output_interval, rel_tol=1e-9):
+        raise ValueError(f"{files['ref_opt']}: StepSize = {opts['StepSize']!r}, expected the scenario's output "
+                         f"interval {scenario.output_interval!r}")
     stop = opts["StopTime"] if stop_time is None else min(float(stop_time), opts["StopTime"])
     inputs = read_csv(files["in"])
     checks = []
-    expected = input_table(scenario, _fmu_inputs(read_model_description(str(path))))
+    expected = input_table(scenario, fmu_inputs(scenario, read_model_description(str(path))))
     same = (expected.dtype.names == inputs.dtype.names and expected.shape == inputs.shape
             and all(np.allclose(expected[c], inputs[c], rtol=0.0, atol=1e-12) for c in inputs.dtype.names))
     checks.append(VariableCheck(name, "(inputs)", 0, len(inputs), math.nan,

@@ -15,10 +15,18 @@ import numpy as np
 import continuum_arm
 
 from ..parameters import N_ACTUATORS, ArmParameters
+from ..payload import PayloadParameters
 
 REPO_ROOT = Path(continuum_arm.__file__).resolve().parents[2]  # fmu_src/continuum_arm/__init__.py
 SCENARIO_DIR = REPO_ROOT / "scenarios"   # scenarios/NAME.py, each defining SCENARIO
 BUILD_DIR = REPO_ROOT / "build"          # where the scenarios' FMUs are built
+PAYLOAD_FMU = BUILD_DIR / "Payload.fmu"  # the payload FMU of the two-FMU scenarios
+
+OUTPUT_INTERVAL = 1.0 / 30.0  # s, Sec. 4.3: the simulation output was recorded at 30 samples per second
+# s, the communication step of a two-FMU system: a power of two, so that every engine's times are exact
+# (Ecos adds up its steps), and a whole number of nanoseconds (libcosim's clock): 2^-9 s is the smallest
+# such step. h omega = 0.09 for the payload's spring (44.7 rad/s).
+COUPLING_STEP = 2.0 ** -9
 
 MAX_REF_VARIABLES = 10        # FMI cross-check rules: at most 10 variables in a _ref.csv
 TIME_EPS = 1e-9               # s, slack when comparing times
@@ -47,6 +55,9 @@ class Scenario:
 
     `uniform_sections` None is the paper's prototype (`ArmParameters.prototype()`, FMU
     build/ContinuumArm.fmu); an integer n is `ArmParameters.uniform(n)` (build/ContinuumArm<n>.fmu).
+    With a `payload`, the arm is one FMU of a two-FMU system: the payload FMU (build/Payload.fmu) hangs
+    from the tip of `payload_section` (1-based, default the last), and OSP libcosim runs both, connected,
+    at the `coupling_step`; its events must then lie on that step's grid.
     """
 
     name: str
@@ -60,6 +71,10 @@ class Scenario:
     animate: bool = False                     # also write a GIF
     view: tuple[float, float] = (25.0, 30.0)  # (elevation, azimuth) in degrees of the 3D figures
     notes: str = ""                           # choices made where the paper is silent
+    output_interval: float = OUTPUT_INTERVAL  # s, of the results and data/NAME_ref.csv
+    payload: PayloadParameters | None = None  # a mass on a spring-damper at a tip (issue 12)
+    payload_section: int | None = None        # 1-based; None: the last section
+    coupling_step: float = COUPLING_STEP      # s, the communication step of the two-FMU system
 
     def __post_init__(self) -> None:
         problems = []
@@ -88,6 +103,20 @@ class Scenario:
         if self.uniform_sections is not None and not (isinstance(self.uniform_sections, int)
                                                       and self.uniform_sections >= 1):
             problems.append(f"uniform_sections = {self.uniform_sections!r}: expected None or an integer >= 1")
+        for name in ("output_interval", "coupling_step"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0.0):
+                problems.append(f"{name} = {value!r}: expected a finite number > 0 (s)")
+        if self.payload is not None:
+            section = self.payload_section
+            if section is not None and not (isinstance(section, int) and 1 <= section <= self.n_sections):
+                problems.append(f"payload_section = {section!r}: expected None or a section 1..{self.n_sections}")
+            for name, value in [("output_interval", self.output_interval)] + [
+                    (f"the event at {e.time!r} s", e.time) for e in self.events]:
+                steps = value / self.coupling_step
+                if abs(steps - round(steps)) > 1e-9 * max(1.0, steps):
+                    problems.append(f"{name}: expected a multiple of the coupling step {self.coupling_step!r} s "
+                                    f"(the engines change inputs at communication points)")
         if problems:
             raise ValueError(f"scenario {self.name!r}:\n  " + "\n  ".join(problems))
 
@@ -104,6 +133,22 @@ class Scenario:
         if self.uniform_sections is None:
             return ArmParameters.prototype()
         return ArmParameters.uniform(self.uniform_sections)
+
+    @property
+    def coupled_section(self) -> int | None:
+        """The 1-based section the payload hangs from (None without a payload)."""
+        if self.payload is None:
+            return None
+        return self.n_sections if self.payload_section is None else self.payload_section
+
+    def rest_tip_forces(self) -> np.ndarray | None:
+        """The forces (N, 3) N at the section tips when everything rests: the payload's weight on its tip
+        (the spring carries m g), or None without a payload."""
+        if self.payload is None:
+            return None
+        forces = np.zeros((self.n_sections, 3))
+        forces[self.coupled_section - 1] = self.payload.m * self.payload.g
+        return forces
 
     @property
     def default_fmu(self) -> Path:

@@ -228,3 +228,43 @@ def animate(scenario: Scenario, result: np.ndarray, arm, path: Path, progress: b
         if path.stat().st_size <= GIF_MAX_BYTES or dpi <= 30:
             return path
         dpi = int(dpi * 0.8)
+
+
+def plot_coupling(scenario: Scenario, result: np.ndarray, comparison: dict, path: Path) -> Path:
+    """A two-FMU run against the monolithic simulation (`analysis.compare_with_monolithic`): the payload
+    tip and the mass in the motion's plane (x, z), both runs, and the tip's deviation with its
+    first-order bound for the coupling step (log scale)."""
+    plt = _matplotlib()
+    t = np.asarray(result["time"], dtype=float)
+    s = scenario.coupled_section
+    mono = comparison["monolithic"]
+    fig, axes = plt.subplots(3, 1, sharex=True, figsize=(8.5, 7.2))
+    for ax, label, cosim, reference in (
+            (axes[0], f"tip {s}", [result[f"tip[{s}].{a}"] for a in "xz"], mono.tips[:, s - 1][:, [0, 2]].T),
+            (axes[1], "payload mass", [result[f"mass.{a}"] for a in "xz"], mono.mass[:, [0, 2]].T)):
+        for k, axis in enumerate("xz"):
+            ax.plot(t, cosim[k], color=f"C{k}", label=f"{axis}, two FMUs in libcosim")
+            ax.plot(t, reference[k], color="k", linestyle=(0, (2, 3)), linewidth=1.0,
+                    label="one ODE (library)" if k == 0 else None)
+        ax.set_ylabel(f"{label} (m)")
+        ax.set_title(f"{label}: co-simulation at h = {scenario.coupling_step:.4g} s and the monolithic simulation",
+                     fontsize=9, loc="left")
+        _event_lines(ax, scenario, t[-1], annotate=(ax is axes[0]))
+        ax.legend(loc="center left", bbox_to_anchor=(1.0, 0.5), fontsize=7)
+        ax.grid(alpha=0.3)
+    ax = axes[2]
+    ax.semilogy(t[1:], np.maximum(comparison["deviation"][1:], 1e-12), color="C3", label="|deviation|")
+    ax.semilogy(comparison["bound_t"][1:], comparison["bound"][1:], color="k", linewidth=1.0,
+                label="first-order bound")
+    ax.set_ylabel(f"tip {s} deviation (m)")
+    ax.set_title("the co-simulation's deviation from the monolithic run, and its bound (Jacobi coupling)",
+                 fontsize=9, loc="left")
+    ax.legend(loc="center left", bbox_to_anchor=(1.0, 0.5), fontsize=7)
+    ax.grid(alpha=0.3, which="both")
+    axes[-1].set_xlabel("time (s)")
+    axes[-1].set_xlim(t[0], t[-1])
+    fig.suptitle(f"{scenario.name}: {scenario.description}", fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=FIGURE_DPI)
+    plt.close(fig)
+    return path

@@ -1,5 +1,6 @@
 """The FMU through fmpy: building it when stale, the input table, the simulation in a worker process, and
-the result CSVs (FMI cross-check format)."""
+the result CSVs (FMI cross-check format). A scenario with a payload runs the two-FMU system in OSP
+libcosim instead (`continuum_arm.system`), also in a worker process, with results of the same layout."""
 from __future__ import annotations
 
 import contextlib
@@ -15,11 +16,10 @@ import numpy as np
 import continuum_arm
 
 from ..parameters import N_ACTUATORS
-from .definitions import TIME_EPS, Scenario
+from .definitions import PAYLOAD_FMU, TIME_EPS, Scenario
 
 PACKAGE_DIR = Path(continuum_arm.__file__).resolve().parent
 
-OUTPUT_INTERVAL = 1.0 / 30.0  # s, Sec. 4.3: the simulation output was recorded at 30 samples per second
 STALE_EXTRACTION_AGE = 3600.0 # s, age after which the unpacked folder of an older build is removed
 
 # Modules (and this subpackage) of the package that an FMU ships but never runs: editing them does not
@@ -70,8 +70,37 @@ def ensure_fmu(scenario: Scenario, fmu: Path | None = None, progress: bool = Tru
     return path
 
 
-def _fmu_inputs(model_description) -> list[str]:
-    return [v.name for v in model_description.modelVariables if v.causality == "input"]
+def ensure_payload_fmu(scenario: Scenario, progress: bool = True) -> Path:
+    """build/Payload.fmu of the scenario's payload, (re)built when missing, older than the package's
+    sources, or built with other payload parameters."""
+    from fmpy import read_model_description
+
+    from ..fmu.builder import build_payload_fmu
+
+    path = PAYLOAD_FMU
+    wanted = {"m": scenario.payload.m, "k": scenario.payload.k, "c": scenario.payload.c,
+              "rest_length": scenario.payload.rest_length}
+    with _locked(path):
+        fresh = path.is_file() and path.stat().st_mtime >= _newest_source()
+        if fresh:
+            starts = {v.name: float(v.start) for v in read_model_description(str(path)).modelVariables
+                      if v.start is not None}
+            fresh = all(starts.get(name) == value for name, value in wanted.items())
+        if not fresh:
+            if progress:
+                print(f"building {path} (the payload of {scenario.name})", flush=True)
+            build_payload_fmu(path, scenario.payload)
+    return path
+
+
+def fmu_inputs(scenario: Scenario, model_description) -> list[str]:
+    """The FMU's inputs that the scenario drives: all, but those connected to its payload."""
+    connected = set()
+    if scenario.payload is not None:
+        from ..system import ARM, connections
+
+        connected = {inp for _, _, dst, inp in connections(scenario.coupled_section) if dst == ARM}
+    return [v.name for v in model_description.modelVariables if v.causality == "input" and v.name not in connected]
 
 
 def _fmu_sections(model_description) -> int:
@@ -194,13 +223,15 @@ def extracted(fmu: Path) -> Path:
 
 def simulate(scenario: Scenario, fmu: Path, stop_time: float | None = None, inputs: np.ndarray | None = None,
              start_values: Mapping[str, float] | None = None, progress: bool = True,
-             output_interval: float = OUTPUT_INTERVAL) -> np.ndarray:
-    """Simulate `scenario` with fmpy on `fmu` and return fmpy's result (structured array, every output).
+             output_interval: float | None = None) -> np.ndarray:
+    """Simulate `scenario` with fmpy on `fmu` and return fmpy's result (structured array, every output)
+    every `output_interval` (default: the scenario's).
 
     `inputs` (default: `input_table` of the scenario) and `start_values` (default: the scenario's)
     override the definition, as `check_scenario` does with data/NAME_in.csv.  fmpy runs in a worker
     process (see `_WORKER`). Raises `FMUSimulationError` when the FMU stops early (fmpy returns a
-    truncated result on fmi2Discard) or the worker fails.
+    truncated result on fmi2Discard) or the worker fails. A scenario with a payload runs in libcosim
+    (`simulate_system`).
     """
     import subprocess
     import tempfile
@@ -215,8 +246,11 @@ def simulate(scenario: Scenario, fmu: Path, stop_time: float | None = None, inpu
         raise ValueError(f"the FMU {fmu} models {n} sections; scenario {scenario.name!r} needs "
                          f"{scenario.n_sections}")
     if inputs is None:
-        inputs = input_table(scenario, _fmu_inputs(md), stop)
+        inputs = input_table(scenario, fmu_inputs(scenario, md), stop)
     values = {k: float(v) for k, v in (scenario.start_values if start_values is None else start_values).items()}
+    output_interval = scenario.output_interval if output_interval is None else output_interval
+    if scenario.payload is not None:
+        return simulate_system(scenario, fmu, stop, inputs, values, progress, output_interval)
     folder = extracted(Path(fmu))
     with tempfile.TemporaryDirectory(prefix="continuum_arm_fmpy_") as tmp:
         job = {"fmu": str(folder), "stop_time": stop, "output_interval": float(output_interval),
@@ -257,6 +291,108 @@ def simulate(scenario: Scenario, fmu: Path, stop_time: float | None = None, inpu
         raise FMUSimulationError(f"the FMU {fmu} stopped at t = {reached:.6g} s of {stop:.6g} s in scenario "
                                  f"{scenario.name!r}:\n{detail}", messages)
     return result
+
+
+# The two-FMU system runs in a worker process too, for the same reasons as fmpy (the worker imports this
+# package, so the FMUs' slaves run this checkout's code). It reports every finished step ("t <time>").
+_SYSTEM_WORKER = r"""
+import json, os, sys
+import numpy as np
+from continuum_arm import system
+from continuum_arm.hosts import InputEvent
+
+job = json.load(open(sys.argv[1], encoding="utf-8"))
+
+def step_finished(t):
+    sys.stdout.write("t %r\n" % t)
+    sys.stdout.flush()
+
+try:
+    run = system.run_system_libcosim(job["arm"], job["payload"], [InputEvent(*e) for e in job["events"]],
+                                     job["stop_time"], job["step_size"], section=job["section"],
+                                     start_values=job["start_values"], step_finished=step_finished)
+    np.savez(job["result"], **{name: getattr(run, name) for name in job["fields"]})
+except Exception as error:
+    with open(job["error"], "w", encoding="utf-8") as f:
+        f.write("%s: %s" % (type(error).__name__, error))
+sys.stdout.write("done\n")
+sys.stdout.flush()
+os._exit(0)
+"""
+SYSTEM_FIELDS = ("t", "q", "dq", "p_limited", "tips", "tip_velocity", "mass", "mass_velocity", "force")
+PAYLOAD_COLUMNS = {"tip_velocity": "tip[{section}].v{axis}", "mass": "mass.{axis}",
+                   "mass_velocity": "mass.v{axis}", "force": "F.{axis}"}   # the system's result columns
+
+
+def input_events(inputs: np.ndarray) -> list[tuple[float, str, float]]:
+    """(time, input, value) of every change in an input table (`input_table`'s layout), the values of the
+    first row at t = 0 included."""
+    names = inputs.dtype.names[1:]
+    events, held = [], {}
+    for row in inputs:
+        for name in names:
+            if held.get(name) != row[name]:
+                events.append((float(row["time"]), name, float(row[name])))
+                held[name] = row[name]
+    return events
+
+
+def simulate_system(scenario: Scenario, fmu: Path, stop: float, inputs: np.ndarray, start_values: dict,
+                    progress: bool, output_interval: float) -> np.ndarray:
+    """The arm FMU with the scenario's payload FMU in OSP libcosim (`system.run_system_libcosim`) at the
+    scenario's coupling step; the result as a structured array, one row every `output_interval`, with the
+    arm's columns (q[k], dq[k], p_limited[k], tip[i].x ..) and the system's (`PAYLOAD_COLUMNS`)."""
+    import subprocess
+    import tempfile
+
+    from tqdm import tqdm
+
+    from ..fmu.variables import AXES
+
+    payload = ensure_payload_fmu(scenario, progress=progress)
+    with tempfile.TemporaryDirectory(prefix="continuum_arm_system_") as tmp:
+        job = {"arm": str(Path(fmu).resolve()), "payload": str(payload), "events": input_events(inputs),
+               "stop_time": stop, "step_size": scenario.coupling_step, "section": scenario.coupled_section,
+               "start_values": start_values, "fields": SYSTEM_FIELDS,
+               "result": str(Path(tmp) / "result.npz"), "error": str(Path(tmp) / "error.txt")}
+        (Path(tmp) / "job.json").write_text(json.dumps(job), encoding="utf-8")
+        bar = tqdm(total=round(stop, 6), desc=f"{scenario.name} (libcosim)", unit="s", disable=not progress,
+                   bar_format="{desc}: {percentage:3.0f}%|{bar}| {n:.2f}/{total:.2f} s simulated "
+                              "[{elapsed}<{remaining}]")
+        with open(Path(tmp) / "stderr.txt", "w+", encoding="utf-8") as err:
+            proc = subprocess.Popen([sys.executable, "-c", _SYSTEM_WORKER, str(Path(tmp) / "job.json")],
+                                    stdout=subprocess.PIPE, stderr=err, text=True, cwd=tmp)
+            try:
+                for line in proc.stdout:
+                    if line.startswith("t "):
+                        bar.update(min(float(line[2:]), stop) - bar.n)
+                code = proc.wait()
+            finally:
+                if proc.poll() is None:
+                    proc.kill()
+                bar.close()
+            err.seek(0)
+            stderr = err.read()
+        error = Path(job["error"])
+        if error.exists() or not Path(job["result"]).exists():
+            detail = error.read_text(encoding="utf-8") if error.exists() else "\n".join(stderr.strip().splitlines()[-5:])
+            raise FMUSimulationError(f"libcosim did not run scenario {scenario.name!r} with {fmu} and {payload} "
+                                     f"(exit code {code}): {detail or 'no message'}", [detail])
+        run = dict(np.load(job["result"]))
+    every = round(output_interval / scenario.coupling_step)
+    rows = slice(0, None, every)
+    n, N = scenario.n_dof, scenario.n_sections
+    columns = {"time": run["t"][rows]}
+    for key in ("q", "dq", "p_limited"):
+        columns.update({f"{key}[{k + 1}]": run[key][rows, k] for k in range(n)})
+    columns.update({f"tip[{i + 1}].{axis}": run["tips"][rows, i, a] for i in range(N) for a, axis in enumerate(AXES)})
+    for key, fmt in PAYLOAD_COLUMNS.items():
+        columns.update({fmt.format(section=scenario.coupled_section, axis=axis): run[key][rows, a]
+                        for a, axis in enumerate(AXES)})
+    table = np.empty(columns["time"].size, dtype=[(name, np.float64) for name in columns])
+    for name, values in columns.items():
+        table[name] = values
+    return table
 
 
 def write_csv(path: Path, table: np.ndarray) -> Path:

@@ -8,10 +8,10 @@ import time as wallclock
 from pathlib import Path
 from typing import Sequence
 
-from .analysis import analyse, arm_of
+from .analysis import analyse, arm_of, compare_with_monolithic
 from .definitions import Scenario, held, load_scenario
-from .figures import animate, plot_snapshots, plot_tips
-from .runner import _fmu_inputs, ensure_fmu, input_table, simulate, write_csv
+from .figures import animate, plot_coupling, plot_snapshots, plot_tips
+from .runner import fmu_inputs, ensure_fmu, input_table, simulate, write_csv
 
 
 def run(scenario: Scenario, fmu: Path | None = None, results_dir: Path = Path("results"),
@@ -26,7 +26,7 @@ def run(scenario: Scenario, fmu: Path | None = None, results_dir: Path = Path("r
     from fmpy import read_model_description
 
     stop = scenario.stop_time if stop_time is None else float(stop_time)
-    inputs = input_table(scenario, _fmu_inputs(read_model_description(str(fmu))), stop)
+    inputs = input_table(scenario, fmu_inputs(scenario, read_model_description(str(fmu))), stop)
     started = wallclock.perf_counter()
     result = simulate(scenario, fmu, stop_time=stop, inputs=inputs, progress=progress)
     wall = wallclock.perf_counter() - started
@@ -35,8 +35,21 @@ def run(scenario: Scenario, fmu: Path | None = None, results_dir: Path = Path("r
     summary = {"scenario": scenario.name, "description": scenario.description, "notes": scenario.notes,
                "fmu": str(fmu), "stop_time": stop, "wall_time_s": round(wall, 2),
                "wall_per_simulated_s": round(wall / stop, 3), **analyse(scenario, result, inputs, arm)}
+    comparison = None
+    if scenario.payload is not None:
+        comparison = compare_with_monolithic(scenario, result, inputs, arm, progress=progress)
+        window = result["time"] <= comparison["bound_t"][-1] + 1e-9
+        summary["coupling"] = {   # m, the payload tip: two FMUs in libcosim against one ODE
+            "step": scenario.coupling_step,
+            "max_deviation": float(comparison["deviation"].max()),
+            "max_deviation_in_bound_window": float(comparison["deviation"][window].max()),
+            "bound_window_s": float(comparison["bound_t"][-1]),
+            "max_bound_in_window": float(comparison["bound"].max()),
+        }
     if figures:
         written.append(plot_tips(scenario, result, inputs, out / f"{scenario.name}_tips.png"))
+        if comparison is not None:
+            written.append(plot_coupling(scenario, result, comparison, out / f"{scenario.name}_coupling.png"))
         written.append(plot_snapshots(scenario, result, arm, out / f"{scenario.name}_arm.png"))
         if scenario.animate:
             written.append(animate(scenario, result, arm, out / f"{scenario.name}.gif", progress=progress))

@@ -351,7 +351,8 @@ def simulate_system(scenario: Scenario, fmu: Path, stop: float, inputs: np.ndarr
 
     payload = ensure_payload_fmu(scenario, progress=progress)
     with tempfile.TemporaryDirectory(prefix="continuum_arm_system_") as tmp:
-        job = {"arm": str(Path(fmu).resolve()), "payload": str(payload), "events": input_events(inputs),
+        events = [e for e in input_events(inputs) if e[0] < stop - TIME_EPS]   # the run's own, on its grid
+        job = {"arm": str(Path(fmu).resolve()), "payload": str(payload), "events": events,
                "stop_time": stop, "step_size": scenario.coupling_step, "section": scenario.coupled_section,
                "start_values": start_values, "fields": SYSTEM_FIELDS,
                "result": str(Path(tmp) / "result.npz"), "error": str(Path(tmp) / "error.txt")}

@@ -132,14 +132,19 @@ def assert_static_equilibrium(arm, result: np.ndarray, k: int, tau=None, q_tol=1
 # ------------------------------------------------------------------------------------------ definitions
 
 def test_every_scenario_is_defined_as_the_paper_says():
-    assert definitions.scenario_names() == ["planar_bending", "random_forces", "spatial_three_sections",
-                                   "spatial_two_sections", "ten_sections"]
+    assert definitions.scenario_names() == ["payload", "planar_bending", "random_forces", "spatial_three_sections",
+                                            "spatial_two_sections", "ten_sections"]
     steps = {name: [(e.time, e.input, e.value) for e in definitions.load_scenario(name).events]
              for name in ("planar_bending", "spatial_two_sections", "spatial_three_sections")}
     # Sec. 5.4-5.6; l_ij is p[3(i-1)+j].
     assert steps["planar_bending"] == [(0.0, "p[9]", 6.0), (3.2, "p[5]", 5.0), (7.55, "p[1]", 5.0)]
     assert steps["spatial_two_sections"] == [(0.0, "p[6]", 5.0), (3.3, "p[9]", 3.0)]
     assert steps["spatial_three_sections"] == [(0.0, "p[9]", 5.0), (2.55, "p[6]", 3.0), (5.05, "p[1]", 3.0)]
+    # issue 12: the planar steps with a 50 g payload at tip 3, the times on the 2^-9 s coupling grid
+    payload = definitions.load_scenario("payload")
+    assert [(e.input, e.value) for e in payload.events] == [(i, v) for _, i, v in steps["planar_bending"]]
+    assert [e.time for e in payload.events] == [0.0, 3.25, 7.5]
+    assert payload.payload.m == 0.05 and payload.coupled_section == 3
     ten = definitions.load_scenario("ten_sections")
     q0 = np.array([ten.start_values[f"q0[{k + 1}]"] for k in range(30)]).reshape(10, 3)
     random_sections = [i + 1 for i in range(10) if np.any(q0[i] != 0.0)]
@@ -147,6 +152,9 @@ def test_every_scenario_is_defined_as_the_paper_says():
     for name in definitions.scenario_names():
         s = definitions.load_scenario(name)
         outputs = {v.name for v in fmu_vars.variables(s.n_sections) if v.is_output}
+        if s.payload is not None:   # the system's columns too
+            outputs |= {fmt.format(section=s.coupled_section, axis=a) for fmt in runner.PAYLOAD_COLUMNS.values()
+                        for a in fmu_vars.AXES}
         assert 0 < len(s.reference) <= definitions.MAX_REF_VARIABLES and set(s.reference) <= outputs, name
 
 
@@ -182,7 +190,7 @@ def test_a_scenario_with_problems_is_refused_with_all_of_them():
     message = str(info.value)
     assert "events[0].input = 'p[10]'" in message and "events[0].time = 2.0" in message
     assert "11 variables" in message
-    with pytest.raises(ValueError, match="expected one of planar_bending"):
+    with pytest.raises(ValueError, match="expected one of payload, planar_bending"):
         definitions.load_scenario("no_such_scenario")
 
 

@@ -191,6 +191,32 @@ os._exit(0)
 """
 
 
+def _run_worker(source: str, job: dict, folder: Path, desc: str, stop: float, progress: bool) -> tuple[int, str]:
+    """Run a worker (`_WORKER`, `_SYSTEM_WORKER`) on `job` (written to folder/job.json) in a fresh Python,
+    a progress bar following its "t <time>" lines; its exit code and stderr."""
+    import subprocess
+
+    from tqdm import tqdm
+
+    (folder / "job.json").write_text(json.dumps(job), encoding="utf-8")
+    bar = tqdm(total=round(stop, 6), desc=desc, unit="s", disable=not progress,
+               bar_format="{desc}: {percentage:3.0f}%|{bar}| {n:.2f}/{total:.2f} s simulated [{elapsed}<{remaining}]")
+    with open(folder / "stderr.txt", "w+", encoding="utf-8") as err:
+        proc = subprocess.Popen([sys.executable, "-c", source, str(folder / "job.json")],
+                                stdout=subprocess.PIPE, stderr=err, text=True, cwd=folder)
+        try:
+            for line in proc.stdout:
+                if line.startswith("t "):
+                    bar.update(min(float(line[2:]), stop) - bar.n)
+            code = proc.wait()
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+            bar.close()
+        err.seek(0)
+        return code, err.read()
+
+
 def extracted(fmu: Path) -> Path:
     """The FMU unpacked once into a folder beside it, named after its content hash.
 
@@ -233,11 +259,9 @@ def simulate(scenario: Scenario, fmu: Path, stop_time: float | None = None, inpu
     truncated result on fmi2Discard) or the worker fails. A scenario with a payload runs in libcosim
     (`simulate_system`).
     """
-    import subprocess
     import tempfile
 
     from fmpy import read_model_description
-    from tqdm import tqdm
 
     stop = scenario.stop_time if stop_time is None else float(stop_time)
     md = read_model_description(str(fmu))
@@ -258,25 +282,7 @@ def simulate(scenario: Scenario, fmu: Path, stop_time: float | None = None, inpu
                "inputs": str(Path(tmp) / "inputs.npy"), "result": str(Path(tmp) / "result.npy"),
                "messages": str(Path(tmp) / "messages.json")}
         np.save(job["inputs"], inputs)
-        (Path(tmp) / "job.json").write_text(json.dumps(job), encoding="utf-8")
-        desc = scenario.name
-        bar = tqdm(total=round(stop, 6), desc=desc, unit="s", disable=not progress,
-                   bar_format="{desc}: {percentage:3.0f}%|{bar}| {n:.2f}/{total:.2f} s simulated "
-                              "[{elapsed}<{remaining}]")
-        with open(Path(tmp) / "stderr.txt", "w+", encoding="utf-8") as err:
-            proc = subprocess.Popen([sys.executable, "-c", _WORKER, str(Path(tmp) / "job.json")],
-                                    stdout=subprocess.PIPE, stderr=err, text=True, cwd=tmp)
-            try:
-                for line in proc.stdout:
-                    if line.startswith("t "):
-                        bar.update(min(float(line[2:]), stop) - bar.n)
-                code = proc.wait()
-            finally:
-                if proc.poll() is None:
-                    proc.kill()
-                bar.close()
-            err.seek(0)
-            stderr = err.read()
+        code, stderr = _run_worker(_WORKER, job, Path(tmp), scenario.name, stop, progress)
         messages_file = Path(job["messages"])
         messages = json.loads(messages_file.read_text(encoding="utf-8")) if messages_file.exists() else []
         result_file = Path(job["result"])
@@ -342,10 +348,7 @@ def simulate_system(scenario: Scenario, fmu: Path, stop: float, inputs: np.ndarr
     """The arm FMU with the scenario's payload FMU in OSP libcosim (`system.run_system_libcosim`) at the
     scenario's coupling step; the result as a structured array, one row every `output_interval`, with the
     arm's columns (q[k], dq[k], p_limited[k], tip[i].x ..) and the system's (`PAYLOAD_COLUMNS`)."""
-    import subprocess
     import tempfile
-
-    from tqdm import tqdm
 
     from ..fmu.variables import AXES
 
@@ -356,24 +359,7 @@ def simulate_system(scenario: Scenario, fmu: Path, stop: float, inputs: np.ndarr
                "stop_time": stop, "step_size": scenario.coupling_step, "section": scenario.coupled_section,
                "start_values": start_values, "fields": SYSTEM_FIELDS,
                "result": str(Path(tmp) / "result.npz"), "error": str(Path(tmp) / "error.txt")}
-        (Path(tmp) / "job.json").write_text(json.dumps(job), encoding="utf-8")
-        bar = tqdm(total=round(stop, 6), desc=f"{scenario.name} (libcosim)", unit="s", disable=not progress,
-                   bar_format="{desc}: {percentage:3.0f}%|{bar}| {n:.2f}/{total:.2f} s simulated "
-                              "[{elapsed}<{remaining}]")
-        with open(Path(tmp) / "stderr.txt", "w+", encoding="utf-8") as err:
-            proc = subprocess.Popen([sys.executable, "-c", _SYSTEM_WORKER, str(Path(tmp) / "job.json")],
-                                    stdout=subprocess.PIPE, stderr=err, text=True, cwd=tmp)
-            try:
-                for line in proc.stdout:
-                    if line.startswith("t "):
-                        bar.update(min(float(line[2:]), stop) - bar.n)
-                code = proc.wait()
-            finally:
-                if proc.poll() is None:
-                    proc.kill()
-                bar.close()
-            err.seek(0)
-            stderr = err.read()
+        code, stderr = _run_worker(_SYSTEM_WORKER, job, Path(tmp), f"{scenario.name} (libcosim)", stop, progress)
         error = Path(job["error"])
         if error.exists() or not Path(job["result"]).exists():
             detail = error.read_text(encoding="utf-8") if error.exists() else "\n".join(stderr.strip().splitlines()[-5:])

@@ -9,8 +9,8 @@ tip where the held inputs put it at t (x_tip + v_tip (t - t_set)). It does not c
 sets new tip inputs before the next step: so the values a master exchanges do not depend on the order
 in which it reads outputs and sets inputs.
 
-As the arm's slave (fmu/slave.py), no callback lets an exception escape (pythonfmu would turn it into
-fmi2Fatal): the parameters are validated at the end of initialization and a refusal is kept for every
+As the arm's slave (fmu/slave.py, both `base.GuardedSlave`s), no callback lets an exception escape
+(pythonfmu would turn it into fmi2Fatal): the parameters are validated at the end of initialization and a refusal is kept for every
 later doStep; a doStep with a non-finite input or a wrong time is discarded (returns False) with an
 error naming the variable and its value, the state kept.
 """
@@ -24,12 +24,12 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from pythonfmu import DefaultExperiment, Fmi2Causality, Fmi2Slave, Fmi2Variability, Real
+from pythonfmu import DefaultExperiment
 from pythonfmu.enums import Fmi2Status
 
 from .. import payload
 from ..payload import PayloadParameters
-from .slave import INITIALIZATION, INSTANTIATED, STEPPING, TERMINATED, TIME_RTOL, ContinuumArmSlave
+from .base import STEPPING, TERMINATED, GuardedSlave
 from .variables import CONTINUOUS, FIXED, INPUT, OUTPUT, PARAMETER, Variable
 
 CONFIG_NAME = "continuum_arm_payload.json"  # in the FMU's resources, written by the builder
@@ -101,7 +101,7 @@ def load_config(resources: str | Path) -> dict[str, Any]:
     return config
 
 
-class PayloadSlave(Fmi2Slave):
+class PayloadSlave(GuardedSlave):
     """A point mass hanging from the arm's tip on a spring-damper, as an FMI 2.0 CS slave."""
 
     author = "continuum_arm"
@@ -109,52 +109,18 @@ class PayloadSlave(Fmi2Slave):
                    "and velocity in, the force on the tip out; stepped exactly")
     default_experiment = DefaultExperiment(start_time=0.0, stop_time=1.0, step_size=1e-3)
 
-    # The arm slave's getters and setters by value reference: an unknown reference or a non-Real type is
-    # logged as an error (the loader returns fmi2Error), never raised. They use only self.vars, self.log.
-    _variable = ContinuumArmSlave._variable
-    get_real, set_real = ContinuumArmSlave.get_real, ContinuumArmSlave.set_real
-    _not_real = ContinuumArmSlave._not_real
-    get_integer, get_boolean, get_string = (ContinuumArmSlave.get_integer, ContinuumArmSlave.get_boolean,
-                                            ContinuumArmSlave.get_string)
-    set_integer, set_boolean, set_string = (ContinuumArmSlave.set_integer, ContinuumArmSlave.set_boolean,
-                                            ContinuumArmSlave.set_string)
-
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
         config = load_config(self.resources)
         self.modelName = config["model_identifier"]
-        self._values: dict[str, float] = {name: float(x) for name, x in config["start"].items()}
-        self._mode = INSTANTIATED
-        self._t0 = 0.0
+        self._values = {name: float(x) for name, x in config["start"].items()}
         self._t = 0.0
-        self._refused: str | None = None
         self._params: PayloadParameters | None = None  # those of the running instance
         self._start_params = parameters_of(self._values)  # the built ones, for the outputs until then
         self._x = np.array([self._values[n] for n in MASS0_X])  # the mass state
         self._v = np.array([self._values[n] for n in MASS0_V])
         self._outputs = self._outputs_at(0.0)
-        for v in VARIABLES:
-            self.register_variable(Real(v.name, causality=Fmi2Causality[v.causality],
-                                        variability=Fmi2Variability[v.variability],
-                                        description=v.description, getter=self._getter(v),
-                                        setter=self._setter(v)), nested=False)
-
-    # -- variables ---------------------------------------------------------------------------
-    def _getter(self, v: Variable):
-        if v.is_output:
-            return lambda: self._outputs[v.name]
-        return lambda: self._values[v.name]
-
-    def _setter(self, v: Variable):
-        def set_value(value) -> None:
-            if v.is_output:
-                self.log(f"{v.name} is an output; setting it to {value!r} is ignored", Fmi2Status.error)
-            elif v.causality == PARAMETER and self._mode not in (INSTANTIATED, INITIALIZATION):
-                self.log(f"{v.name} is a fixed parameter; it can only be set before the end of "
-                         f"initialization (now {self._mode}); {value!r} is ignored", Fmi2Status.error)
-            else:
-                self._values[v.name] = float(value)  # validated when initialization ends / at doStep
-        return set_value
+        self._register(VARIABLES, lambda v: self._outputs[v.name])
 
     def _inputs(self, names: list[str]) -> np.ndarray:
         return np.array([self._values[n] for n in names])
@@ -184,15 +150,6 @@ class PayloadSlave(Fmi2Slave):
         return (params if not problems else None), problems
 
     # -- FMI callbacks -----------------------------------------------------------------------
-    def setup_experiment(self, start_time, stop_time=None, tolerance=None):
-        try:
-            self._t0 = float(start_time)
-        except Exception as err:
-            self.log(f"setupExperiment: start time {start_time!r}: {type(err).__name__}: {err}", Fmi2Status.error)
-
-    def enter_initialization_mode(self):
-        self._mode = INITIALIZATION
-
     def exit_initialization_mode(self):
         self._mode = STEPPING
         try:
@@ -227,37 +184,15 @@ class PayloadSlave(Fmi2Slave):
             return False
 
     def _do_step(self, t: float, h: float) -> bool:
-        where = f"doStep(t = {t!r} s, h = {h!r} s)"
-        if self._refused is not None:
-            self.log(f"{where} discarded: {self._refused}", Fmi2Status.error)
-            return False
-        if self._mode != STEPPING or self._params is None:
-            self.log(f"{where} discarded: the instance is {self._mode}, not initialized for stepping",
-                     Fmi2Status.error)
-            return False
-        kept = f"state and outputs kept at t = {self._t!r} s"
-        if not (math.isfinite(h) and h > 0.0):
-            self.log(f"{where} discarded: step size h = {h!r} s: expected a finite number > 0; {kept}",
-                     Fmi2Status.error)
-            return False
-        if not (math.isfinite(t) and abs(t - self._t) <= TIME_RTOL * max(1.0, abs(self._t))):
-            self.log(f"{where} discarded: currentCommunicationPoint t = {t!r} s: expected the end of the last "
-                     f"step, {self._t!r} s; {kept}", Fmi2Status.error)
-            return False
-        units = {v.name: v.unit for v in VARIABLES}
-        bad = [f"{n} = {self._values[n]!r} ({units[n]})" for n in TIP_X + TIP_V if not math.isfinite(self._values[n])]
-        if bad:
-            self.log(f"{where} discarded: input {', '.join(bad)}: expected a finite number; {kept}",
-                     Fmi2Status.error)
+        problem = self._step_refusal(t, h, None if self._params is None else self._t, VARIABLES)
+        if problem:
+            self.log(problem, Fmi2Status.error)
             return False
         self._x, self._v = payload.step_held(self._params, self._inputs(TIP_X), self._inputs(TIP_V),
                                              self._x, self._v, h)
         self._t = t + h
         self._outputs = self._outputs_at(h)
         return True
-
-    def terminate(self):
-        self._mode = TERMINATED
 
     # -- FMU state ---------------------------------------------------------------------------
     # Complete: mode, times, every input and parameter value, the mass state, the outputs, the refusal

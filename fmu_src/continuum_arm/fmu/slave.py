@@ -21,7 +21,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from pythonfmu import DefaultExperiment, Fmi2Causality, Fmi2Slave, Fmi2Variability, Real
+from pythonfmu import DefaultExperiment
 from pythonfmu.enums import Fmi2Status
 
 from .. import modal
@@ -29,20 +29,17 @@ from ..arm import ContinuumArm
 from ..parameters import ArmParameters, ParameterError
 from ..simulation import ArmSimulator, IntegrationError, StepBudgetError
 from . import variables as fmu_vars
+from .base import STEPPING, GuardedSlave
 from .guards import RangeGuard, actuator_name
 
 CONFIG_NAME = "continuum_arm_fmu.json"  # in the FMU's resources, written by the builder
 CONFIG_FORMAT = 1                       # layout version of that file
 STATE_FORMAT = 1                        # layout version of a saved FMU state
-TIME_RTOL = 1e-9                        # relative slack on currentCommunicationPoint (as fmpy's isclose)
 # Input changes smaller than this (relative) keep the held value and the running solver: hosts that
 # interpolate an input table, as fmpy does (w0 v0 + (1 - w0) v1), return a constant input with a last-bit
 # jitter, and restarting the solver at each would make the trajectory depend on the communication step.
 INPUT_RTOL = 1e-12
 PACKAGE_DIR = "continuum_arm"           # the package inside the resources; its tables are in generated/
-
-# Modes of an instance (FMI 2.0 CS state machine, the parts that matter here).
-INSTANTIATED, INITIALIZATION, STEPPING, TERMINATED = "instantiated", "initialization", "stepping", "terminated"
 
 
 def load_config(resources: str | Path) -> dict[str, Any]:
@@ -82,7 +79,7 @@ def _unless_rounding(new: np.ndarray, held: np.ndarray) -> np.ndarray:
     return np.where(np.abs(new - held) <= INPUT_RTOL * np.abs(held), held, new)
 
 
-class ContinuumArmSlave(Fmi2Slave):
+class ContinuumArmSlave(GuardedSlave):
     """Modal dynamics of a multisection continuum arm (Godage et al., IJRR 2016) as an FMI 2.0 CS slave."""
 
     author = "continuum_arm"
@@ -100,86 +97,13 @@ class ContinuumArmSlave(Fmi2Slave):
         self._cache_dir = Path(self.resources) / PACKAGE_DIR / "generated"
         self._vars = fmu_vars.variables(self._n)
         self._values = fmu_vars.start_values(self._template, self._n)  # inputs and parameters, FMI names
-        self._mode = INSTANTIATED
-        self._t0 = 0.0
-        self._refused: str | None = None      # why the parameters were refused, for every later doStep
         self._arm: ContinuumArm | None = None
         self._arm_key: str | None = None      # the parameters and order self._arm was built from
         self._sim: ArmSimulator | None = None
         self._sim_settings: dict | None = None  # the settings the simulator was built from
         self._guard: RangeGuard | None = None   # the range checks of the running simulation
         self._outputs = self._initial_outputs()
-        for v in self._vars:
-            self.register_variable(Real(v.name, causality=Fmi2Causality[v.causality],
-                                        variability=Fmi2Variability[v.variability],
-                                        description=v.description, getter=self._getter(v),
-                                        setter=self._setter(v)), nested=False)
-
-    # -- variables ---------------------------------------------------------------------------
-    # Explicit getters and setters for every variable (pythonfmu's automatic ones would resolve
-    # "tip[1].x" to the attribute x). Neither may raise: an exception would become fmi2Fatal.
-    def _getter(self, v: fmu_vars.Variable):
-        if v.is_output:
-            return lambda: fmu_vars.get_path(self._outputs, v.path)
-        return lambda: self._values[v.name]
-
-    def _setter(self, v: fmu_vars.Variable):
-        def set_value(value) -> None:
-            if v.is_output:
-                self.log(f"{v.name} is an output; setting it to {value!r} is ignored", Fmi2Status.error)
-            elif v.causality == fmu_vars.PARAMETER and self._mode not in (INSTANTIATED, INITIALIZATION):
-                self.log(f"{v.name} is a fixed parameter; it can only be set before the end of "
-                         f"initialization (now {self._mode}); {value!r} is ignored", Fmi2Status.error)
-            else:
-                self._values[v.name] = float(value)  # validated when initialization ends / at doStep
-        return set_value
-
-    # pythonfmu's own get_* and set_* raise on an unknown value reference or a variable of another type,
-    # which it turns into fmi2Fatal. These log the error instead; the FMU's loader (loader.c) then
-    # returns fmi2Error for the call, as FMI 2.0 asks.
-    def _variable(self, call: str, vr) -> Any:
-        var = self.vars.get(vr)
-        if var is None:
-            self.log(f"{call}: value reference {vr!r}: no such variable (this FMU has 0 ... {len(self.vars) - 1})",
-                     Fmi2Status.error)
-        return var
-
-    def get_real(self, vrs):
-        values = []
-        for vr in vrs:
-            var = self._variable("getReal", vr)
-            values.append(math.nan if var is None else float(var.getter()))
-        return values
-
-    def set_real(self, vrs, values):
-        for vr, value in zip(vrs, values):
-            var = self._variable("setReal", vr)
-            if var is not None:
-                var.setter(value)
-
-    def _not_real(self, call: str, vrs) -> None:
-        self.log(f"{call}: value references {list(vrs)}: every variable of this FMU is a Real", Fmi2Status.error)
-
-    def get_integer(self, vrs):
-        self._not_real("getInteger", vrs)
-        return [0] * len(vrs)
-
-    def get_boolean(self, vrs):
-        self._not_real("getBoolean", vrs)
-        return [False] * len(vrs)
-
-    def get_string(self, vrs):
-        self._not_real("getString", vrs)
-        return [""] * len(vrs)
-
-    def set_integer(self, vrs, values):
-        self._not_real("setInteger", vrs)
-
-    def set_boolean(self, vrs, values):
-        self._not_real("setBoolean", vrs)
-
-    def set_string(self, vrs, values):
-        self._not_real("setString", vrs)
+        self._register(self._vars, lambda v: fmu_vars.get_path(self._outputs, v.path))
 
     def _initial_outputs(self) -> dict[str, Any]:
         """Outputs before initialization ends: the start pose of the configured arm, at rest."""
@@ -250,16 +174,6 @@ class ContinuumArmSlave(Fmi2Slave):
         return problems
 
     # -- FMI callbacks -----------------------------------------------------------------------
-    def setup_experiment(self, start_time, stop_time=None, tolerance=None):
-        # pythonfmu 0.7.0 passes the start time only; the solver's tolerances are the parameters rtol, atol.
-        try:
-            self._t0 = float(start_time)
-        except Exception as err:
-            self.log(f"setupExperiment: start time {start_time!r}: {type(err).__name__}: {err}", Fmi2Status.error)
-
-    def enter_initialization_mode(self):
-        self._mode = INITIALIZATION
-
     def exit_initialization_mode(self):
         # pythonfmu 0.7.0 ignores the return value (always fmi2OK) and maps exceptions to fmi2Fatal, so a
         # refusal is logged here and kept: every doStep of this instance is then discarded with it.
@@ -305,30 +219,13 @@ class ContinuumArmSlave(Fmi2Slave):
             return False
 
     def _do_step(self, t: float, h: float) -> bool:
-        where = f"doStep(t = {t!r} s, h = {h!r} s)"
-        if self._refused is not None:
-            self.log(f"{where} discarded: {self._refused}", Fmi2Status.error)
-            return False
         sim = self._sim
-        if sim is None or self._mode != STEPPING:
-            self.log(f"{where} discarded: the instance is {self._mode}, not initialized for stepping",
-                     Fmi2Status.error)
+        problem = self._step_refusal(t, h, None if sim is None else sim.t, self._vars)
+        if problem:
+            self.log(problem, Fmi2Status.error)
             return False
+        where = f"doStep(t = {t!r} s, h = {h!r} s)"
         kept = f"state and outputs kept at t = {sim.t!r} s"
-        if not (math.isfinite(h) and h > 0.0):
-            self.log(f"{where} discarded: step size h = {h!r} s: expected a finite number > 0; {kept}",
-                     Fmi2Status.error)
-            return False
-        if not (math.isfinite(t) and abs(t - sim.t) <= TIME_RTOL * max(1.0, abs(sim.t))):
-            self.log(f"{where} discarded: currentCommunicationPoint t = {t!r} s: expected the end of the "
-                     f"last step, {sim.t!r} s; {kept}", Fmi2Status.error)
-            return False
-        bad = [f"{v.name} = {self._values[v.name]!r} ({v.unit})" for v in self._vars
-               if v.causality == fmu_vars.INPUT and not math.isfinite(self._values[v.name])]
-        if bad:
-            self.log(f"{where} discarded: input {', '.join(bad)}: expected a finite number; {kept}",
-                     Fmi2Status.error)
-            return False
         n = self._arm.n_dof
         tau = _unless_rounding(np.array([self._values[f"tau[{k + 1}]"] for k in range(n)]), sim.inputs.tau_cmd)
         p = _unless_rounding(np.array([self._values[f"p[{k + 1}]"] for k in range(n)]), sim.inputs.p_cmd)
@@ -384,9 +281,6 @@ class ContinuumArmSlave(Fmi2Slave):
                 self._sim.restart()
         except Exception:
             self._sim = None
-
-    def terminate(self):
-        self._mode = TERMINATED
 
     # -- FMU state ---------------------------------------------------------------------------
     # pythonfmu 0.7.0 saves only registered variables by default; this state is complete: mode, start

@@ -1,0 +1,142 @@
+"""Many simulations at once: the one batch layer of the identification and the sweeps.
+
+`run_many(jobs, client)` runs picklable jobs (callables without arguments, such as `SimulationJob`) and
+returns their results in order:
+
+- ``client=None``: in local worker processes (`concurrent.futures.ProcessPoolExecutor`, started once with
+  the "spawn" method, the safe one for the compiled model, and kept for later batches);
+- a `dask.distributed.Client`, or a scheduler address such as ``"tcp://10.0.0.5:8786"``: on that Dask
+  cluster (``client.map`` then ``client.gather``);
+- any `concurrent.futures.Executor`.
+
+The simulation is deterministic (fixed-order compiled code, no threads inside), so a job gives bitwise the
+same result wherever it runs; tests/test_batch.py checks that for a local pool and a Dask `LocalCluster`.
+A job builds its `ContinuumArm` in the worker from plain data (a parameter dict), so nothing compiled or
+unpicklable travels; a worker keeps the arms of its last few parameter sets (`_arm`).
+"""
+from __future__ import annotations
+
+import atexit
+import multiprocessing
+import os
+from collections.abc import Callable, Sequence
+from concurrent.futures import Executor, ProcessPoolExecutor
+from dataclasses import dataclass, field
+from functools import lru_cache
+from typing import Any
+
+import numpy as np
+from tqdm import tqdm
+
+__all__ = ["BatchError", "SimulationJob", "run_many", "shutdown_local"]
+
+START_METHOD = "spawn"  # worker processes start from a fresh interpreter: no forked ctypes/CVODE state
+
+_local: dict[int, ProcessPoolExecutor] = {}  # the local pools, by number of workers, reused across batches
+
+
+class BatchError(RuntimeError):
+    """A job failed; ``index`` is its position in the batch, the cause is chained."""
+
+    def __init__(self, index: int, job: Any, err: BaseException):
+        self.index = index
+        super().__init__(f"job {index} of the batch ({job!r:.200}) failed: {type(err).__name__}: {err}")
+
+
+@lru_cache(maxsize=8)
+def _arm(params_json: str, order: int):
+    """The ContinuumArm of a parameter set, built once per worker process and parameter set."""
+    import json
+
+    from .arm import ContinuumArm
+    from .parameters import ArmParameters
+
+    return ContinuumArm(ArmParameters.from_dict(json.loads(params_json)), order=order, progress=False)
+
+
+@dataclass(frozen=True)
+class SimulationJob:
+    """One `simulation.simulate` run from plain data: parameters as a JSON string of
+    `ArmParameters.to_dict`, the sample times, the start pose and the held input samples (`simulate`)."""
+
+    params_json: str
+    t_eval: np.ndarray
+    q0: np.ndarray
+    tau: np.ndarray
+    p: np.ndarray
+    order: int = 11
+    rtol: float = 1e-6
+    atol: float = 1e-9
+    label: str = field(default="", compare=False)  # shown in error messages
+
+    def __repr__(self) -> str:
+        return f"SimulationJob({self.label or 'unlabelled'}, {self.t_eval.size} samples)"
+
+    def __call__(self):
+        from .simulation import simulate
+
+        arm = _arm(self.params_json, self.order)
+        return simulate(arm, self.t_eval, self.q0, np.zeros_like(self.q0), tau=self.tau, p=self.p,
+                        rtol=self.rtol, atol=self.atol)
+
+
+def _call(job: Callable[[], Any]) -> Any:
+    return job()
+
+
+def _local_pool(max_workers: int | None) -> ProcessPoolExecutor:
+    n = max_workers or os.cpu_count() or 1
+    if n not in _local:
+        _local[n] = ProcessPoolExecutor(n, mp_context=multiprocessing.get_context(START_METHOD))
+    return _local[n]
+
+
+def shutdown_local() -> None:
+    """Stop the local worker processes (they are started again on demand)."""
+    while _local:
+        _local.popitem()[1].shutdown()
+
+
+atexit.register(shutdown_local)
+
+
+def _is_dask_client(client: Any) -> bool:
+    return type(client).__name__ == "Client" and hasattr(client, "gather") and hasattr(client, "map")
+
+
+def run_many(jobs: Sequence[Callable[[], Any]], client: Any = None, max_workers: int | None = None,
+             progress: bool = False, desc: str = "simulations") -> list[Any]:
+    """Results of `jobs` in their order, run in parallel (engines in the module docstring).
+
+    client: None (local worker processes, `max_workers` of them, default one per CPU), a Dask `Client`,
+    a Dask scheduler address (str), or a `concurrent.futures.Executor`. A failing job raises
+    `BatchError` naming it, its exception chained.
+    """
+    jobs = list(jobs)
+    if not jobs:
+        return []
+    if isinstance(client, str):
+        from dask.distributed import Client
+
+        with Client(client) as connected:
+            return run_many(jobs, connected, progress=progress, desc=desc)
+    if client is None:
+        client = _local_pool(max_workers)
+    if _is_dask_client(client):
+        # pure=False: a job is never merged with an equal one from an earlier batch (each result is fresh)
+        futures = client.map(_call, jobs, pure=False)
+        submitted = list(zip(range(len(jobs)), futures))
+    elif isinstance(client, Executor):
+        submitted = list(enumerate(client.submit(_call, job) for job in jobs))
+    else:
+        raise TypeError(f"client: expected None, a dask.distributed.Client, a scheduler address or a "
+                        f"concurrent.futures.Executor, got {type(client).__name__}")
+    results = []
+    for index, future in tqdm(submitted, desc=desc, disable=not progress, leave=False):
+        try:
+            results.append(future.result())
+        except Exception as err:
+            for _, other in submitted:
+                other.cancel()
+            raise BatchError(index, jobs[index], err) from err
+    return results

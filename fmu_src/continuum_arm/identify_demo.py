@@ -51,9 +51,10 @@ def truth(base: ArmParameters | None = None) -> ArmParameters:
 
 def step_experiment(params: ArmParameters, actuator: int, path: Path, steps: Sequence[tuple[float, float]] = STEPS,
                     duration: float = DURATION, noise: float = CAMERA_NOISE, seed: int = 0,
-                    arm: ContinuumArm | None = None) -> Path:
+                    arm: ContinuumArm | None = None, record_from: float = 0.0) -> Path:
     """Record one experiment: `actuator` (1-based, p[actuator]) stepped to each (time, bar) of `steps`,
-    every section tip filmed at CAMERA_RATE with Gaussian noise of `noise` m; written to `path`."""
+    every section tip filmed at CAMERA_RATE from `record_from` s on, with Gaussian noise of `noise` m;
+    written to `path`."""
     arm = ContinuumArm(params, progress=False) if arm is None else arm
     n_dof = params.n_dof
     frames = np.arange(0.0, duration + 0.5 / CAMERA_RATE, 1.0 / CAMERA_RATE)
@@ -64,7 +65,7 @@ def step_experiment(params: ArmParameters, actuator: int, path: Path, steps: Seq
         p[t >= time, actuator - 1] = bar
     result = simulate(arm, t, np.zeros(n_dof), np.zeros(n_dof), p=p, rtol=TRUTH_RTOL, atol=TRUTH_ATOL)
     rng = np.random.default_rng(seed)
-    seen = np.isin(t, frames)
+    seen = np.isin(t, frames) & (t >= record_from)
     tips = result.tips[seen] + rng.normal(0.0, noise, size=result.tips[seen].shape)
     # input rows: the start, then every step as two rows (before, after)
     rows_t, rows_p, value = [0.0], [np.zeros(n_dof)], np.zeros(n_dof)

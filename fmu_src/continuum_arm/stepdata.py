@@ -29,7 +29,7 @@ import numpy as np
 
 from .parameters import N_ACTUATORS
 
-__all__ = ["AXES", "StepData", "StepDataError", "read_step_data", "write_step_data"]
+__all__ = ["AXES", "StepData", "StepDataError", "held_at", "read_step_data", "write_step_data"]
 
 AXES = "xyz"
 _INPUT = re.compile(r"^(p|tau)\[([1-9][0-9]*)\]$")
@@ -116,6 +116,12 @@ def _number(text: str) -> float:
     return math.nan if text == "" else float(text)
 
 
+def held_at(row_times: np.ndarray, row_values: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """The input rows (non-decreasing times; a step is two rows at one time) held on the grid `t`:
+    at each t[k] the value of the last row with a time <= t[k], i.e. the value after a step at t[k]."""
+    return row_values[np.searchsorted(row_times, t, side="right") - 1]
+
+
 def read_step_data(path: str | PathLike) -> StepData:
     """Read and check one data file (layout in the module docstring); every problem is reported at once."""
     source = str(path)
@@ -188,7 +194,6 @@ def read_step_data(path: str | PathLike) -> StepData:
         raise StepDataError(source, problems)
 
     t = np.unique(time)  # the sample grid; rows at one time collapse, the last one counts
-    last_row = np.searchsorted(time, t, side="right") - 1
 
     def held(index: dict[int, int]) -> tuple[tuple[int, ...], np.ndarray]:
         keys = tuple(sorted(index))
@@ -196,7 +201,7 @@ def read_step_data(path: str | PathLike) -> StepData:
         for r in range(len(body)):  # an empty input cell keeps the previous value (0 in the first row)
             previous = block[r - 1] if r else np.zeros(len(keys))
             block[r] = np.where(np.isnan(block[r]), previous, block[r])
-        return keys, block[last_row]
+        return keys, held_at(time, block, t)
 
     p_index, p = held(columns["p"])
     tau_index, tau = held(columns["tau"])

@@ -9,6 +9,9 @@ Examples:
     continuum-arm check                       # re-simulate every scenario against data/*_ref.csv
     continuum-arm demo                        # the main job: planar_bending end to end
     continuum-arm bench                       # timing figures
+    continuum-arm identify step_p1.csv step_p5.csv --fit Kmin,D,A[1],A[5] -o build/fitted.json
+    continuum-arm build --params build/fitted.json   # the FMU of the identified arm
+    continuum-arm sweep planar_bending --vary "Kmin[3]=1500:2500" --vary "p[9]=4,6" --grid 3 -o sweep.csv
 """
 from __future__ import annotations
 
@@ -62,6 +65,39 @@ def _check(args: argparse.Namespace) -> int:
     return 0 if check_scenarios(args.names or None, fmu=args.fmu) else 1
 
 
+def _identify(args: argparse.Namespace) -> int:
+    from .identify import run_identify
+
+    result = run_identify(args.data, args.fit, args.output, params_path=args.params, tip_sigma=args.tip_sigma,
+                          order=args.order, scheduler=args.scheduler, max_workers=args.workers)
+    return 0 if result.identifiable else 1
+
+
+def _sweep(args: argparse.Namespace) -> int:
+    from .parameters import ArmParameters
+    from .scenarios import load_scenario
+    from .sweep import parse_variation, sweep, write_table
+
+    if not args.output.suffix.lower() == ".csv":
+        raise ValueError(f"-o {args.output}: expected a .csv file (the table is written as CSV)")
+    variations = [parse_variation(v) for v in args.vary]
+    base = ArmParameters.load_json(args.params) if args.params else None
+    rows = sweep(load_scenario(args.scenario), variations, grid=args.grid, random=args.random, seed=args.seed,
+                 base=base, stop_time=args.stop_time, output_interval=args.output_interval, order=args.order,
+                 client=args.scheduler, max_workers=args.workers)
+    path = write_table(rows, args.output)
+    failed = sum(1 for r in rows if "error" in r)
+    print(f"wrote {path} ({len(rows)} samples{f', {failed} failed' if failed else ''})")
+    return 0 if not failed else 1
+
+
+def _add_batch_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--scheduler", help="Dask scheduler address, e.g. tcp://10.0.0.5:8786 (default: local "
+                                       "worker processes)")
+    p.add_argument("--workers", type=int, help="local worker processes (default: one per CPU)")
+    p.add_argument("--order", type=int, default=11, help="modal order (default 11)")
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="continuum-arm", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -102,6 +138,43 @@ def main(argv: list[str] | None = None) -> int:
     p = sub.add_parser("bench", help="time forward_dynamics and simulation against brute force")
     p.add_argument("--quick", action="store_true", help="fewer repetitions and a shorter brute-force run")
     p.set_defaults(func=_bench)
+
+    p = sub.add_parser("identify", help="fit arm parameters to recorded step responses (Sec. 4.3)",
+                       description="Weighted least squares of simulated against measured section tips. "
+                                   "DATA: CSV files of data/'s layout (time, p[k]/tau[k], tip[i].x/y/z, "
+                                   "optional q0[k]; see continuum_arm/stepdata.py). Writes FITTED.json, "
+                                   "FITTED.report.json, FITTED.report.txt and FITTED.tips.png. Exit code 1 "
+                                   "when the data do not identify every fitted parameter.")
+    p.add_argument("data", nargs="+", help="step-response CSV files (one per actuator step, as the paper)")
+    p.add_argument("--fit", required=True, help="parameters to estimate, comma-separated: per section Kmin, D, "
+                                                "m, Ixx, lmax (all sections, or Kmin[2]), per actuator A (A, "
+                                                "A[4]), arm-wide Kmax, mu")
+    p.add_argument("--params", help="ArmParameters JSON of the other parameters and the start values "
+                                    "(default: the prototype)")
+    p.add_argument("--tip-sigma", type=float, default=1e-3,
+                   help="standard deviation of a measured tip coordinate, m (default 0.001)")
+    p.add_argument("-o", "--output", type=Path, required=True, help="FITTED.json, for continuum-arm build --params")
+    _add_batch_options(p)
+    p.set_defaults(func=_identify)
+
+    p = sub.add_parser("sweep", help="run a scenario over a grid or random sample of parameters and inputs",
+                       description="One CSV row per sample: the varied values, final tips, settling time of "
+                                   "every held stretch, peak tip speed (library simulation, not the FMU).")
+    p.add_argument("scenario", help="planar_bending, spatial_two_sections, spatial_three_sections, "
+                                    "random_forces or ten_sections")
+    p.add_argument("--vary", action="append", required=True,
+                   help="NAME=LOW:HIGH or NAME=V1,V2,..., NAME a parameter (Kmin[1], D, A[4], Kmax, ...) or an "
+                        "input with events in the scenario (p[9]); repeat for several")
+    samples = p.add_mutually_exclusive_group(required=True)
+    samples.add_argument("--grid", type=int, help="full grid, this many points per LOW:HIGH range")
+    samples.add_argument("--random", type=int, help="this many uniform random samples")
+    p.add_argument("--seed", type=int, default=0, help="seed of --random (default 0)")
+    p.add_argument("--params", help="ArmParameters JSON of the arm (default: the scenario's)")
+    p.add_argument("--stop-time", type=float, help="s (default: the scenario's)")
+    p.add_argument("--output-interval", type=float, help="s, the sample grid of the outcomes (default 1/30)")
+    p.add_argument("-o", "--output", type=Path, required=True, help="the table, .csv")
+    _add_batch_options(p)
+    p.set_defaults(func=_sweep)
 
     args = parser.parse_args(argv)
     try:

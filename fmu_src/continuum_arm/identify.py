@@ -311,16 +311,16 @@ def plot_fit(data: list[StepData], result: FitResult, path: str | PathLike) -> P
                     continue
                 ax.plot(d.t[seen], measured[seen, i, a], ".", color=colors[i], markersize=3,
                         label=f"tip[{i + 1}] measured" if a == 0 else None)
-                ax.plot(d.t, before[:, i, a], ":", color=colors[i], linewidth=1.0,
-                        label="start" if a == 0 and i == 0 else None)
-                ax.plot(d.t, after[:, i, a], "-", color=colors[i], linewidth=1.2,
-                        label="fitted" if a == 0 and i == 0 else None)
+                ax.plot(d.t, before[:, i, a], ":", color=colors[i], linewidth=1.0)
+                ax.plot(d.t, after[:, i, a], "-", color=colors[i], linewidth=1.2)
             ax.set_ylabel(f"{AXES[a]} (m)")
             ax.grid(True, linewidth=0.3)
             if row == len(data) - 1:
                 ax.set_xlabel("time (s)")
         axes[row][1].set_title(f"{Path(d.source).name}: RMS {result.rms_before[d.source] * 1e3:.2f} -> "
                                f"{result.rms_after[d.source] * 1e3:.2f} mm", fontsize=9)
+        for style, label in ((":", "start"), ("-", "fitted")):  # one legend entry per line style
+            axes[row][0].plot([], [], style, color="0.2", label=label)
         axes[row][0].legend(fontsize=7, loc="best")
     fig.suptitle(f"identify {', '.join(result.names)}: measured (dots), start (dotted), fitted (solid)",
                  fontsize=10)

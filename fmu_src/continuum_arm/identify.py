@@ -6,7 +6,7 @@ K_min and D by hand until the simulation matched. `identify` does that tuning as
 
 - residuals: (simulated - measured) / tip_sigma for every measured tip coordinate of every data file
   (`stepdata`), each file simulated with its own inputs and start pose (`simulation.simulate`);
-- unknowns: the named parameters (`tunable`: Kmin, D, m, Ixx, lmax per section, A per actuator, Kmax,
+- unknowns: theta = log(x / x_start) of the named parameters (`tunable`: Kmin, D, m, Ixx, lmax per section, A per actuator, Kmax,
   mu), in log scale: all of them are positive in a valid `ArmParameters` (its validation asks Kmin, D,
   A, Kmax, mu >= 0, m, Ixx > 0, and lmax > lmin >= 0 for the prototype's lmin = 0), so the log keeps every
   candidate valid and makes the steps relative; each may move at most a factor `MAX_FACTOR` from its
@@ -41,6 +41,9 @@ __all__ = ["FitResult", "identify", "plot_fit", "run_identify"]
 TIP_SIGMA = 1e-3       # m, standard deviation of a measured tip coordinate (a two-camera system, Sec. 4.3)
 MAX_FACTOR = 100.0     # an estimate stays within a factor 100 of its start (bounds of the log parameters)
 FD_STEP = 1e-3         # forward-difference step of the Jacobian in log parameters (0.1 % of the value)
+XTOL = 1e-5            # stop when a step changes the parameters by less than ~1e-5 of their values ...
+FTOL = 1e-5            # ... or the cost (chi^2 / 2, about n / 2) by less than 1e-5 of it: ~0.01 for the
+                       # thousands of residuals of a fit, far below the 1/2 of one standard error
 FIT_RTOL = 1e-8        # solver tolerances of the fit's simulations: their error must sit well below the
 FIT_ATOL = 1e-10       # FD_STEP-sized changes of the tips (~1e-4 m), and below the 1e-3 m noise
 MAX_ITERATIONS = 50    # least-squares evaluations of the residuals before the fit gives up
@@ -126,9 +129,9 @@ class FitResult:
 class _Problem:
     """The residuals of the fit as a function of the log parameters, simulated through `batch`."""
 
-    def __init__(self, data: list[StepData], base: ArmParameters, names: list[str], tip_sigma: float,
-                 order: int, client: Any, max_workers: int | None, progress: bool):
-        self.data, self.base, self.names = data, base, names
+    def __init__(self, data: list[StepData], base: ArmParameters, names: list[str], start: np.ndarray,
+                 tip_sigma: float, order: int, client: Any, max_workers: int | None, progress: bool):
+        self.data, self.base, self.names, self.start = data, base, names, start
         self.tip_sigma, self.order = tip_sigma, order
         self.client, self.max_workers, self.progress = client, max_workers, progress
         n_dof = base.n_dof
@@ -137,10 +140,14 @@ class _Problem:
         self.measured = [d.measured_tips(base.n_sections) for d in data]
         self.masks = [np.isfinite(m) for m in self.measured]
         self.n_simulations = 0
-        self._cache: tuple[np.ndarray, np.ndarray] | None = None
+        self.first: list[np.ndarray] | None = None  # tips at the first evaluation (the start)
+        self._last: tuple[np.ndarray, np.ndarray, list[np.ndarray]] | None = None  # (theta, r, tips)
+
+    def values(self, theta: np.ndarray) -> np.ndarray:
+        return self.start * np.exp(theta)
 
     def params(self, theta: np.ndarray) -> ArmParameters:
-        return tunable.with_values(self.base, dict(zip(self.names, np.exp(theta))))
+        return tunable.with_values(self.base, dict(zip(self.names, self.values(theta))))
 
     def simulate(self, thetas: list[np.ndarray]) -> list[list[np.ndarray]]:
         """Simulated tips (n_t, N, 3) of every data file at each of `thetas`, in one batch."""
@@ -165,47 +172,57 @@ class _Problem:
         out["all"] = float(np.sqrt(np.mean(np.concatenate(errors) ** 2)))
         return out
 
+    def tips(self, theta: np.ndarray) -> list[np.ndarray]:
+        """Simulated tips at theta (the last evaluation's when it was there)."""
+        if self._last is not None and np.array_equal(self._last[0], theta):
+            return self._last[2]
+        return self.simulate([theta])[0]
+
     def fun(self, theta: np.ndarray) -> np.ndarray:
-        r = self.residuals_of(self.simulate([theta])[0])
-        self._cache = (theta.copy(), r)
+        tips = self.tips(theta)
+        r = self.residuals_of(tips)
+        self._last = (theta.copy(), r, tips)
+        if self.first is None:
+            self.first = tips
         return r
 
     def jac(self, theta: np.ndarray) -> np.ndarray:
         """Forward differences in log parameters: the base (unless just evaluated) and one column per
         parameter, all in one batch."""
         shifted = [theta + FD_STEP * e for e in np.eye(theta.size)]
-        if self._cache is not None and np.array_equal(self._cache[0], theta):
-            r0, tips = self._cache[1], self.simulate(shifted)
+        if self._last is not None and np.array_equal(self._last[0], theta):
+            r0, tips = self._last[1], self.simulate(shifted)
         else:
             tips = self.simulate([theta, *shifted])
             r0, tips = self.residuals_of(tips[0]), tips[1:]
         return np.stack([(self.residuals_of(t) - r0) / FD_STEP for t in tips], axis=1)
 
 
-def _bounds(base: ArmParameters, names: list[str], theta0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    lower, upper = theta0 - math.log(MAX_FACTOR), theta0 + math.log(MAX_FACTOR)
+def _bounds(base: ArmParameters, names: list[str], start: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Bounds of theta = log(x / x_start): a factor MAX_FACTOR either way, and lmax above lmin."""
+    lower, upper = np.full(start.size, -math.log(MAX_FACTOR)), np.full(start.size, math.log(MAX_FACTOR))
     for k, name in enumerate(names):
         if name.startswith("lmax["):
             lmin = base.sections[int(name[5:-1]) - 1].lmin
             if lmin > 0.0:
-                lower[k] = max(lower[k], math.log(lmin) + FD_STEP)
+                lower[k] = max(lower[k], math.log(lmin / start[k]) + FD_STEP)
     return lower, upper
 
 
 def _check_start(base: ArmParameters, names: list[str]) -> np.ndarray:
-    """The start values in log scale; every one must be > 0 (and lmin >= 0 under a fitted lmax)."""
+    """The start values; every one must be > 0 (and lmin >= 0 under a fitted lmax)."""
     problems = []
     values = np.array([tunable.get(base, n) for n in names])
     for n, v in zip(names, values):
         if not v > 0.0:
-            problems.append(f"{n} = {v!r} in the base parameters: a fitted parameter is estimated in log scale "
+            problems.append(f"{n} = {float(v)!r} in the base parameters: a fitted parameter is estimated in log scale "
                             f"and needs a start value > 0 ({tunable.UNITS[n.split('[')[0]]})")
         if n.startswith("lmax[") and base.sections[int(n[5:-1]) - 1].lmin < 0.0:
             problems.append(f"{n}: lmin = {base.sections[int(n[5:-1]) - 1].lmin!r} < 0; a fitted lmax needs "
                             f"lmin >= 0 (it is fitted in log scale above lmin)")
     if problems:
         raise ValueError("cannot fit:\n  " + "\n  ".join(problems))
-    return np.log(values)
+    return values
 
 
 def _uncertainty(J: np.ndarray, residuals: np.ndarray):
@@ -259,31 +276,31 @@ def identify(data: list[StepData], fit: str | list[str], base: ArmParameters | N
     for d in data:
         d.check_arm(base.n_sections)
     names = tunable.expand(fit, base)
-    theta0 = _check_start(base, names)
+    start = _check_start(base, names)
     n_residuals = sum(d.n_measured for d in data)
     if n_residuals <= len(names):
         raise ValueError(f"data: {n_residuals} measured tip coordinates for {len(names)} parameters; expected "
                          f"more measurements than parameters")
     started = time.perf_counter()
-    problem = _Problem(data, base, names, tip_sigma, order, client, max_workers, progress)
-    tips_before = problem.simulate([theta0])[0]
-    lower, upper = _bounds(base, names, theta0)
-    solution = optimize.least_squares(problem.fun, theta0, jac=problem.jac, bounds=(lower, upper),
-                                      method="trf", x_scale=1.0, max_nfev=MAX_ITERATIONS)
+    problem = _Problem(data, base, names, start, tip_sigma, order, client, max_workers, progress)
+    lower, upper = _bounds(base, names, start)
+    solution = optimize.least_squares(problem.fun, np.zeros(start.size), jac=problem.jac, bounds=(lower, upper),
+                                      method="trf", x_scale=1.0, xtol=XTOL, ftol=FTOL, max_nfev=MAX_ITERATIONS)
     theta = solution.x
-    tips_after = problem.simulate([theta])[0]
+    tips_before, tips_after = problem.first, problem.tips(theta)
     residuals = problem.residuals_of(tips_after)
     se_log, corr, sv, s2, dof = _uncertainty(solution.jac, residuals)  # trf's J is that at solution.x
-    estimate = np.exp(theta)
+    estimate = problem.values(theta)
     quantile = stats.t.ppf(0.5 + CONFIDENCE / 2, dof)
     with np.errstate(over="ignore"):
-        interval = np.stack([np.exp(theta - quantile * se_log), np.exp(theta + quantile * se_log)], axis=1)
+        interval = np.stack([problem.values(theta - quantile * se_log), problem.values(theta + quantile * se_log)],
+                            axis=1)
     problems = _verdict(names, se_log, corr, sv)
     at_bound = [n for n, t, lo, hi in zip(names, theta, lower, upper) if t <= lo + FD_STEP or t >= hi - FD_STEP]
     problems += [f"{n} ended at its bound (a factor {MAX_FACTOR:g} from its start, or lmin)" for n in at_bound]
     return FitResult(
         params=problem.params(theta), names=names,
-        units=[tunable.UNITS[n.split("[")[0]] for n in names], start=np.exp(theta0), estimate=estimate,
+        units=[tunable.UNITS[n.split("[")[0]] for n in names], start=start, estimate=estimate,
         std_error=estimate * se_log, interval=interval, correlation=corr, singular_values=sv,
         residual_variance=s2, rms_before=problem.rms(tips_before), rms_after=problem.rms(tips_after),
         n_residuals=n_residuals, n_simulations=problem.n_simulations,

@@ -175,7 +175,7 @@ def read_step_data(path: str | PathLike) -> StepData:
     for r in np.flatnonzero(np.isnan(time)):
         problems.append(f"line {r + 2}: no time")
     for r in np.flatnonzero(np.diff(time) < 0):
-        problems.append(f"line {r + 3}: time = {time[r + 1]!r} s after {time[r]!r} s on line {r + 2}; "
+        problems.append(f"line {r + 3}: time = {float(time[r + 1])!r} s after {float(time[r])!r} s on line {r + 2}; "
                         f"expected non-decreasing times (a step is two rows at one time)")
     q0 = None
     if columns["q0"]:

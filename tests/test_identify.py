@@ -1,0 +1,239 @@
+"""Identification of arm parameters from step responses (continuum_arm.identify, stepdata, tunable).
+
+The proof runs on data the fit did not see: step responses of a hidden arm (`identify_demo.truth`: K_min,
+D and A moved 7-40 % from the prototype's in every section) simulated at tight tolerances with 1 mm
+Gaussian camera noise, fitted from the prototype's values. Each fitted parameter must come back within
+5 % of the truth and inside its reported 95 % interval. The non-identifiable cases: the rest poses after
+a single step size (only A/K_min is seen, the flagged correlation), and the area of an actuator that is
+never pressurised (no effect at all: a rank-deficient Jacobian). Bad data files and names are refused
+with messages that name them.
+"""
+from __future__ import annotations
+
+import dataclasses
+import json
+
+import numpy as np
+import pytest
+
+from continuum_arm import cli, identify_demo, tunable
+from continuum_arm.identify import identify, report_paths
+from continuum_arm.parameters import ArmParameters, ParameterError
+from continuum_arm.stepdata import StepDataError, read_step_data, write_step_data
+
+PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+TRUTH_TOLERANCE = 0.05  # the issue: every estimate within 5 % of the truth
+
+
+TEST_STEPS = ((0.1, 3.5), (1.0, 4.5))  # (s, bar): the demo's two step sizes, recorded 2 s instead of 3 s
+TEST_DURATION = 2.0                    # s
+
+
+@pytest.fixture(scope="module")
+def hidden_steps(tmp_path_factory):
+    """One recording per section (actuators 1, 5, 9 stepped to 3.5 then 4.5 bar) of the hidden arm."""
+    folder = tmp_path_factory.mktemp("steps")
+    hidden = identify_demo.truth()
+    return hidden, [identify_demo.step_experiment(hidden, k, folder / f"step_p{k}.csv", steps=TEST_STEPS,
+                                                  duration=TEST_DURATION, seed=k)
+                    for k in (1, 5, 9)]
+
+
+@pytest.fixture(scope="module")
+def single_step(tmp_path_factory):
+    """A short single-step recording of actuator 1 of an arm that differs from the prototype in section 1."""
+    hidden = tunable.with_values(ArmParameters.prototype(), {"Kmin[1]": 2600.0, "A[1]": 2.6e-4})
+    path = tmp_path_factory.mktemp("single") / "step_p1.csv"
+    return hidden, identify_demo.step_experiment(hidden, 1, path, steps=((0.1, 4.0),), duration=1.5, seed=3)
+
+
+def test_recovers_hidden_parameters_within_their_intervals(hidden_steps):
+    hidden, paths = hidden_steps
+    data = [read_step_data(p) for p in paths]
+    result = identify(data, "Kmin,D,A[1],A[5],A[9]", progress=False)
+    assert result.names == ["Kmin[1]", "Kmin[2]", "Kmin[3]", "D[1]", "D[2]", "D[3]", "A[1]", "A[5]", "A[9]"]
+    assert result.identifiable, result.problems
+    for name, estimate, (low, high), start in zip(result.names, result.estimate, result.interval, result.start):
+        true = tunable.get(hidden, name)
+        assert abs(start / true - 1.0) > 0.06, f"{name}: the start must be away from the truth"
+        assert abs(estimate / true - 1.0) < TRUTH_TOLERANCE, (name, estimate, true)
+        assert low <= true <= high, (name, low, true, high)
+    # the residuals are the camera noise: RMS about 1 mm (1647 samples: +-3.5 % at 2 sigma), s^2 about 1
+    assert 0.95e-3 < result.rms_after["all"] < 1.05e-3
+    assert result.rms_before["all"] > 10e-3
+    assert 0.9 < result.residual_variance < 1.1
+    assert result.n_simulations >= len(data) * (1 + len(result.names))  # at least one Jacobian
+    assert result.params.sections[1].Kmin == pytest.approx(result.estimate[1])
+    assert result.correlation.shape == (9, 9) and np.allclose(result.correlation, result.correlation.T)
+
+
+def test_single_step_rest_poses_do_not_separate_area_and_stiffness(tmp_path):
+    """At rest, K(q) q + G(q) = A p: after one step size only A/K_min is seen (gravity, known, barely
+    separates them)."""
+    hidden = tunable.with_values(ArmParameters.prototype(), {"Kmin[1]": 2600.0, "A[1]": 2.6e-4})
+    rest = identify_demo.step_experiment(hidden, 1, tmp_path / "rest.csv", steps=((0.1, 4.0),), duration=7.0,
+                                         seed=3, record_from=6.0)  # the ringing has decayed to < 0.1 mm
+    result = identify([read_step_data(rest)], "Kmin[1],A[1]", progress=False)
+    assert not result.identifiable
+    assert result.correlation[0, 1] > 0.99
+    assert any("Kmin[1] and A[1] are correlated" in p for p in result.problems)
+    assert result.rms_after["all"] < 1.1e-3  # the fit matches the data, it just cannot tell the two apart
+
+
+def test_single_step_transient_separates_area_and_stiffness(single_step):
+    """The transient of the same single step does separate them: inertia and gravity are known."""
+    hidden, path = single_step
+    result = identify([read_step_data(path)], "Kmin[1],A[1]", progress=False)
+    assert result.identifiable, result.problems
+    for name, estimate in zip(result.names, result.estimate):
+        assert estimate == pytest.approx(tunable.get(hidden, name), rel=TRUTH_TOLERANCE)
+
+
+def test_area_of_an_unpressurised_actuator_is_flagged(single_step):
+    _, path = single_step
+    result = identify([read_step_data(path)], "Kmin[1],A[1],A[2]", progress=False)
+    assert not result.identifiable
+    assert any("rank deficient" in p for p in result.problems)
+    assert np.isinf(result.std_error[2])  # A[2]: p[2] is 0 throughout, its column of J is 0
+    assert result.estimate[2] == pytest.approx(tunable.get(ArmParameters.prototype(), "A[2]"))
+
+
+def test_cli_identify_writes_parameters_that_build_takes(tmp_path, capsys):
+    """One section, a short step: the command writes FITTED.json (an ArmParameters JSON), the report
+    (.report.json with every field, .report.txt) and the figure; the exit code says identifiable."""
+    base = ArmParameters.uniform(1)
+    base_path = tmp_path / "base.json"
+    base.save_json(base_path)
+    hidden = tunable.with_values(base, {"Kmin[1]": 2000.0, "D[1]": 70.0})
+    data = identify_demo.step_experiment(hidden, 2, tmp_path / "step.csv", steps=((0.1, 4.0),), duration=1.5)
+    output = tmp_path / "out" / "FITTED.json"
+    code = cli.main(["identify", str(data), "--fit", "Kmin,D", "--params", str(base_path), "-o", str(output),
+                     "--workers", "2"])
+    assert code == 0
+    paths = report_paths(output)
+    fitted = ArmParameters.load_json(output)
+    assert fitted.sections[0].Kmin == pytest.approx(2000.0, rel=TRUTH_TOLERANCE)
+    assert fitted.sections[0].D == pytest.approx(70.0, rel=TRUTH_TOLERANCE)
+    assert dataclasses.replace(fitted.sections[0], Kmin=base.sections[0].Kmin, D=base.sections[0].D) \
+        == base.sections[0]  # nothing else changed
+    report = json.loads(paths["json"].read_text())
+    assert [p["name"] for p in report["parameters"]] == ["Kmin[1]", "D[1]"]
+    for key in ("correlation", "rms_tip_error_before_m", "rms_tip_error_after_m", "n_simulations",
+                "wall_time_s", "identifiable"):
+        assert key in report
+    assert report["n_simulations"] > 0 and report["identifiable"] is True
+    assert paths["figure"].read_bytes()[:8] == PNG_SIGNATURE
+    printed = capsys.readouterr().out
+    assert "Kmin[1]" in printed and "RMS tip error" in printed and paths["text"].read_text() in printed
+
+
+# ------------------------------------------------------------------------------------------ bad input
+
+def _write(tmp_path, text: str):
+    path = tmp_path / "data.csv"
+    path.write_text(text)
+    return path
+
+
+def test_step_data_holds_inputs_and_reads_steps_as_two_rows(tmp_path):
+    path = _write(tmp_path, '"time","p[2]","tau[4]","tip[1].x","tip[2].z"\n'
+                            "0,0,1.5,,\n"
+                            "0.5,,,0.01,\n"
+                            "1,0,,,\n"
+                            "1,3,,0.02,0.3\n"
+                            "2,,,0.03,\n")
+    d = read_step_data(path)
+    assert d.t.tolist() == [0.0, 0.5, 1.0, 2.0]
+    tau, p = d.inputs(6)
+    assert p[:, 1].tolist() == [0.0, 0.0, 3.0, 3.0]  # the step at 1 s: the value after applies from 1 s
+    assert tau[:, 3].tolist() == [1.5, 1.5, 1.5, 1.5]  # empty cells hold
+    assert np.count_nonzero(p) + np.count_nonzero(tau) == 2 + 4
+    tips = d.measured_tips(2)
+    assert tips[:, 0, 0].tolist()[1:] == [0.01, 0.02, 0.03] and np.isnan(tips[0, 0, 0])
+    assert tips[2, 1, 2] == 0.3 and d.n_measured == 4
+    assert d.start_pose(6).tolist() == [0.0] * 6
+
+
+def test_step_data_round_trip(tmp_path):
+    rng = np.random.default_rng(1)
+    tips = rng.normal(size=(4, 2, 3))
+    q0 = rng.normal(size=6) * 1e-3
+    rows_p = np.zeros((3, 6))
+    rows_p[2, 4] = 2.5
+    path = write_step_data(tmp_path / "w.csv", np.array([0.0, 0.3, 0.3]), rows_p, np.array([0.0, 0.2, 0.3, 0.6]),
+                           tips, q0=q0)
+    d = read_step_data(path)
+    assert d.t.tolist() == [0.0, 0.2, 0.3, 0.6]
+    assert np.array_equal(d.measured_tips(2), tips)
+    assert np.array_equal(d.q0, q0)
+    assert d.inputs(6)[1][:, 4].tolist() == [0.0, 0.0, 2.5, 2.5]
+
+
+@pytest.mark.parametrize("text, message", [
+    ('"p[1]","tip[1].x"\n0,1\n', 'no "time" column'),
+    ('"time","p[1]"\n0,1\n', "no measured tip column"),
+    ('"time","tip[1].x","foo"\n0,1,2\n', "column 'foo': unknown"),
+    ('"time","tip[1].x"\n0,1\n0.5,1\n0.2,1\n', "line 4: time = 0.2 s after 0.5 s on line 3"),
+    ('"time","tip[1].x"\n0,abc\n', "line 2, column 'tip[1].x': 'abc' is not a number"),
+    ('"time","tip[1].x"\n0,1,2\n', "line 2: 3 cells, expected 2"),
+    ('"time","tip[1].x","q0[1]","q0[3]"\n0,1,0,0\n', "['q0[2]'] missing"),
+    ('"time","tip[1].x","q0[1]"\n0,1,0\n1,1,0.1\n', "line 3: a q0 value"),
+    ('"time","tip[1].x"\n', "no data rows"),
+])
+def test_bad_data_files_are_refused_naming_the_problem(tmp_path, text, message):
+    with pytest.raises(StepDataError) as err:
+        read_step_data(_write(tmp_path, text))
+    assert message in str(err.value) and str(tmp_path / "data.csv") in str(err.value)
+
+
+@pytest.mark.parametrize("columns, row, message", [
+    ("tip[4].x", "0.1", "column tip[4].x: the arm has 3 sections (tip[1]..tip[3])"),
+    ("p[10]", "1", "column p[10]: the arm has 9 actuators (p[1]..p[9])"),
+    (",".join(f"q0[{k}]" for k in range(1, 7)), ",".join(["0"] * 6),
+     "q0: 6 values (q0[1]..q0[6]), expected 9, one per actuator of the arm"),
+])
+def test_data_that_does_not_fit_the_arm_is_refused(tmp_path, columns, row, message):
+    path = _write(tmp_path, f"time,tip[1].x,{columns}\n0,0.1,{row}\n1,0.1,{','.join([''] * len(row.split(',')))}\n")
+    with pytest.raises(StepDataError) as err:
+        identify([read_step_data(path)], "Kmin[1]", progress=False)
+    assert message in str(err.value)
+
+
+@pytest.mark.parametrize("fit, message", [
+    ("Kmin,Stiffness", "parameter name 'Stiffness': unknown; expected per section Kmin"),
+    ("Kmin[4]", "parameter name 'Kmin[4]': index 4 is not in 1..3 (the arm has 3 sections)"),
+    ("A[10]", "index 10 is not in 1..9 (the arm has 9 actuators)"),
+    ("Kmax[1]", "Kmax is one value for the whole arm, it takes no index"),
+    ("Kmin,,D", "expected a comma-separated list of names"),
+])
+def test_bad_fit_names_are_refused(single_step, fit, message):
+    _, path = single_step
+    with pytest.raises(ValueError) as err:
+        identify([read_step_data(path)], fit, progress=False)
+    assert message in str(err.value)
+
+
+def test_cli_reports_bad_input_with_exit_code_2(tmp_path, capsys):
+    path = _write(tmp_path, '"time","tip[1].x"\n0,1\n0.5,1\n0.2,1\n')
+    assert cli.main(["identify", str(path), "--fit", "Kmin", "-o", str(tmp_path / "f.json")]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("continuum-arm identify: error: ") and "expected non-decreasing times" in err
+
+
+def test_a_start_value_of_zero_cannot_be_fitted_in_log_scale(single_step):
+    _, path = single_step
+    base = tunable.with_values(ArmParameters.prototype(), {"D[2]": 0.0})
+    with pytest.raises(ValueError, match=r"D\[2\] = 0.0 in the base parameters: .* needs a start value > 0"):
+        identify([read_step_data(path)], "D", base=base, progress=False)
+
+
+def test_tunable_names_expand_get_and_set():
+    proto = ArmParameters.prototype()
+    assert tunable.expand("Kmin,A[4],Kmax,Kmin[2]", proto) == ["Kmin[1]", "Kmin[2]", "Kmin[3]", "A[4]", "Kmax"]
+    assert tunable.get(proto, "D[1]") == 110.0 and tunable.get(proto, "mu") == 2000.0
+    changed = tunable.with_values(proto, {"A[4]": 3e-4, "Kmin[3]": 1234.0, "Kmax": 5e5})
+    assert changed.sections[1].area == (3e-4, proto.sections[1].area[1], proto.sections[1].area[2])
+    assert changed.sections[2].Kmin == 1234.0 and changed.Kmax == 5e5
+    assert changed.sections[0] == proto.sections[0]
+    with pytest.raises(ParameterError, match=r"Kmin = -1.0: expected a finite number >= 0"):
+        tunable.with_values(proto, {"Kmin[1]": -1.0})

@@ -12,7 +12,7 @@ returns their results in order:
 The simulation is deterministic (fixed-order compiled code, no threads inside), so a job gives bitwise the
 same result wherever it runs; tests/test_batch.py checks that for a local pool and a Dask `LocalCluster`.
 A job builds its `ContinuumArm` in the worker from plain data (a parameter dict), so nothing compiled or
-unpicklable travels; a worker keeps the arms of its last few parameter sets (`_arm`).
+unpicklable travels; a worker keeps the arms of its last few parameter sets (`cached_arm`).
 """
 from __future__ import annotations
 
@@ -28,7 +28,7 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
-__all__ = ["BatchError", "SimulationJob", "run_many", "shutdown_local"]
+__all__ = ["BatchError", "SimulationJob", "cached_arm", "run_many", "shutdown_local"]
 
 START_METHOD = "spawn"  # worker processes start from a fresh interpreter: no forked ctypes/CVODE state
 
@@ -44,7 +44,7 @@ class BatchError(RuntimeError):
 
 
 @lru_cache(maxsize=8)
-def _arm(params_json: str, order: int):
+def cached_arm(params_json: str, order: int):
     """The ContinuumArm of a parameter set, built once per worker process and parameter set."""
     import json
 
@@ -75,7 +75,7 @@ class SimulationJob:
     def __call__(self):
         from .simulation import simulate
 
-        arm = _arm(self.params_json, self.order)
+        arm = cached_arm(self.params_json, self.order)
         return simulate(arm, self.t_eval, self.q0, np.zeros_like(self.q0), tau=self.tau, p=self.p,
                         rtol=self.rtol, atol=self.atol)
 

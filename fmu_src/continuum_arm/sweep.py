@@ -131,7 +131,7 @@ class SweepJob:
         from .scenarios.runner import input_table
         from .simulation import IntegrationError, simulate
 
-        arm = batch._arm(self.params_json, self.order)
+        arm = batch.cached_arm(self.params_json, self.order)
         scenario, params = self.scenario, arm.params
         n, n_dof = params.n_sections, params.n_dof
         row: dict[str, Any] = {"sample": self.sample, **dict(self.values)}

@@ -1,0 +1,92 @@
+"""The batch layer (continuum_arm.batch.run_many): local worker processes and a Dask cluster give bitwise
+the same results as running the jobs in this process, in job order; failures name the job; the fit of
+`identify` is the same on either engine."""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from continuum_arm import batch, identify_demo, tunable
+from continuum_arm.identify import identify
+from continuum_arm.parameters import ArmParameters
+from continuum_arm.stepdata import read_step_data
+
+distributed = pytest.importorskip("dask.distributed")
+
+RESULT_FIELDS = ("t", "q", "dq", "tips", "p_limited")
+
+
+@pytest.fixture(scope="module")
+def cluster():
+    """A Dask cluster of two single-threaded worker processes, started and closed by this module."""
+    with distributed.LocalCluster(n_workers=2, processes=True, threads_per_worker=1, dashboard_address=None) as c:
+        with distributed.Client(c) as client:
+            yield c, client
+
+
+def _jobs() -> list[batch.SimulationJob]:
+    """Pressure steps on four actuators of the prototype, and a tau step on a one-section arm."""
+    t = np.linspace(0.0, 1.0, 31)
+    jobs = []
+    proto = json.dumps(ArmParameters.prototype().to_dict())
+    for k in (0, 4, 8, 3):
+        p = np.zeros((t.size, 9))
+        p[t >= 0.1, k] = 4.0
+        jobs.append(batch.SimulationJob(proto, t, np.zeros(9), np.zeros((t.size, 9)), p, label=f"p[{k + 1}]"))
+    tau = np.zeros((t.size, 3))
+    tau[:, 0] = 90.0
+    one = json.dumps(ArmParameters.uniform(1).to_dict())
+    jobs.append(batch.SimulationJob(one, t, np.zeros(3), tau, np.zeros((t.size, 3)), label="tau[1]"))
+    return jobs
+
+
+def _assert_identical(results, reference):
+    assert len(results) == len(reference)
+    for r, ref in zip(results, reference):
+        for name in RESULT_FIELDS:
+            assert np.array_equal(getattr(r, name), getattr(ref, name)), name
+        assert r.stats == ref.stats
+
+
+def test_local_and_dask_give_bitwise_the_results_of_this_process(cluster):
+    c, client = cluster
+    jobs = _jobs()
+    reference = [job() for job in jobs]  # in this process, one after the other
+    assert len({r.tips[-1, -1, 0] for r in reference}) == len(jobs)  # the jobs differ, so order is tested
+    _assert_identical(batch.run_many(jobs), reference)
+    _assert_identical(batch.run_many(jobs, client), reference)
+    _assert_identical(batch.run_many(jobs, c.scheduler_address), reference)  # --scheduler tcp://...
+
+
+def test_a_failing_job_is_named(cluster):
+    _, client = cluster
+    jobs = _jobs()
+    bad = batch.SimulationJob(jobs[0].params_json, jobs[0].t_eval, np.zeros(9), np.zeros((3, 9)),
+                              jobs[0].p, label="wrong tau shape")
+    for engine in (None, client):
+        with pytest.raises(batch.BatchError, match=r"job 1 of the batch \(SimulationJob\(wrong tau shape") as err:
+            batch.run_many([jobs[0], bad], engine)
+        assert err.value.index == 1
+        assert "tau: expected an array of shape (31, 9), got (3, 9)" in str(err.value)
+
+
+def test_an_unknown_engine_is_refused():
+    with pytest.raises(TypeError, match="client: expected None, a dask.distributed.Client"):
+        batch.run_many(_jobs()[:1], client=42)
+    assert batch.run_many([], client=42) == []
+
+
+def test_the_fit_is_the_same_on_dask(cluster, tmp_path):
+    """identify's batches (data files x Jacobian columns) through Dask: the same estimates, bit for bit."""
+    _, client = cluster
+    base = ArmParameters.uniform(1)
+    hidden = tunable.with_values(base, {"Kmin[1]": 2000.0, "D[1]": 70.0})
+    data = [read_step_data(identify_demo.step_experiment(hidden, k, tmp_path / f"p{k}.csv", steps=((0.1, 4.0),),
+                                                         duration=1.0, seed=k)) for k in (1, 2)]
+    local = identify(data, "Kmin,D", base=base, progress=False)
+    on_dask = identify(data, "Kmin,D", base=base, client=client, progress=False)
+    assert np.array_equal(local.estimate, on_dask.estimate)
+    assert np.array_equal(local.std_error, on_dask.std_error)
+    assert local.n_simulations == on_dask.n_simulations

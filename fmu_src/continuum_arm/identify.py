@@ -51,6 +51,8 @@ CONFIDENCE = 0.95      # level of the reported intervals
 CORRELATION_LIMIT = 0.99   # |correlation| above this: the two parameters are not separately identifiable
 RELATIVE_SE_LIMIT = 0.25   # a standard error above 25 % of the value: the data do not determine it
 RANK_TOLERANCE = 1e-10     # singular values of J below this times the largest count as zero
+TITLE_NAMES = 6            # the figure's title lists the fitted parameters up to this many
+TITLE_HEIGHT = 0.4         # inches kept free for the figure's title
 
 
 @dataclass
@@ -339,9 +341,10 @@ def plot_fit(data: list[StepData], result: FitResult, path: str | PathLike) -> P
         for style, label in ((":", "start"), ("-", "fitted")):  # one legend entry per line style
             axes[row][0].plot([], [], style, color="0.2", label=label)
         axes[row][0].legend(fontsize=7, loc="best")
-    fig.suptitle(f"identify {', '.join(result.names)}: measured (dots), start (dotted), fitted (solid)",
-                 fontsize=10)
-    fig.tight_layout()
+    fitted = ", ".join(result.names) if len(result.names) <= TITLE_NAMES else f"{len(result.names)} parameters"
+    fig.suptitle(f"identify {fitted}: measured (dots), start (dotted), fitted (solid)", fontsize=10)
+    height = fig.get_size_inches()[1]
+    fig.tight_layout(rect=(0.0, 0.0, 1.0, 1.0 - TITLE_HEIGHT / height))  # room for the title
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110)

@@ -78,7 +78,7 @@ def step_experiment(params: ArmParameters, actuator: int, path: Path, steps: Seq
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    from .identify import run_identify
+    from .identify import CONFIDENCE, run_identify
 
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--out", type=Path, default=Path("results/identify_demo"))
@@ -92,7 +92,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     result = run_identify(paths, args.fit, args.out / "FITTED.json", scheduler=args.scheduler)
     from . import tunable
 
-    print(f"\n{'parameter':<10} {'truth':>10} {'estimate':>10} {'error':>8}  in {95} % interval")
+    print(f"\n{'parameter':<10} {'truth':>10} {'estimate':>10} {'error':>8}  in the {CONFIDENCE:.0%} interval")
     worst = 0.0
     for name, est, (lo, hi) in zip(result.names, result.estimate, result.interval):
         true = tunable.get(hidden, name)

@@ -6,18 +6,19 @@ K_min and D by hand until the simulation matched. `identify` does that tuning as
 
 - residuals: (simulated - measured) / tip_sigma for every measured tip coordinate of every data file
   (`stepdata`), each file simulated with its own inputs and start pose (`simulation.simulate`);
-- unknowns: theta = log(x / x_start) of the named parameters (`tunable`: Kmin, D, m, Ixx, lmax per section, A per actuator, Kmax,
-  mu), in log scale: all of them are positive in a valid `ArmParameters` (its validation asks Kmin, D,
-  A, Kmax, mu >= 0, m, Ixx > 0, and lmax > lmin >= 0 for the prototype's lmin = 0), so the log keeps every
-  candidate valid and makes the steps relative; each may move at most a factor `MAX_FACTOR` from its
-  start, and lmax stays above lmin;
+- unknowns: theta = log(x / x_start) of the named parameters x (`tunable`: Kmin, D, m, Ixx, lmax per
+  section, A per actuator, Kmax, mu). All of them are positive in a valid `ArmParameters` (its
+  validation asks Kmin, D, A, Kmax, mu >= 0, m, Ixx > 0, and lmax > lmin >= 0 for the prototype's
+  lmin = 0), so the log keeps every candidate valid and makes the steps relative; each may move at most
+  a factor `MAX_FACTOR` from its start, and lmax stays above lmin;
 - solver: `scipy.optimize.least_squares` (trust-region reflective) with a forward-difference Jacobian
   whose columns, like the data files, are simulated in parallel through `batch.run_many`;
 - uncertainty: cov = s^2 (J^T J)^-1 at the optimum, s^2 the residual variance (reduced chi^2), from the
-  SVD of J (no inverse is formed); standard errors, 95 % intervals in log scale (so positive), the
+  SVD of J (J^T J is never formed nor inverted); standard errors, 95 % intervals in log scale (so positive), the
   correlation matrix, and an identifiability verdict: a rank-deficient J, a correlation beyond
   `CORRELATION_LIMIT` or a relative standard error beyond `RELATIVE_SE_LIMIT` marks the fit
-  ``identifiable = False`` with the reason (e.g. A and K_min from one step size: only their ratio is seen).
+  ``identifiable = False`` with the reason (e.g. A and K_min from the rest poses after one step size:
+  only their ratio is seen).
 """
 from __future__ import annotations
 

@@ -81,7 +81,8 @@ class StepData:
         for name, index in (("p", self.p_index), ("tau", self.tau_index)):
             for k in index:
                 if k >= n_dof:
-                    problems.append(f"column {name}[{k + 1}]: the arm has {n_dof} actuators ({name}[1]..{name}[{n_dof}])")
+                    problems.append(f"column {name}[{k + 1}]: the arm has {n_dof} actuators "
+                                    f"({name}[1]..{name}[{n_dof}])")
         for i, a in self.tip_index:
             if i >= n_sections:
                 problems.append(f"column tip[{i + 1}].{AXES[a]}: the arm has {n_sections} sections "

@@ -127,6 +127,18 @@ def test_cli_identify_writes_parameters_that_build_takes(tmp_path, capsys):
     assert "Kmin[1]" in printed and "RMS tip error" in printed and paths["text"].read_text() in printed
 
 
+def test_cli_identify_exits_1_when_a_parameter_is_not_identifiable(tmp_path, capsys):
+    base_path = tmp_path / "base.json"
+    ArmParameters.uniform(1).save_json(base_path)
+    data = identify_demo.step_experiment(ArmParameters.uniform(1), 2, tmp_path / "step.csv", steps=((0.1, 4.0),),
+                                         duration=1.0)
+    code = cli.main(["identify", str(data), "--fit", "Kmin,A[3]", "--params", str(base_path),
+                     "-o", str(tmp_path / "FITTED.json")])
+    assert code == 1  # A[3]: p[3] is 0 throughout
+    assert "identifiable: NO" in capsys.readouterr().out
+    assert json.loads(report_paths(tmp_path / "FITTED.json")["json"].read_text())["identifiable"] is False
+
+
 # ------------------------------------------------------------------------------------------ bad input
 
 def _write(tmp_path, text: str):

@@ -17,9 +17,10 @@ unpicklable travels; a worker keeps the arms of its last few parameter sets (`ca
 from __future__ import annotations
 
 import atexit
+import contextlib
 import multiprocessing
 import os
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import Executor, ProcessPoolExecutor
 from dataclasses import dataclass, field
 from functools import lru_cache
@@ -28,7 +29,9 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
-__all__ = ["BatchError", "SimulationJob", "cached_arm", "run_many", "shutdown_local"]
+from .simulation import DEFAULT_ATOL, DEFAULT_RTOL
+
+__all__ = ["BatchError", "SimulationJob", "cached_arm", "connected", "run_many", "shutdown_local"]
 
 START_METHOD = "spawn"  # worker processes start from a fresh interpreter: no forked ctypes/CVODE state
 
@@ -65,8 +68,8 @@ class SimulationJob:
     tau: np.ndarray
     p: np.ndarray
     order: int = 11
-    rtol: float = 1e-6
-    atol: float = 1e-9
+    rtol: float = DEFAULT_RTOL
+    atol: float = DEFAULT_ATOL
     label: str = field(default="", compare=False)  # shown in error messages
 
     def __repr__(self) -> str:
@@ -100,8 +103,23 @@ def shutdown_local() -> None:
 atexit.register(shutdown_local)
 
 
-def _is_dask_client(client: Any) -> bool:
-    return type(client).__name__ == "Client" and hasattr(client, "gather") and hasattr(client, "map")
+@contextlib.contextmanager
+def connected(client: Any) -> Iterator[Any]:
+    """`client` for a series of batches: a scheduler address is connected to once (and closed after),
+    anything else is passed through."""
+    if not isinstance(client, str):
+        yield client
+        return
+    from dask.distributed import Client
+
+    with Client(client) as dask_client:
+        yield dask_client
+
+
+def _dask_client(client: Any) -> bool:
+    from dask.distributed import Client
+
+    return isinstance(client, Client)
 
 
 def run_many(jobs: Sequence[Callable[[], Any]], client: Any = None, max_workers: int | None = None,
@@ -116,18 +134,15 @@ def run_many(jobs: Sequence[Callable[[], Any]], client: Any = None, max_workers:
     if not jobs:
         return []
     if isinstance(client, str):
-        from dask.distributed import Client
-
-        with Client(client) as connected:
-            return run_many(jobs, connected, progress=progress, desc=desc)
+        with connected(client) as dask_client:
+            return run_many(jobs, dask_client, progress=progress, desc=desc)
     if client is None:
         client = _local_pool(max_workers)
-    if _is_dask_client(client):
-        # pure=False: a job is never merged with an equal one from an earlier batch (each result is fresh)
-        futures = client.map(_call, jobs, pure=False)
-        submitted = list(zip(range(len(jobs)), futures))
-    elif isinstance(client, Executor):
+    if isinstance(client, Executor):
         submitted = list(enumerate(client.submit(_call, job) for job in jobs))
+    elif _dask_client(client):
+        # pure=False: a job is never merged with an equal one from an earlier batch (each result is fresh)
+        submitted = list(enumerate(client.map(_call, jobs, pure=False)))
     else:
         raise TypeError(f"client: expected None, a dask.distributed.Client, a scheduler address or a "
                         f"concurrent.futures.Executor, got {type(client).__name__}")

@@ -76,10 +76,9 @@ def _identify(args: argparse.Namespace) -> int:
 def _sweep(args: argparse.Namespace) -> int:
     from .parameters import ArmParameters
     from .scenarios import load_scenario
-    from .sweep import parse_variation, sweep, write_table
+    from .sweep import check_table_path, parse_variation, sweep, write_table
 
-    if not args.output.suffix.lower() == ".csv":
-        raise ValueError(f"-o {args.output}: expected a .csv file (the table is written as CSV)")
+    check_table_path(args.output)
     variations = [parse_variation(v) for v in args.vary]
     base = ArmParameters.load_json(args.params) if args.params else None
     rows = sweep(load_scenario(args.scenario), variations, grid=args.grid, random=args.random, seed=args.seed,

@@ -285,12 +285,14 @@ def identify(data: list[StepData], fit: str | list[str], base: ArmParameters | N
         raise ValueError(f"data: {n_residuals} measured tip coordinates for {len(names)} parameters; expected "
                          f"more measurements than parameters")
     started = time.perf_counter()
-    problem = _Problem(data, base, names, start, tip_sigma, order, client, max_workers, progress)
     lower, upper = _bounds(base, names, start)
-    solution = optimize.least_squares(problem.fun, np.zeros(start.size), jac=problem.jac, bounds=(lower, upper),
-                                      method="trf", x_scale=1.0, xtol=XTOL, ftol=FTOL, max_nfev=MAX_ITERATIONS)
-    theta = solution.x
-    tips_before, tips_after = problem.first, problem.tips(theta)
+    with batch.connected(client) as engine:  # a scheduler address: one connection for the whole fit
+        problem = _Problem(data, base, names, start, tip_sigma, order, engine, max_workers, progress)
+        solution = optimize.least_squares(problem.fun, np.zeros(start.size), jac=problem.jac,
+                                          bounds=(lower, upper), method="trf", x_scale=1.0, xtol=XTOL, ftol=FTOL,
+                                          max_nfev=MAX_ITERATIONS)
+        theta = solution.x
+        tips_before, tips_after = problem.first, problem.tips(theta)
     residuals = problem.residuals_of(tips_after)
     se_log, corr, sv, s2, dof = _uncertainty(solution.jac, residuals)  # trf's J is that at solution.x
     estimate = problem.values(theta)

@@ -7,7 +7,8 @@ library's `simulation.simulate` (not the FMU) for every sample of some varied qu
   section or actuator to the same value), or
 - scenario inputs ``p[k]`` / ``tau[k]``: the value of every event of that input.
 
-Samples are a full grid (``--grid N`` points per range, or the listed values) or a uniform random sample
+The scenario's start values (FMU names: ``q0[k]``, ``rtol``, ``atol``, parameters) apply as in its FMU
+runs, the varied values on top. Samples are a full grid (``--grid N`` points per range, or the listed values) or a uniform random sample
 (``--random N --seed S``). The simulations run through `batch.run_many`, locally or on a Dask cluster.
 Each row of the table: the sample number, the varied values, the final section tips, the settling time of
 every held stretch of the inputs (`scenarios.analysis.analyse`: every tip within 2 % of its travel of the
@@ -33,7 +34,7 @@ from .parameters import ArmParameters
 from .scenarios.definitions import TIME_EPS, Scenario
 from .stepdata import AXES, held_at
 
-__all__ = ["Variation", "SweepJob", "parse_variation", "samples", "sweep", "write_table"]
+__all__ = ["Variation", "SweepJob", "check_table_path", "parse_variation", "samples", "sweep", "write_table"]
 
 TIP_SPEED_STEP = 1e-6  # s, central-difference step along dq of the tip velocity d tip/dq . dq
 _INPUT = re.compile(r"^(p|tau)\[([1-9][0-9]*)\]$")
@@ -187,6 +188,7 @@ def sweep(scenario: Scenario, variations: list[Variation], grid: int | None = No
     if base.n_sections != scenario.n_sections:
         raise ValueError(f"base parameters: {base.n_sections} sections, scenario {scenario.name!r} needs "
                          f"{scenario.n_sections}")
+    base = ArmParameters.from_dict(_start_settings(scenario, base)["arm"])  # the scenario's parameter values
     stop = scenario.stop_time if stop_time is None else float(stop_time)
     if not (np.isfinite(stop) and stop > 0.0):
         raise ValueError(f"stop_time = {stop_time!r}: expected a finite number of seconds > 0")
@@ -210,11 +212,17 @@ def sweep(scenario: Scenario, variations: list[Variation], grid: int | None = No
     return batch.run_many(jobs, client, max_workers, progress=progress, desc=f"sweep {scenario.name}")
 
 
-def write_table(rows: list[dict[str, Any]], path: str | PathLike) -> Path:
-    """The rows as CSV: the union of their columns in first-seen order, empty cells for None/missing."""
+def check_table_path(path: str | PathLike) -> Path:
+    """The table's path; raises ValueError unless it is a .csv file (check it before a long sweep)."""
     path = Path(path)
     if path.suffix.lower() != ".csv":
         raise ValueError(f"output {path}: expected a .csv file (the table is written as CSV)")
+    return path
+
+
+def write_table(rows: list[dict[str, Any]], path: str | PathLike) -> Path:
+    """The rows as CSV: the union of their columns in first-seen order, empty cells for None/missing."""
+    path = check_table_path(path)
     columns: list[str] = []
     for row in rows:
         columns += [c for c in row if c not in columns and c != "error"]

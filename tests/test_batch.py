@@ -80,13 +80,14 @@ def test_an_unknown_engine_is_refused():
 
 def test_the_fit_is_the_same_on_dask(cluster, tmp_path):
     """identify's batches (data files x Jacobian columns) through Dask: the same estimates, bit for bit."""
-    _, client = cluster
     base = ArmParameters.uniform(1)
     hidden = tunable.with_values(base, {"Kmin[1]": 2000.0, "D[1]": 70.0})
     data = [read_step_data(identify_demo.step_experiment(hidden, k, tmp_path / f"p{k}.csv", steps=((0.1, 4.0),),
                                                          duration=1.0, seed=k)) for k in (1, 2)]
     local = identify(data, "Kmin,D", base=base, progress=False)
-    on_dask = identify(data, "Kmin,D", base=base, client=client, progress=False)
-    assert np.array_equal(local.estimate, on_dask.estimate)
-    assert np.array_equal(local.std_error, on_dask.std_error)
-    assert local.n_simulations == on_dask.n_simulations
+    c, client = cluster
+    for engine in (client, c.scheduler_address):  # a Client, and --scheduler ADDRESS
+        on_dask = identify(data, "Kmin,D", base=base, client=engine, progress=False)
+        assert np.array_equal(local.estimate, on_dask.estimate)
+        assert np.array_equal(local.std_error, on_dask.std_error)
+        assert local.n_simulations == on_dask.n_simulations

@@ -81,7 +81,7 @@ def test_an_unknown_engine_is_refused():
 def test_the_fit_is_the_same_on_dask(cluster, tmp_path):
     """identify's batches (data files x Jacobian columns) through Dask: the same estimates, bit for bit."""
     base = ArmParameters.uniform(1)
-    hidden = tunable.with_values(base, {"Kmin[1]": 2000.0, "D[1]": 70.0})
+    hidden = tunable.with_values(base, {"section[1].Kmin": 2000.0, "section[1].D": 70.0})
     data = [read_step_data(identify_demo.step_experiment(hidden, k, tmp_path / f"p{k}.csv", steps=((0.1, 4.0),),
                                                          duration=1.0, seed=k)) for k in (1, 2)]
     local = identify(data, "Kmin,D", base=base, progress=False)

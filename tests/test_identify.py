@@ -42,7 +42,7 @@ def hidden_steps(tmp_path_factory):
 @pytest.fixture(scope="module")
 def single_step(tmp_path_factory):
     """A short single-step recording of actuator 1 of an arm that differs from the prototype in section 1."""
-    hidden = tunable.with_values(ArmParameters.prototype(), {"Kmin[1]": 2600.0, "A[1]": 2.6e-4})
+    hidden = tunable.with_values(ArmParameters.prototype(), {"section[1].Kmin": 2600.0, "A[1]": 2.6e-4})
     path = tmp_path_factory.mktemp("single") / "step_p1.csv"
     return hidden, identify_demo.step_experiment(hidden, 1, path, steps=((0.1, 4.0),), duration=1.5, seed=3)
 
@@ -51,7 +51,8 @@ def test_recovers_hidden_parameters_within_their_intervals(hidden_steps):
     hidden, paths = hidden_steps
     data = [read_step_data(p) for p in paths]
     result = identify(data, "Kmin,D,A[1],A[5],A[9]", progress=False)
-    assert result.names == ["Kmin[1]", "Kmin[2]", "Kmin[3]", "D[1]", "D[2]", "D[3]", "A[1]", "A[5]", "A[9]"]
+    assert result.names == ["section[1].Kmin", "section[2].Kmin", "section[3].Kmin", "section[1].D", "section[2].D",
+                            "section[3].D", "A[1]", "A[5]", "A[9]"]
     assert result.identifiable, result.problems
     for name, estimate, (low, high), start in zip(result.names, result.estimate, result.interval, result.start):
         true = tunable.get(hidden, name)
@@ -70,20 +71,20 @@ def test_recovers_hidden_parameters_within_their_intervals(hidden_steps):
 def test_single_step_rest_poses_do_not_separate_area_and_stiffness(tmp_path):
     """At rest, K(q) q + G(q) = A p: after one step size only A/K_min is seen (gravity, known, barely
     separates them)."""
-    hidden = tunable.with_values(ArmParameters.prototype(), {"Kmin[1]": 2600.0, "A[1]": 2.6e-4})
+    hidden = tunable.with_values(ArmParameters.prototype(), {"section[1].Kmin": 2600.0, "A[1]": 2.6e-4})
     rest = identify_demo.step_experiment(hidden, 1, tmp_path / "rest.csv", steps=((0.1, 4.0),), duration=7.0,
                                          seed=3, record_from=6.0)  # the ringing has decayed to < 0.1 mm
-    result = identify([read_step_data(rest)], "Kmin[1],A[1]", progress=False)
+    result = identify([read_step_data(rest)], "section[1].Kmin,A[1]", progress=False)
     assert not result.identifiable
     assert result.correlation[0, 1] > 0.99
-    assert any("Kmin[1] and A[1] are correlated" in p for p in result.problems)
+    assert any("section[1].Kmin and A[1] are correlated" in p for p in result.problems)
     assert result.rms_after["all"] < 1.1e-3  # the fit matches the data, it just cannot tell the two apart
 
 
 def test_single_step_transient_separates_area_and_stiffness(single_step):
     """The transient of the same single step does separate them: inertia and gravity are known."""
     hidden, path = single_step
-    result = identify([read_step_data(path)], "Kmin[1],A[1]", progress=False)
+    result = identify([read_step_data(path)], "section[1].Kmin,A[1]", progress=False)
     assert result.identifiable, result.problems
     for name, estimate in zip(result.names, result.estimate):
         assert estimate == pytest.approx(tunable.get(hidden, name), rel=TRUTH_TOLERANCE)
@@ -91,7 +92,7 @@ def test_single_step_transient_separates_area_and_stiffness(single_step):
 
 def test_area_of_an_unpressurised_actuator_is_flagged(single_step):
     _, path = single_step
-    result = identify([read_step_data(path)], "Kmin[1],A[1],A[2]", progress=False)
+    result = identify([read_step_data(path)], "section[1].Kmin,A[1],A[2]", progress=False)
     assert not result.identifiable
     assert any("rank deficient" in p for p in result.problems)
     assert np.isinf(result.std_error[2])  # A[2]: p[2] is 0 throughout, its column of J is 0
@@ -104,7 +105,7 @@ def test_cli_identify_writes_parameters_that_build_takes(tmp_path, capsys):
     base = ArmParameters.uniform(1)
     base_path = tmp_path / "base.json"
     base.save_json(base_path)
-    hidden = tunable.with_values(base, {"Kmin[1]": 2000.0, "D[1]": 70.0})
+    hidden = tunable.with_values(base, {"section[1].Kmin": 2000.0, "section[1].D": 70.0})
     data = identify_demo.step_experiment(hidden, 2, tmp_path / "step.csv", steps=((0.1, 4.0),), duration=1.5)
     output = tmp_path / "out" / "FITTED.json"
     code = cli.main(["identify", str(data), "--fit", "Kmin,D", "--params", str(base_path), "-o", str(output),
@@ -117,14 +118,14 @@ def test_cli_identify_writes_parameters_that_build_takes(tmp_path, capsys):
     assert dataclasses.replace(fitted.sections[0], Kmin=base.sections[0].Kmin, D=base.sections[0].D) \
         == base.sections[0]  # nothing else changed
     report = json.loads(paths["json"].read_text())
-    assert [p["name"] for p in report["parameters"]] == ["Kmin[1]", "D[1]"]
+    assert [p["name"] for p in report["parameters"]] == ["section[1].Kmin", "section[1].D"]
     for key in ("correlation", "rms_tip_error_before_m", "rms_tip_error_after_m", "n_simulations",
                 "wall_time_s", "identifiable"):
         assert key in report
     assert report["n_simulations"] > 0 and report["identifiable"] is True
     assert paths["figure"].read_bytes()[:8] == PNG_SIGNATURE
     printed = capsys.readouterr().out
-    assert "Kmin[1]" in printed and "RMS tip error" in printed and paths["text"].read_text() in printed
+    assert "section[1].Kmin" in printed and "RMS tip error" in printed and paths["text"].read_text() in printed
 
 
 def test_cli_identify_exits_1_when_a_parameter_is_not_identifiable(tmp_path, capsys):
@@ -207,15 +208,18 @@ def test_bad_data_files_are_refused_naming_the_problem(tmp_path, text, message):
 def test_data_that_does_not_fit_the_arm_is_refused(tmp_path, columns, row, message):
     path = _write(tmp_path, f"time,tip[1].x,{columns}\n0,0.1,{row}\n1,0.1,{','.join([''] * len(row.split(',')))}\n")
     with pytest.raises(StepDataError) as err:
-        identify([read_step_data(path)], "Kmin[1]", progress=False)
+        identify([read_step_data(path)], "section[1].Kmin", progress=False)
     assert message in str(err.value)
 
 
 @pytest.mark.parametrize("fit, message", [
     ("Kmin,Stiffness", "parameter name 'Stiffness': unknown; expected per section Kmin"),
-    ("Kmin[4]", "parameter name 'Kmin[4]': index 4 is not in 1..3 (the arm has 3 sections)"),
-    ("A[10]", "index 10 is not in 1..9 (the arm has 9 actuators)"),
+    ("section[4].Kmin", "parameter name 'section[4].Kmin': the arm has 3 sections, 9 actuators; expected one of "
+                        "section[1].Kmin ... section[3].Kmin"),
+    ("A[10]", "expected one of A[1] ... A[9]"),
+    ("Kmin[2]", "a section's parameter is named section[i].Kmin (as in the FMU), e.g. section[2].Kmin"),
     ("Kmax[1]", "Kmax is one value for the whole arm, it takes no index"),
+    ("section[1].L0", "parameter name 'section[1].L0': unknown"),
     ("Kmin,,D", "expected a comma-separated list of names"),
 ])
 def test_bad_fit_names_are_refused(single_step, fit, message):
@@ -234,18 +238,20 @@ def test_cli_reports_bad_input_with_exit_code_2(tmp_path, capsys):
 
 def test_a_start_value_of_zero_cannot_be_fitted_in_log_scale(single_step):
     _, path = single_step
-    base = tunable.with_values(ArmParameters.prototype(), {"D[2]": 0.0})
-    with pytest.raises(ValueError, match=r"D\[2\] = 0.0 in the base parameters: .* needs a start value > 0"):
+    base = tunable.with_values(ArmParameters.prototype(), {"section[2].D": 0.0})
+    with pytest.raises(ValueError, match=r"section\[2\]\.D = 0.0 in the base parameters: .* needs a start value > 0"):
         identify([read_step_data(path)], "D", base=base, progress=False)
 
 
 def test_tunable_names_expand_get_and_set():
     proto = ArmParameters.prototype()
-    assert tunable.expand("Kmin,A[4],Kmax,Kmin[2]", proto) == ["Kmin[1]", "Kmin[2]", "Kmin[3]", "A[4]", "Kmax"]
-    assert tunable.get(proto, "D[1]") == 110.0 and tunable.get(proto, "mu") == 2000.0
-    changed = tunable.with_values(proto, {"A[4]": 3e-4, "Kmin[3]": 1234.0, "Kmax": 5e5})
+    assert tunable.expand("Kmin,A[4],Kmax,section[2].Kmin", proto) == ["section[1].Kmin", "section[2].Kmin",
+                                                                        "section[3].Kmin", "A[4]", "Kmax"]
+    assert tunable.unit("section[1].D", proto) == "N.s/m" and tunable.unit("A[2]", proto) == "m2"
+    assert tunable.get(proto, "section[1].D") == 110.0 and tunable.get(proto, "mu") == 2000.0
+    changed = tunable.with_values(proto, {"A[4]": 3e-4, "section[3].Kmin": 1234.0, "Kmax": 5e5})
     assert changed.sections[1].area == (3e-4, proto.sections[1].area[1], proto.sections[1].area[2])
     assert changed.sections[2].Kmin == 1234.0 and changed.Kmax == 5e5
     assert changed.sections[0] == proto.sections[0]
     with pytest.raises(ParameterError, match=r"Kmin = -1.0: expected a finite number >= 0"):
-        tunable.with_values(proto, {"Kmin[1]": -1.0})
+        tunable.with_values(proto, {"section[1].Kmin": -1.0})

@@ -26,12 +26,13 @@ def planar():
 
 @pytest.fixture(scope="module")
 def rows(planar):
-    variations = [sweep.parse_variation("p[9]=4,6"), sweep.parse_variation("Kmin[3]=1500:2000")]
+    variations = [sweep.parse_variation("p[9]=4,6"), sweep.parse_variation("section[3].Kmin=1500:2000")]
     return sweep.sweep(planar, variations, grid=2, stop_time=STOP, output_interval=INTERVAL, progress=False)
 
 
 def test_grid_rows_in_order_with_their_outcomes(rows):
-    assert [(r["p[9]"], r["Kmin[3]"]) for r in rows] == [(4.0, 1500.0), (4.0, 2000.0), (6.0, 1500.0), (6.0, 2000.0)]
+    assert [(r["p[9]"], r["section[3].Kmin"]) for r in rows] == [(4.0, 1500.0), (4.0, 2000.0), (6.0, 1500.0),
+                                                                  (6.0, 2000.0)]
     assert [r["sample"] for r in rows] == [0, 1, 2, 3]
     for r in rows:
         assert "error" not in r
@@ -43,8 +44,8 @@ def test_grid_rows_in_order_with_their_outcomes(rows):
 
 
 def test_outcomes_match_a_direct_simulation(rows):
-    """Sample 2 (p[9] = 6 bar, Kmin[3] = 1500 N/m) simulated here by hand from its definition."""
-    params = tunable.with_values(ArmParameters.prototype(), {"Kmin[3]": 1500.0})
+    """Sample 2 (p[9] = 6 bar, section[3].Kmin = 1500 N/m) simulated here by hand from its definition."""
+    params = tunable.with_values(ArmParameters.prototype(), {"section[3].Kmin": 1500.0})
     arm = ContinuumArm(params, progress=False)
     t = np.arange(0.0, STOP + FINE / 2, FINE)
     p = np.zeros((t.size, 9))
@@ -59,7 +60,7 @@ def test_outcomes_match_a_direct_simulation(rows):
 
 def test_the_table_is_the_same_on_dask(planar, rows):
     distributed = pytest.importorskip("dask.distributed")
-    variations = [sweep.parse_variation("p[9]=4,6"), sweep.parse_variation("Kmin[3]=1500:2000")]
+    variations = [sweep.parse_variation("p[9]=4,6"), sweep.parse_variation("section[3].Kmin=1500:2000")]
     with distributed.LocalCluster(n_workers=2, processes=False, threads_per_worker=1,
                                   dashboard_address=None) as cluster, distributed.Client(cluster) as client:
         on_dask = sweep.sweep(planar, variations, grid=2, stop_time=STOP, output_interval=INTERVAL, client=client,
@@ -68,20 +69,20 @@ def test_the_table_is_the_same_on_dask(planar, rows):
 
 
 def test_write_table_and_read_it_back(rows, tmp_path):
-    path = sweep.write_table(rows + [{"sample": 4, "p[9]": 5.0, "Kmin[3]": 1.0, "error": "failed"}],
+    path = sweep.write_table(rows + [{"sample": 4, "p[9]": 5.0, "section[3].Kmin": 1.0, "error": "failed"}],
                              tmp_path / "t.csv")
     with open(path, newline="") as f:
         table = list(csv.DictReader(f))
-    assert list(table[0])[:3] == ["sample", "p[9]", "Kmin[3]"] and list(table[0])[-1] == "error"
+    assert list(table[0])[:3] == ["sample", "p[9]", "section[3].Kmin"] and list(table[0])[-1] == "error"
     assert float(table[1]["tip[3].x"]) == rows[1]["tip[3].x"]  # repr: every digit
     assert table[4]["error"] == "failed" and table[4]["tip[1].x"] == "" and table[0]["error"] == ""
 
 
 def test_random_samples_are_reproducible_and_within_their_ranges():
-    variations = [sweep.parse_variation("D[1]=50:150"), sweep.parse_variation("p[9]=3,6")]
+    variations = [sweep.parse_variation("section[1].D=50:150"), sweep.parse_variation("p[9]=3,6")]
     a = sweep.samples(variations, random=20, seed=7)
     assert a == sweep.samples(variations, random=20, seed=7) != sweep.samples(variations, random=20, seed=8)
-    assert all(50.0 <= s["D[1]"] <= 150.0 and s["p[9]"] in (3.0, 6.0) for s in a)
+    assert all(50.0 <= s["section[1].D"] <= 150.0 and s["p[9]"] in (3.0, 6.0) for s in a)
     assert len(sweep.samples(variations, grid=3)) == 3 * 2
 
 
@@ -111,10 +112,10 @@ def test_cli_sweep_writes_the_table(tmp_path, capsys):
     (["--vary", "p[3]=1:2", "--grid", "2"], "--vary p[3]: scenario 'planar_bending' has no event on p[3]; its "
                                             "inputs with events are p[1], p[5], p[9]"),
     (["--vary", "Stiffness=1:2", "--grid", "2"], "parameter name 'Stiffness': unknown"),
-    (["--vary", "Kmin[1]=2:1", "--grid", "2"], "--vary 'Kmin[1]=2:1': expected NAME=LOW:HIGH"),
-    (["--vary", "Kmin[1]", "--grid", "2"], "--vary 'Kmin[1]': expected NAME=LOW:HIGH"),
-    (["--vary", "Kmin[1]=-5:-1", "--grid", "2"], "Kmin = -5.0: expected a finite number >= 0"),
-    (["--vary", "Kmin[1]=1:2", "--grid", "0"], "grid = 0: expected an integer >= 1"),
+    (["--vary", "section[1].Kmin=2:1", "--grid", "2"], "--vary 'section[1].Kmin=2:1': expected NAME=LOW:HIGH"),
+    (["--vary", "section[1].Kmin", "--grid", "2"], "--vary 'section[1].Kmin': expected NAME=LOW:HIGH"),
+    (["--vary", "section[1].Kmin=-5:-1", "--grid", "2"], "Kmin = -5.0: expected a finite number >= 0"),
+    (["--vary", "section[1].Kmin=1:2", "--grid", "0"], "grid = 0: expected an integer >= 1"),
 ])
 def test_cli_sweep_refuses_bad_input(tmp_path, capsys, argv, message):
     assert cli.main(["sweep", "planar_bending", *argv, "-o", str(tmp_path / "s.csv")]) == 2

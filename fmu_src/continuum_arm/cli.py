@@ -11,7 +11,7 @@ Examples:
     continuum-arm bench                       # timing figures
     continuum-arm identify step_p1.csv step_p5.csv --fit Kmin,D,A[1],A[5] -o build/fitted.json
     continuum-arm build --params build/fitted.json   # the FMU of the identified arm
-    continuum-arm sweep planar_bending --vary "Kmin[3]=1500:2500" --vary "p[9]=4,6" --grid 3 -o sweep.csv
+    continuum-arm sweep planar_bending --vary "section[3].Kmin=1500:2500" --vary "p[9]=4,6" --grid 3 -o sweep.csv
 """
 from __future__ import annotations
 
@@ -146,8 +146,8 @@ def main(argv: list[str] | None = None) -> int:
                                    "when the data do not identify every fitted parameter.")
     p.add_argument("data", nargs="+", help="step-response CSV files (one per actuator step, as the paper)")
     p.add_argument("--fit", required=True, help="parameters to estimate, comma-separated: per section Kmin, D, "
-                                                "m, Ixx, lmax (all sections, or Kmin[2]), per actuator A (A, "
-                                                "A[4]), arm-wide Kmax, mu")
+                                                "m, Ixx, lmax (all sections, or one: section[2].Kmin), per "
+                                                "actuator A (A, or A[4]), arm-wide Kmax, mu")
     p.add_argument("--params", help="ArmParameters JSON of the other parameters and the start values "
                                     "(default: the prototype)")
     p.add_argument("--tip-sigma", type=float, default=1e-3,
@@ -162,8 +162,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("scenario", help="planar_bending, spatial_two_sections, spatial_three_sections, "
                                     "random_forces or ten_sections")
     p.add_argument("--vary", action="append", required=True,
-                   help="NAME=LOW:HIGH or NAME=V1,V2,..., NAME a parameter (Kmin[1], D, A[4], Kmax, ...) or an "
-                        "input with events in the scenario (p[9]); repeat for several")
+                   help="NAME=LOW:HIGH or NAME=V1,V2,..., NAME an FMU parameter (section[1].Kmin, or D for all "
+                        "sections, A[4], Kmax, ...) or an input with events in the scenario (p[9]); repeat for several")
     samples = p.add_mutually_exclusive_group(required=True)
     samples.add_argument("--grid", type=int, help="full grid, this many points per LOW:HIGH range")
     samples.add_argument("--random", type=int, help="this many uniform random samples")

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 import time
 from dataclasses import dataclass, field
 from os import PathLike
@@ -54,6 +55,7 @@ RELATIVE_SE_LIMIT = 0.25   # a standard error above 25 % of the value: the data 
 RANK_TOLERANCE = 1e-10     # singular values of J below this times the largest count as zero
 TITLE_NAMES = 6            # the figure's title lists the fitted parameters up to this many
 TITLE_HEIGHT = 0.4         # inches kept free for the figure's title
+_LMAX = re.compile(r"^section\[([0-9]+)\]\.lmax$")
 
 
 @dataclass
@@ -108,11 +110,12 @@ class FitResult:
     def text(self) -> str:
         """The report as text (estimates, intervals, correlation, RMS errors, cost)."""
         pct = int(CONFIDENCE * 100)
-        lines = [f"{'parameter':<10} {'start':>11} {'estimate':>11} {'std error':>10} {'rel':>7}  "
+        w = max(len("parameter"), *(len(n) for n in self.names))
+        lines = [f"{'parameter':<{w}} {'start':>11} {'estimate':>11} {'std error':>10} {'rel':>7}  "
                  f"{pct} % interval"]
         for n, u, s, e, se, (lo, hi) in zip(self.names, self.units, self.start, self.estimate, self.std_error,
                                              self.interval):
-            lines.append(f"{n:<10} {s:11.5g} {e:11.5g} {se:10.3g} {se / e:7.2%}  [{lo:.5g}, {hi:.5g}] {u}")
+            lines.append(f"{n:<{w}} {s:11.5g} {e:11.5g} {se:10.3g} {se / e:7.2%}  [{lo:.5g}, {hi:.5g}] {u}")
         lines.append("correlation:")
         width = max(len(n) for n in self.names)
         for n, row in zip(self.names, self.correlation):
@@ -201,14 +204,19 @@ class _Problem:
         return np.stack([(self.residuals_of(t) - r0) / FD_STEP for t in tips], axis=1)
 
 
+def _lmin_below(base: ArmParameters, name: str) -> float | None:
+    """lmin of the section of a fitted ``section[i].lmax``; None for any other name."""
+    match = _LMAX.match(name)
+    return None if match is None else base.sections[int(match.group(1)) - 1].lmin
+
+
 def _bounds(base: ArmParameters, names: list[str], start: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Bounds of theta = log(x / x_start): a factor MAX_FACTOR either way, and lmax above lmin."""
     lower, upper = np.full(start.size, -math.log(MAX_FACTOR)), np.full(start.size, math.log(MAX_FACTOR))
     for k, name in enumerate(names):
-        if name.startswith("lmax["):
-            lmin = base.sections[int(name[5:-1]) - 1].lmin
-            if lmin > 0.0:
-                lower[k] = max(lower[k], math.log(lmin / start[k]) + FD_STEP)
+        lmin = _lmin_below(base, name)
+        if lmin is not None and lmin > 0.0:
+            lower[k] = max(lower[k], math.log(lmin / start[k]) + FD_STEP)
     return lower, upper
 
 
@@ -218,11 +226,12 @@ def _check_start(base: ArmParameters, names: list[str]) -> np.ndarray:
     values = np.array([tunable.get(base, n) for n in names])
     for n, v in zip(names, values):
         if not v > 0.0:
-            problems.append(f"{n} = {float(v)!r} in the base parameters: a fitted parameter is estimated in log scale "
-                            f"and needs a start value > 0 ({tunable.UNITS[n.split('[')[0]]})")
-        if n.startswith("lmax[") and base.sections[int(n[5:-1]) - 1].lmin < 0.0:
-            problems.append(f"{n}: lmin = {base.sections[int(n[5:-1]) - 1].lmin!r} < 0; a fitted lmax needs "
-                            f"lmin >= 0 (it is fitted in log scale above lmin)")
+            problems.append(f"{n} = {float(v)!r} in the base parameters: a fitted parameter is estimated in log "
+                            f"scale and needs a start value > 0 ({tunable.unit(n, base)})")
+        lmin = _lmin_below(base, n)
+        if lmin is not None and lmin < 0.0:
+            problems.append(f"{n}: lmin = {lmin!r} < 0; a fitted lmax needs lmin >= 0 (it is fitted in log scale "
+                            f"above lmin)")
     if problems:
         raise ValueError("cannot fit:\n  " + "\n  ".join(problems))
     return values
@@ -305,7 +314,7 @@ def identify(data: list[StepData], fit: str | list[str], base: ArmParameters | N
     problems += [f"{n} ended at its bound (a factor {MAX_FACTOR:g} from its start, or lmin)" for n in at_bound]
     return FitResult(
         params=problem.params(theta), names=names,
-        units=[tunable.UNITS[n.split("[")[0]] for n in names], start=start, estimate=estimate,
+        units=[tunable.unit(n, base) for n in names], start=start, estimate=estimate,
         std_error=estimate * se_log, interval=interval, correlation=corr, singular_values=sv,
         residual_variance=s2, rms_before=problem.rms(tips_before), rms_after=problem.rms(tips_after),
         n_residuals=n_residuals, n_simulations=problem.n_simulations,

@@ -92,12 +92,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     result = run_identify(paths, args.fit, args.out / "FITTED.json", scheduler=args.scheduler)
     from . import tunable
 
-    print(f"\n{'parameter':<10} {'truth':>10} {'estimate':>10} {'error':>8}  in the {CONFIDENCE:.0%} interval")
+    print(f"\n{'parameter':<15} {'truth':>10} {'estimate':>10} {'error':>8}  in the {CONFIDENCE:.0%} interval")
     worst = 0.0
     for name, est, (lo, hi) in zip(result.names, result.estimate, result.interval):
         true = tunable.get(hidden, name)
         worst = max(worst, abs(est / true - 1.0))
-        print(f"{name:<10} {true:10.5g} {est:10.5g} {est / true - 1.0:+8.2%}  {'yes' if lo <= true <= hi else 'NO'}")
+        print(f"{name:<15} {true:10.5g} {est:10.5g} {est / true - 1.0:+8.2%}  {'yes' if lo <= true <= hi else 'NO'}")
     print(f"largest error {worst:.2%}; {result.n_simulations} simulations in {result.wall_time:.1f} s")
     return 0
 

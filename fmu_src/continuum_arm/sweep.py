@@ -3,13 +3,14 @@
 A sweep runs a scenario (``scenarios/NAME.py``, the paper's experiments of Sec. 4.4, 5.4-5.6) with the
 library's `simulation.simulate` (not the FMU) for every sample of some varied quantities:
 
-- arm parameters by name (`tunable`: ``Kmin[1]``, ``D``, ``A[4]``, ``Kmax`` ...; a bare name sets every
-  section or actuator to the same value), or
+- arm parameters by their FMU names (`tunable`: ``section[1].Kmin``, ``D``, ``A[4]``, ``Kmax`` ...; a
+  bare name sets every section or actuator to the same value), or
 - scenario inputs ``p[k]`` / ``tau[k]``: the value of every event of that input.
 
 The scenario's start values (FMU names: ``q0[k]``, ``rtol``, ``atol``, parameters) apply as in its FMU
-runs, the varied values on top. Samples are a full grid (``--grid N`` points per range, or the listed values) or a uniform random sample
-(``--random N --seed S``). The simulations run through `batch.run_many`, locally or on a Dask cluster.
+runs, the varied values on top. Samples are a full grid (``--grid N`` points per range, or the listed
+values) or a uniform random sample (``--random N --seed S``). The simulations run through
+`batch.run_many`, locally or on a Dask cluster.
 Each row of the table: the sample number, the varied values, the final section tips, the settling time of
 every held stretch of the inputs (`scenarios.analysis.analyse`: every tip within 2 % of its travel of the
 static equilibrium; empty when it has not settled), the peak tip speed and, when the simulation failed,
@@ -55,8 +56,8 @@ class Variation:
 
 
 def parse_variation(text: str) -> Variation:
-    """``NAME=LOW:HIGH`` (a range) or ``NAME=V1,V2,...`` (values), e.g. ``Kmin[1]=1500:2500``, ``p[9]=3,6``."""
-    expected = "expected NAME=LOW:HIGH or NAME=V1,V2,... (e.g. Kmin[1]=1500:2500 or p[9]=3,4.5,6)"
+    """``NAME=LOW:HIGH`` (a range) or ``NAME=V1,V2,...`` (values), e.g. ``section[1].Kmin=1500:2500``, ``p[9]=3,6``."""
+    expected = "expected NAME=LOW:HIGH or NAME=V1,V2,... (e.g. section[1].Kmin=1500:2500 or p[9]=3,4.5,6)"
     name, sep, spec = text.partition("=")
     if not sep or not name.strip() or not spec.strip():
         raise ValueError(f"--vary {text!r}: {expected}")

@@ -66,10 +66,15 @@ def _check(args: argparse.Namespace) -> int:
 
 
 def _identify(args: argparse.Namespace) -> int:
+    from .batch import BatchError
     from .identify import run_identify
 
-    result = run_identify(args.data, args.fit, args.output, params_path=args.params, tip_sigma=args.tip_sigma,
-                          order=args.order, scheduler=args.scheduler, max_workers=args.workers)
+    try:
+        result = run_identify(args.data, args.fit, args.output, params_path=args.params,
+                              tip_sigma=args.tip_sigma, order=args.order, scheduler=args.scheduler,
+                              max_workers=args.workers)
+    except BatchError as err:  # a candidate the solver cannot integrate: say which, as for bad input
+        raise ValueError(f"a simulation of the fit failed: {err}") from err
     return 0 if result.identifiable else 1
 
 

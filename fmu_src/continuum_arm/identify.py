@@ -40,7 +40,7 @@ from .stepdata import AXES, StepData, read_step_data
 
 __all__ = ["FitResult", "identify", "plot_fit", "run_identify"]
 
-TIP_SIGMA = 1e-3       # m, standard deviation of a measured tip coordinate (a two-camera system, Sec. 4.3)
+TIP_SIGMA = 1e-3       # m, standard deviation of a measured tip coordinate (about a two-camera system's)
 MAX_FACTOR = 100.0     # an estimate stays within a factor 100 of its start (bounds of the log parameters)
 FD_STEP = 1e-3         # forward-difference step of the Jacobian in log parameters (0.1 % of the value)
 XTOL = 1e-5            # stop when a step changes the parameters by less than ~1e-5 of their values ...
@@ -117,9 +117,8 @@ class FitResult:
                                              self.interval):
             lines.append(f"{n:<{w}} {s:11.5g} {e:11.5g} {se:10.3g} {se / e:7.2%}  [{lo:.5g}, {hi:.5g}] {u}")
         lines.append("correlation:")
-        width = max(len(n) for n in self.names)
         for n, row in zip(self.names, self.correlation):
-            lines.append(f"  {n:<{width}} " + " ".join(f"{c:+6.3f}" for c in row))
+            lines.append(f"  {n:<{w}} " + " ".join(f"{c:+6.3f}" for c in row))
         lines.append("RMS tip error (mm), before -> after:")
         for key in self.rms_before:
             lines.append(f"  {key}: {self.rms_before[key] * 1e3:.3f} -> {self.rms_after[key] * 1e3:.3f}")

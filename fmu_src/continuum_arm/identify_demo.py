@@ -34,7 +34,7 @@ TRUTH_D = (95.0, 105.0, 75.0)           # N s/m
 TRUTH_AREA = (2.6e-4, 2.4e-4, 3.0e-4)   # m^2, the three actuators of a section alike
 
 CAMERA_NOISE = 1e-3       # m, standard deviation of each measured tip coordinate (two-camera system)
-CAMERA_RATE = 30.0        # Hz, Sec. 4.3: the tips were recorded at 30 frames per second
+CAMERA_RATE = 30.0        # Hz, frame rate of the synthetic cameras (the scenarios' output rate, 30 Hz)
 TRUTH_RTOL = 1e-10        # solver tolerances of the synthetic recordings: far below the noise
 TRUTH_ATOL = 1e-12
 STEPS = ((0.1, 3.5), (1.5, 4.5))   # (s, bar): each actuator's pressure steps, from 0 bar

@@ -4,6 +4,10 @@ the same results as running the jobs in this process, in job order; failures nam
 from __future__ import annotations
 
 import json
+import os
+import subprocess
+import sys
+import time
 
 import numpy as np
 import pytest
@@ -16,6 +20,13 @@ from continuum_arm.stepdata import read_step_data
 distributed = pytest.importorskip("dask.distributed")
 
 RESULT_FIELDS = ("t", "q", "dq", "tips", "p_limited")
+
+
+@pytest.fixture(scope="module", autouse=True)
+def local_workers():
+    """Stop the local worker processes of this module's batches at its end (`batch.shutdown_local`)."""
+    yield
+    batch.shutdown_local()
 
 
 @pytest.fixture(scope="module")
@@ -91,3 +102,29 @@ def test_the_fit_is_the_same_on_dask(cluster, tmp_path):
         assert np.array_equal(local.estimate, on_dask.estimate)
         assert np.array_equal(local.std_error, on_dask.std_error)
         assert local.n_simulations == on_dask.n_simulations
+
+
+def test_local_workers_leave_when_their_parent_ends_abruptly():
+    """A process that ends with os._exit (as the test session does) runs no exit handler; its local
+    workers notice within batch.PARENT_POLL and leave instead of idling on."""
+    script = ("import os, sys\n"
+              "from continuum_arm import batch\n"
+              "pids = set(batch.run_many([os.getpid] * 8, max_workers=2))\n"
+              "print(' '.join(map(str, sorted(pids))), flush=True)\n"
+              "os._exit(0)\n")
+    out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, check=True,
+                         env={**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)}, timeout=60).stdout
+    workers = [int(pid) for pid in out.split()]
+    assert workers and os.getpid() not in workers
+    deadline = time.monotonic() + 10 * batch.PARENT_POLL
+
+    def alive(pid: int) -> bool:
+        try:
+            os.kill(pid, 0)
+        except ProcessLookupError:
+            return False
+        return True
+
+    while any(alive(pid) for pid in workers) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert not any(alive(pid) for pid in workers)

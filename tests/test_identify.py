@@ -16,13 +16,20 @@ import json
 import numpy as np
 import pytest
 
-from continuum_arm import cli, identify_demo, tunable
+from continuum_arm import batch, cli, identify_demo, tunable
 from continuum_arm.identify import identify, report_paths
 from continuum_arm.parameters import ArmParameters, ParameterError
 from continuum_arm.stepdata import StepDataError, read_step_data, write_step_data
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 TRUTH_TOLERANCE = 0.05  # the issue: every estimate within 5 % of the truth
+
+
+@pytest.fixture(scope="module", autouse=True)
+def local_workers():
+    """Stop the local worker processes of this module's batches at its end (`batch.shutdown_local`)."""
+    yield
+    batch.shutdown_local()
 
 
 TEST_STEPS = ((0.1, 3.5), (1.0, 4.5))  # (s, bar): the demo's two step sizes, recorded 2 s instead of 3 s

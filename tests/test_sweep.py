@@ -8,7 +8,7 @@ import csv
 import numpy as np
 import pytest
 
-from continuum_arm import cli, simulation, sweep, tunable
+from continuum_arm import batch, cli, simulation, sweep, tunable
 from continuum_arm.arm import ContinuumArm
 from continuum_arm.parameters import ArmParameters
 from continuum_arm.scenarios import load_scenario
@@ -17,6 +17,13 @@ from continuum_arm.simulation import IntegrationError, simulate
 STOP = 3.0               # s: planar_bending's first step (p[9] at 0 s) only, settled
 INTERVAL = 1.0 / 300.0   # s, output interval of the sweep under test
 FINE = 1.0 / 3000.0      # s, the sampling of the oracle's tips for the peak speed
+
+
+@pytest.fixture(scope="module", autouse=True)
+def local_workers():
+    """Stop the local worker processes of this module's batches at its end (`batch.shutdown_local`)."""
+    yield
+    batch.shutdown_local()
 
 
 @pytest.fixture(scope="module")

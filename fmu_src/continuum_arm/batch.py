@@ -34,6 +34,7 @@ from .simulation import DEFAULT_ATOL, DEFAULT_RTOL
 __all__ = ["BatchError", "SimulationJob", "cached_arm", "connected", "run_many", "shutdown_local"]
 
 START_METHOD = "spawn"  # worker processes start from a fresh interpreter: no forked ctypes/CVODE state
+PARENT_POLL = 1.0       # s, how often a local worker checks that the process that started it still runs
 
 _local: dict[int, ProcessPoolExecutor] = {}  # the local pools, by number of workers, reused across batches
 
@@ -87,10 +88,25 @@ def _call(job: Callable[[], Any]) -> Any:
     return job()
 
 
+def _exit_with(parent: int) -> None:
+    """Worker initializer: leave when the parent is gone. A parent that ends without running its exit
+    handlers (os._exit, as the test session does, or a kill) would otherwise leave idle workers behind."""
+    import threading
+    import time
+
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(PARENT_POLL)
+        os._exit(0)
+
+    threading.Thread(target=watch, name="parent-watch", daemon=True).start()
+
+
 def _local_pool(max_workers: int | None) -> ProcessPoolExecutor:
     n = max_workers or os.cpu_count() or 1
     if n not in _local:
-        _local[n] = ProcessPoolExecutor(n, mp_context=multiprocessing.get_context(START_METHOD))
+        _local[n] = ProcessPoolExecutor(n, mp_context=multiprocessing.get_context(START_METHOD),
+                                        initializer=_exit_with, initargs=(os.getpid(),))
     return _local[n]
 
 

@@ -1,5 +1,6 @@
 """Post-processing of FMU results with the library: the arm of an FMU, result columns, section tips, and
-the static equilibrium at the end of every held stretch of the inputs."""
+the static equilibrium at the end of every held stretch of the inputs (with a payload, its weight on its
+tip: `Scenario.rest_tip_forces`)."""
 from __future__ import annotations
 
 from pathlib import Path
@@ -7,13 +8,12 @@ from typing import Any
 
 import numpy as np
 
+from .. import statics
 from ..parameters import ArmParameters
 from .definitions import TIME_EPS, Scenario
 from .runner import _fmu_sections
 
 SETTLE_FRACTION = 0.02        # settled: every tip within 2 % of the step's tip travel of its place at rest (q*)
-EQUILIBRIUM_FD_STEP = 1e-7    # m, central-difference step of dG/dq in the static equilibrium solve
-EQUILIBRIUM_FORCE_TOL = 1e-9  # N, q* is accepted where |G + K q - tau| is below this
 
 
 def arm_of(scenario: Scenario, fmu: Path):
@@ -47,54 +47,7 @@ def tips_of(result: np.ndarray, n_sections: int) -> np.ndarray:
 
 def held_forces(inputs: np.ndarray, n_dof: int, t: float) -> np.ndarray:
     """The tau inputs (N) held at time t (the value after any step at t)."""
-    rows = np.flatnonzero(inputs["time"] <= t + TIME_EPS)
-    row = inputs[rows[-1]]
-    return np.array([row[f"tau[{k + 1}]"] if f"tau[{k + 1}]" in inputs.dtype.names else 0.0
-                     for k in range(n_dof)])
-
-
-def equilibrium_residual(arm, params: ArmParameters, q: np.ndarray, p_limited: np.ndarray,
-                         tau: np.ndarray) -> np.ndarray:
-    """G(q) + K(q) q - tau_e per actuator (N), tau_e = tau + A p_limited: zero at rest (Eq. 58)."""
-    from ..actuation import pressure_to_force
-
-    tau_e = tau + pressure_to_force(p_limited, params.per_actuator("area"))
-    return arm.gravity_force(q) + arm.elastic_force(q) - tau_e
-
-
-def static_equilibrium(arm, params: ArmParameters, q_start: np.ndarray, p_limited: np.ndarray,
-                       tau: np.ndarray) -> np.ndarray | None:
-    """The pose q* nearest `q_start` with G(q*) + K(q*) q* = tau + A p_limited (Newton, scipy hybr).
-
-    The Jacobian is the elastic tangent stiffness plus dG/dq by central differences. Near l = 0 the
-    tangent stiffness of the tanh limit law is ~5e5 N/m, so a pose 1e-8 m from q* already leaves a
-    force residual of ~5e-3 N: the distance |q - q*| is the better measure of "at rest".
-    None when the solver finds none within EQUILIBRIUM_FORCE_TOL (far from rest, the elastic law has
-    several equilibria).
-    """
-    from scipy.optimize import root
-
-    from ..actuation import elastic_stiffness
-
-    law = (params.per_actuator("Kmin"), params.Kmax, params.mu, params.per_actuator("lmin"),
-           params.per_actuator("lmax"))
-    n = q_start.size
-
-    def residual(q):
-        return equilibrium_residual(arm, params, q, p_limited, tau)
-
-    def jacobian(q):
-        J = np.diag(elastic_stiffness(q, *law))
-        for j in range(n):
-            e = np.zeros(n)
-            e[j] = EQUILIBRIUM_FD_STEP
-            J[:, j] += (arm.gravity_force(q + e) - arm.gravity_force(q - e)) / (2.0 * EQUILIBRIUM_FD_STEP)
-        return J
-
-    solution = root(residual, np.asarray(q_start, dtype=float), jac=jacobian, method="hybr",
-                    options={"xtol": 1e-13})
-    # hybr's own step test can fail at a start already at rest (no progress left to make below round-off)
-    return solution.x if np.abs(solution.fun).max() < EQUILIBRIUM_FORCE_TOL else None
+    return held_inputs(inputs, [f"tau[{k + 1}]" for k in range(n_dof)], t)
 
 
 def segments(scenario: Scenario, stop_time: float) -> list[tuple[float, float]]:
@@ -104,7 +57,7 @@ def segments(scenario: Scenario, stop_time: float) -> list[tuple[float, float]]:
     return list(zip(starts, starts[1:] + [stop_time]))
 
 
-def analyse(scenario: Scenario, result: np.ndarray, inputs: np.ndarray, arm, params: ArmParameters) -> dict:
+def analyse(scenario: Scenario, result: np.ndarray, inputs: np.ndarray, arm) -> dict:
     """Final tips, and for every held stretch of the inputs: its static equilibrium q*, the settling
     time towards it, and |dq|, |q - q*| and the force residual at its end."""
     t = np.asarray(result["time"], dtype=float)
@@ -122,8 +75,10 @@ def analyse(scenario: Scenario, result: np.ndarray, inputs: np.ndarray, arm, par
         inside = np.flatnonzero((t >= start - TIME_EPS) & (t <= end + TIME_EPS))
         last = inside[-1]
         tau = held_forces(inputs, ndof, start)
-        residual = equilibrium_residual(arm, params, q[last], p_lim[last], tau)
-        q_star = static_equilibrium(arm, params, q[last], p_lim[last], tau)
+        loads = {"tau": tau, "p": p_lim[last], "tip_forces": scenario.rest_tip_forces()}   # a payload: its weight
+        residual = statics.residual(arm, q[last], **loads)
+        rest = statics.equilibrium(arm, q0=q[last], **loads)
+        q_star = rest.q if rest.converged else None
         segment: dict[str, Any] = {"start": start, "end": float(t[last]), "settling_time": None,
                                    "settling_band": None, "distance_to_equilibrium_q": None,
                                    "distance_to_equilibrium_tips": None}
@@ -149,3 +104,36 @@ def analyse(scenario: Scenario, result: np.ndarray, inputs: np.ndarray, arm, par
         })
         out["segments"].append(segment)
     return out
+
+
+BOUND_WINDOW = 2.0      # s, how long from the start the coupling error bound is computed (its cost grows as t^2)
+BOUND_GRID = 1.0 / 256  # s, sample interval of the monolithic run the bound is computed on
+
+
+def compare_with_monolithic(scenario: Scenario, result: np.ndarray, inputs: np.ndarray, arm,
+                            progress: bool = False) -> dict[str, Any]:
+    """A two-FMU run (a payload scenario) against the monolithic library simulation of arm and payload in
+    one ODE (`coupled.simulate_with_payload`) on the same held inputs: the payload tip's deviation at
+    the result's times, and over the first BOUND_WINDOW s the first-order bound on it for the scenario's
+    coupling step (`coupled.coupling_error_bound`)."""
+    from ..coupled import coupling_error_bound, simulate_with_payload
+
+    section = scenario.coupled_section - 1
+    t = np.asarray(result["time"], dtype=float)
+    names = [f"p[{k + 1}]" for k in range(scenario.n_dof)], [f"tau[{k + 1}]" for k in range(scenario.n_dof)]
+    p, tau = (np.array([held_inputs(inputs, cols, s) for s in t]) for cols in names)
+    mono = simulate_with_payload(arm, scenario.payload, t, np.zeros(arm.n_dof), np.zeros(arm.n_dof), tau=tau, p=p,
+                                 section=section, progress=progress)
+    deviation = np.linalg.norm(tips_of(result, scenario.n_sections)[:, section] - mono.tips[:, section], axis=1)
+    fine = np.arange(0.0, min(BOUND_WINDOW, t[-1]) + TIME_EPS, BOUND_GRID)
+    p_fine, tau_fine = (np.array([held_inputs(inputs, cols, s) for s in fine]) for cols in names)
+    mono_fine = simulate_with_payload(arm, scenario.payload, fine, np.zeros(arm.n_dof), np.zeros(arm.n_dof),
+                                      tau=tau_fine, p=p_fine, section=section)
+    bound = coupling_error_bound(arm, scenario.payload, mono_fine, scenario.coupling_step, section=section)
+    return {"monolithic": mono, "deviation": deviation, "bound_t": fine, "bound": bound}
+
+
+def held_inputs(inputs: np.ndarray, names: list[str], t: float) -> np.ndarray:
+    """The inputs `names` held at time t (the value after any step at t; absent columns are 0)."""
+    row = inputs[np.flatnonzero(inputs["time"] <= t + TIME_EPS)[-1]]
+    return np.array([row[name] if name in inputs.dtype.names else 0.0 for name in names])

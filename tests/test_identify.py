@@ -150,24 +150,28 @@ def test_cli_identify_exits_1_when_a_parameter_is_not_identifiable(tmp_path, cap
 
 
 def test_force_inputs_and_a_start_pose_reach_the_simulation(tmp_path):
-    """A recording with tau[k] inputs (N) and a q0 row, written here by hand: the fit recovers K_min,
-    which it can only do if the forces and the start pose of the file are the ones it simulates."""
+    """A recording with tau[k] inputs, a force on the tip (N) and a q0 row, written here by hand: the fit
+    recovers K_min, which it can only do if the forces and the start pose of the file are the ones it
+    simulates."""
     base = ArmParameters.uniform(1)
     hidden = tunable.with_values(base, {"section[1].Kmin": 2100.0})
     t = np.arange(31) / 30.0  # 30 Hz for 1 s; t[6] is exactly 0.2
     tau = np.zeros((t.size, 3))
     tau[t >= 0.2, 1] = 120.0  # N on actuator 2 from 0.2 s
     q0 = np.array([0.01, 0.0, 0.005])
-    tips = simulate(ContinuumArm(hidden, progress=False), t, q0, np.zeros(3), tau=tau).tips
-    rows = ['"time","tau[2]","tip[1].x","tip[1].y","tip[1].z","q0[1]","q0[2]","q0[3]"',
-            f"0.0,0.0,,,,{q0[0]},{q0[1]},{q0[2]}"]
-    rows += [f"{float(tk)!r},{'' if tk != 0.2 else 120.0},{float(x)!r},{float(y)!r},{float(z)!r},,,"
+    tip_force = np.zeros((t.size, 1, 3))
+    tip_force[:, 0, 1] = -2.0  # N along -y on the tip, from the start
+    tips = simulate(ContinuumArm(hidden, progress=False), t, q0, np.zeros(3), tau=tau, tip_forces=tip_force).tips
+    rows = ['"time","tau[2]","tip[1].Fy","tip[1].x","tip[1].y","tip[1].z","q0[1]","q0[2]","q0[3]"',
+            f"0.0,0.0,-2.0,,,,{q0[0]},{q0[1]},{q0[2]}"]
+    rows += [f"{float(tk)!r},{'' if tk != 0.2 else 120.0},,{float(x)!r},{float(y)!r},{float(z)!r},,,"
              for tk, (x, y, z) in zip(t, tips[:, 0])]
-    rows.insert(2 + int(np.flatnonzero(t >= 0.2)[0]), "0.2,0.0,,,,,,")  # the step: before, then after
+    rows.insert(2 + int(np.flatnonzero(t >= 0.2)[0]), "0.2,0.0,,,,,,,")  # the step: before, then after
     path = tmp_path / "forces.csv"
     path.write_text("\n".join(rows) + "\n")
     data = read_step_data(path)
     assert data.inputs(3)[0][:, 1].tolist() == tau[:, 1].tolist()
+    assert np.array_equal(data.tip_forces(1), tip_force)
     result = identify([data], "Kmin", base=base, tip_sigma=1e-4, progress=False)
     assert result.estimate[0] == pytest.approx(2100.0, rel=1e-3)
     assert result.rms_after["all"] < 1e-5  # noise-free data: the fit reproduces them

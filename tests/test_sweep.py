@@ -105,6 +105,12 @@ def test_a_failed_simulation_becomes_a_row_with_its_error(planar, monkeypatch):
     assert row == {"sample": 0, "p[9]": 6.0, "error": "CVODE failed at t = 0.5 s"}
 
 
+def test_a_two_fmu_scenario_is_refused():
+    """The payload scenario couples a second FMU; the library's simulate runs the arm alone."""
+    with pytest.raises(ValueError, match="scenario 'payload' couples a payload FMU to the arm; a sweep simulates"):
+        sweep.sweep(load_scenario("payload"), [sweep.parse_variation("D=90")], grid=1, progress=False)
+
+
 def test_cli_sweep_writes_the_table(tmp_path, capsys):
     out = tmp_path / "sweep.csv"
     assert cli.main(["sweep", "planar_bending", "--vary", "p[9]=4,6", "--grid", "1", "--stop-time", "0.8",

@@ -61,13 +61,15 @@ def cached_arm(params_json: str, order: int):
 @dataclass(frozen=True)
 class SimulationJob:
     """One `simulation.simulate` run from plain data: parameters as a JSON string of
-    `ArmParameters.to_dict`, the sample times, the start pose and the held input samples (`simulate`)."""
+    `ArmParameters.to_dict`, the sample times, the start pose and the held input samples (`simulate`:
+    tau, p, and tip_forces (n_t, N, 3) or None)."""
 
     params_json: str
     t_eval: np.ndarray
     q0: np.ndarray
     tau: np.ndarray
     p: np.ndarray
+    tip_forces: np.ndarray | None = None
     order: int = 11
     rtol: float = DEFAULT_RTOL
     atol: float = DEFAULT_ATOL
@@ -81,7 +83,7 @@ class SimulationJob:
 
         arm = cached_arm(self.params_json, self.order)
         return simulate(arm, self.t_eval, self.q0, np.zeros_like(self.q0), tau=self.tau, p=self.p,
-                        rtol=self.rtol, atol=self.atol)
+                        tip_forces=self.tip_forces, rtol=self.rtol, atol=self.atol)
 
 
 def _call(job: Callable[[], Any]) -> Any:

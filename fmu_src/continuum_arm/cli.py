@@ -203,7 +203,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seed", type=int, default=0, help="seed of --random (default 0)")
     p.add_argument("--params", help="ArmParameters JSON of the arm (default: the scenario's)")
     p.add_argument("--stop-time", type=float, help="s (default: the scenario's)")
-    p.add_argument("--output-interval", type=float, help="s, the sample grid of the outcomes (default 1/30)")
+    p.add_argument("--output-interval", type=float, help="s, the sample grid of the outcomes (default: the scenario's)")
     p.add_argument("-o", "--output", type=Path, required=True, help="the table, .csv")
     _add_batch_options(p)
     p.set_defaults(func=_sweep)

@@ -141,6 +141,7 @@ class _Problem:
         self.client, self.max_workers, self.progress = client, max_workers, progress
         n_dof = base.n_dof
         self.inputs = [d.inputs(n_dof) for d in data]
+        self.tip_forces = [d.tip_forces(base.n_sections) if d.force_index else None for d in data]
         self.q0 = [d.start_pose(n_dof) for d in data]
         self.measured = [d.measured_tips(base.n_sections) for d in data]
         self.masks = [np.isfinite(m) for m in self.measured]
@@ -159,8 +160,8 @@ class _Problem:
         jobs = []
         for theta in thetas:
             params_json = json.dumps(self.params(theta).to_dict())
-            for d, (tau, p), q0 in zip(self.data, self.inputs, self.q0):
-                jobs.append(batch.SimulationJob(params_json, d.t, q0, tau, p, order=self.order,
+            for d, (tau, p), forces, q0 in zip(self.data, self.inputs, self.tip_forces, self.q0):
+                jobs.append(batch.SimulationJob(params_json, d.t, q0, tau, p, tip_forces=forces, order=self.order,
                                                 rtol=FIT_RTOL, atol=FIT_ATOL, label=d.source))
         results = batch.run_many(jobs, self.client, self.max_workers, progress=self.progress)
         self.n_simulations += len(jobs)

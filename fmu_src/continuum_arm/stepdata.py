@@ -4,10 +4,11 @@ The paper gave each actuator a pressure step, filmed the section tips and tuned 
 simulation matched (Sec. 4.3). One such experiment is one CSV file in the layout of ``data/``:
 
 - ``"time"`` (s), non-decreasing; the first row is the start of the experiment.
-- inputs ``p[k]`` (bar) and/or ``tau[k]`` (N), 1-based actuator numbers: the value of a row is held from
-  its time to the next row's (zero-order hold, as the FMU's inputs); a step is two rows at one time, the
-  value before and the value after. An empty input cell keeps the previous row's value (0 in the first
-  row); an input without a column is 0 throughout.
+- inputs ``p[k]`` (bar) and/or ``tau[k]`` (N), 1-based actuator numbers, and forces at the section tips
+  ``tip[i].Fx``, ``tip[i].Fy``, ``tip[i].Fz`` (N, task frame; e.g. a payload's weight), as the FMU's:
+  the value of a row is held from its time to the next row's (zero-order hold); a step is two rows at
+  one time, the value before and the value after. An empty input cell keeps the previous row's value
+  (0 in the first row); an input without a column is 0 throughout.
 - measured section tips ``tip[i].x``, ``tip[i].y``, ``tip[i].z`` (m, task frame), any subset, at any rows;
   an empty cell is "not measured at this time". Where one time has several rows, the last value counts.
 - optional start pose ``q0[k]`` (m), every k = 1..3N, in the first row only; without it the arm starts
@@ -34,8 +35,9 @@ __all__ = ["AXES", "StepData", "StepDataError", "held_at", "read_step_data", "wr
 AXES = "xyz"
 _INPUT = re.compile(r"^(p|tau)\[([1-9][0-9]*)\]$")
 _TIP = re.compile(r"^tip\[([1-9][0-9]*)\]\.([xyz])$")
+_TIP_FORCE = re.compile(r"^tip\[([1-9][0-9]*)\]\.F([xyz])$")
 _Q0 = re.compile(r"^q0\[([1-9][0-9]*)\]$")
-_EXPECTED_COLUMNS = '"time", p[k] (bar), tau[k] (N), tip[i].x/.y/.z (m), q0[k] (m)'
+_EXPECTED_COLUMNS = '"time", p[k] (bar), tau[k] (N), tip[i].Fx/.Fy/.Fz (N), tip[i].x/.y/.z (m), q0[k] (m)'
 
 
 class StepDataError(ValueError):
@@ -51,8 +53,9 @@ class StepData:
     """One recorded experiment on the sample grid `t` (the union of its row times, increasing).
 
     p, tau: (n_t, n_p), (n_t, n_tau) held input values from t[k] on, for the actuators `p_index`,
-    `tau_index` (0-based); tips: (n_t, n_tip) measured values, NaN where not measured, of the columns
-    `tip_index` ((section, axis), 0-based); q0: the start pose (3N,) or None (straight).
+    `tau_index` (0-based); forces: (n_t, n_f) held tip forces of `force_index` ((section, axis),
+    0-based); tips: (n_t, n_tip) measured values, NaN where not measured, of the columns `tip_index`
+    ((section, axis), 0-based); q0: the start pose (3N,) or None (straight).
     """
 
     source: str
@@ -61,6 +64,8 @@ class StepData:
     p: np.ndarray
     tau_index: tuple[int, ...]
     tau: np.ndarray
+    force_index: tuple[tuple[int, int], ...]
+    forces: np.ndarray
     tip_index: tuple[tuple[int, int], ...]
     tips: np.ndarray
     q0: np.ndarray | None
@@ -83,10 +88,11 @@ class StepData:
                 if k >= n_dof:
                     problems.append(f"column {name}[{k + 1}]: the arm has {n_dof} actuators "
                                     f"({name}[1]..{name}[{n_dof}])")
-        for i, a in self.tip_index:
-            if i >= n_sections:
-                problems.append(f"column tip[{i + 1}].{AXES[a]}: the arm has {n_sections} sections "
-                                f"(tip[1]..tip[{n_sections}])")
+        for index, prefix in ((self.tip_index, ""), (self.force_index, "F")):
+            for i, a in index:
+                if i >= n_sections:
+                    problems.append(f"column tip[{i + 1}].{prefix}{AXES[a]}: the arm has {n_sections} sections "
+                                    f"(tip[1]..tip[{n_sections}])")
         if self.q0 is not None and self.q0.size != n_dof:
             problems.append(f"q0: {self.q0.size} values (q0[1]..q0[{self.q0.size}]), expected {n_dof}, one per "
                             f"actuator of the arm")
@@ -99,6 +105,13 @@ class StepData:
         tau[:, list(self.tau_index)] = self.tau
         p[:, list(self.p_index)] = self.p
         return tau, p
+
+    def tip_forces(self, n_sections: int) -> np.ndarray:
+        """The held forces at the section tips as the (n_t, N, 3) samples of `simulation.simulate` (N)."""
+        out = np.zeros((self.t.size, n_sections, 3))
+        for c, (i, a) in enumerate(self.force_index):
+            out[:, i, a] = self.forces[:, c]
+        return out
 
     def start_pose(self, n_dof: int) -> np.ndarray:
         return np.zeros(n_dof) if self.q0 is None else self.q0.copy()
@@ -134,13 +147,15 @@ def read_step_data(path: str | PathLike) -> StepData:
     problems: list[str] = []
     if "time" not in header:
         problems.append(f'no "time" column; the columns are {header}')
-    columns: dict[str, dict[int, int]] = {"p": {}, "tau": {}, "q0": {}}
+    columns: dict[str, dict] = {"p": {}, "tau": {}, "q0": {}, "F": {}}
     tip_columns: dict[tuple[int, int], int] = {}
     for c, name in enumerate(header):
         if name == "time":
             continue
         if (m := _INPUT.match(name)):
             columns[m.group(1)][int(m.group(2)) - 1] = c
+        elif (m := _TIP_FORCE.match(name)):
+            columns["F"][(int(m.group(1)) - 1, AXES.index(m.group(2)))] = c
         elif (m := _TIP.match(name)):
             tip_columns[(int(m.group(1)) - 1, AXES.index(m.group(2)))] = c
         elif (m := _Q0.match(name)):
@@ -196,7 +211,7 @@ def read_step_data(path: str | PathLike) -> StepData:
 
     t = np.unique(time)  # the sample grid; rows at one time collapse, the last one counts
 
-    def held(index: dict[int, int]) -> tuple[tuple[int, ...], np.ndarray]:
+    def held(index: dict) -> tuple[tuple, np.ndarray]:
         keys = tuple(sorted(index))
         block = values[:, [index[k] for k in keys]].reshape(len(body), len(keys))
         for r in range(len(body)):  # an empty input cell keeps the previous value (0 in the first row)
@@ -206,13 +221,14 @@ def read_step_data(path: str | PathLike) -> StepData:
 
     p_index, p = held(columns["p"])
     tau_index, tau = held(columns["tau"])
+    force_index, forces = held(columns["F"])
     tip_index = tuple(sorted(tip_columns))
     tips = np.full((t.size, len(tip_index)), np.nan)
     for c, key in enumerate(tip_index):
         column = values[:, tip_columns[key]]
         for r in np.flatnonzero(~np.isnan(column)):
             tips[np.searchsorted(t, time[r]), c] = column[r]
-    return StepData(source, t, p_index, p, tau_index, tau, tip_index, tips, q0)
+    return StepData(source, t, p_index, p, tau_index, tau, force_index, forces, tip_index, tips, q0)
 
 
 def write_step_data(path: str | PathLike, t_rows: np.ndarray, p_rows: np.ndarray | None,

@@ -153,7 +153,7 @@ class SweepJob:
             for a, axis in enumerate(AXES):
                 row[f"tip[{i + 1}].{axis}"] = float(result.tips[-1, i, a])
         record = _as_fmu_result(result, n, n_dof)
-        summary = analysis.analyse(scenario, record, inputs, arm, params)
+        summary = analysis.analyse(scenario, record, inputs, arm)
         for k, segment in enumerate(summary["segments"]):
             row[f"settling_time[{k + 1}]"] = segment["settling_time"]
         step = TIP_SPEED_STEP
@@ -183,8 +183,9 @@ def sweep(scenario: Scenario, variations: list[Variation], grid: int | None = No
           output_interval: float | None = None, order: int = 11, client: Any = None,
           max_workers: int | None = None, progress: bool = True) -> list[dict[str, Any]]:
     """The rows of the sweep (module docstring), one per sample, in sample order."""
-    from .scenarios.runner import OUTPUT_INTERVAL
-
+    if scenario.payload is not None:
+        raise ValueError(f"scenario {scenario.name!r} couples a payload FMU to the arm; a sweep simulates the arm "
+                         f"alone (the library's simulate), not a two-FMU system")
     base = scenario.params() if base is None else base
     if base.n_sections != scenario.n_sections:
         raise ValueError(f"base parameters: {base.n_sections} sections, scenario {scenario.name!r} needs "
@@ -193,7 +194,7 @@ def sweep(scenario: Scenario, variations: list[Variation], grid: int | None = No
     stop = scenario.stop_time if stop_time is None else float(stop_time)
     if not (np.isfinite(stop) and stop > 0.0):
         raise ValueError(f"stop_time = {stop_time!r}: expected a finite number of seconds > 0")
-    interval = OUTPUT_INTERVAL if output_interval is None else float(output_interval)
+    interval = scenario.output_interval if output_interval is None else float(output_interval)
     if not (np.isfinite(interval) and interval > 0.0):
         raise ValueError(f"output_interval = {output_interval!r}: expected a finite number of seconds > 0")
     event_inputs = sorted({e.input for e in scenario.events})

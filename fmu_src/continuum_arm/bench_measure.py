@@ -65,12 +65,14 @@ def kernel_figures(min_time: float, sizes) -> dict:
         model = getattr(arm, "_model", None)   # the compiled kernel, as the solver calls it
         if model is not None:
             ddq, Jq, Jdq = np.empty(n), np.empty((n, n)), np.empty((n, n))
-            ptr = [x.ctypes.data for x in (dq, tau, ddq)]
-            f = model._lib.ca_forward_dynamics
-            row["rhs_kernel"] = per_call(alternate(lambda q: f(model._ptr, q.ctypes.data, *ptr)), min_time)
+            dq_ptr, tau_ptr, ddq_ptr = (x.ctypes.data for x in (dq, tau, ddq))
+            f = model._lib.ca_forward_dynamics   # no forces at the tips (NULL)
+            row["rhs_kernel"] = per_call(alternate(lambda q: f(model._ptr, q.ctypes.data, dq_ptr, tau_ptr, None,
+                                                               ddq_ptr)), min_time)
             jac = model._lib.ca_state_jacobian
             row["jacobian_solver"] = per_call(alternate(lambda q: jac(
-                model._ptr, q.ctypes.data, ptr[0], ptr[1], ptr[2], 0, Jq.ctypes.data, Jdq.ctypes.data)), min_time)
+                model._ptr, q.ctypes.data, dq_ptr, tau_ptr, None, ddq_ptr, 0, Jq.ctypes.data, Jdq.ctypes.data)),
+                min_time)
         out[name] = row
     return out
 

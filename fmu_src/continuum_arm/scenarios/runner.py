@@ -24,7 +24,8 @@ STALE_EXTRACTION_AGE = 3600.0 # s, age after which the unpacked folder of an old
 
 # Modules (and this subpackage) of the package that an FMU ships but never runs: editing them does not
 # make an FMU stale.
-NOT_RUN_BY_FMU = ("scenarios", "cli.py", "bench.py")
+NOT_RUN_BY_FMU = ("scenarios", "cli.py", "bench.py", "statics.py", "coupled.py", "system.py", "identify.py",
+                  "identify_demo.py", "sweep.py", "batch.py", "stepdata.py", "tunable.py")
 
 
 def _newest_source() -> float:

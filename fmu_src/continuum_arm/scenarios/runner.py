@@ -350,9 +350,13 @@ def simulate_system(scenario: Scenario, fmu: Path, stop: float, inputs: np.ndarr
     scenario's coupling step; the result as a structured array, one row every `output_interval`, with the
     arm's columns (q[k], dq[k], p_limited[k], tip[i].x ..) and the system's (`PAYLOAD_COLUMNS`)."""
     import tempfile
+    from importlib.util import find_spec
 
     from ..fmu.variables import AXES
 
+    if find_spec("libcosimpy") is None:
+        raise ValueError(f"scenario {scenario.name!r} runs two FMUs in OSP libcosim, which is not installed: "
+                         f"pip install libcosimpy==0.0.6 (it comes with the project's test extra, '.[test]')")
     payload = ensure_payload_fmu(scenario, progress=progress)
     with tempfile.TemporaryDirectory(prefix="continuum_arm_system_") as tmp:
         events = [e for e in input_events(inputs) if e[0] < stop - TIME_EPS]   # the run's own, on its grid

@@ -124,3 +124,14 @@ def test_the_payload_scenario_checks_against_its_cross_check_files():
 def test_a_payload_scenario_off_the_coupling_grid_is_refused(change, message):
     with pytest.raises(ValueError, match=message):
         dataclasses.replace(definitions.load_scenario("payload"), **change)
+
+
+def test_without_libcosim_the_payload_scenario_says_what_to_install(monkeypatch):
+    import importlib.util
+
+    scenario = definitions.load_scenario("payload")
+    fmu = runner.ensure_fmu(scenario, progress=False)
+    real = importlib.util.find_spec
+    monkeypatch.setattr(importlib.util, "find_spec", lambda name, *a: None if name == "libcosimpy" else real(name, *a))
+    with pytest.raises(ValueError, match=r"runs two FMUs in OSP libcosim, which is not installed: pip install libcosimpy"):
+        runner.simulate(scenario, fmu, stop_time=0.1, progress=False)

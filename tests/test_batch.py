@@ -83,6 +83,18 @@ def test_a_failing_job_is_named(cluster):
         assert "tau: expected an array of shape (31, 9), got (3, 9)" in str(err.value)
 
 
+def _die():
+    """A job whose worker process dies (as on a crash or a kill)."""
+    os._exit(3)
+
+
+def test_a_dead_worker_fails_its_batch_and_the_next_batch_runs():
+    with pytest.raises(batch.BatchError, match=r"job 0 of the batch .* failed: BrokenProcessPool"):
+        batch.run_many([_die], max_workers=1)
+    jobs = _jobs()[:1]
+    _assert_identical(batch.run_many(jobs, max_workers=1), [jobs[0]()])
+
+
 def test_an_unknown_engine_is_refused():
     with pytest.raises(TypeError, match="client: expected None, a dask.distributed.Client"):
         batch.run_many(_jobs()[:1], client=42)

@@ -346,8 +346,6 @@ def test_12_bar_pressures_are_taken_and_the_limits_hold(proto_fmu):
     assert res["p_limited[1]"][-1] == 12.0 and res["p_limited[2]"][-1] == 12.0  # not clipped to 9 bar
 
 
-# -------------------------------------------------------------------------------------- FMU state
-
 # ------------------------------------------------------------------------------------- the tip ports
 
 TIP_FORCES = np.array([[0.0, 0.0, 0.0], [0.3, 0.0, 0.0], [0.1, 0.2, -0.49]])   # N; tip 3: 50 g hanging
@@ -416,16 +414,19 @@ def test_the_tip_ports_are_in_the_variable_table_with_units(proto_fmu):
                 assert float(var.start) == 0.0, name
 
 
+# -------------------------------------------------------------------------------------- FMU state
+
 def test_state_rollback_is_bitwise_and_complete(proto_fmu, instances):
     a = instances(proto_fmu, {"section[1].D": 150.0})
-    a.run(6, {"p[9]": 6.0})
+    a.run(6, {"p[9]": 6.0, "tip[3].Fz": -0.5})
     state = a.fmu.getFMUstate()
     t_saved = a.t
     first = a.run(6, {"p[5]": 3.0})
-    # Restore, run the same inputs again: identical, bit for bit.
+    # Restore, run the same inputs again: identical, bit for bit (the held tip force included: were the
+    # solver's not restored, the step would see it change and restart the solver).
     a.fmu.setFMUstate(state)
     a.t = t_saved
-    assert a.get(["p[5]"])[0] == 0.0  # the inputs are part of the state
+    assert a.get(["p[5]", "tip[3].Fz"]).tolist() == [0.0, -0.5]  # the inputs are part of the state
     again = a.run(6, {"p[5]": 3.0})
     assert np.array_equal(first, again)
 

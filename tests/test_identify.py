@@ -292,3 +292,18 @@ def test_tunable_names_expand_get_and_set():
     assert changed.sections[0] == proto.sections[0]
     with pytest.raises(ParameterError, match=r"Kmin = -1.0: expected a finite number >= 0"):
         tunable.with_values(proto, {"section[1].Kmin": -1.0})
+
+
+def test_only_the_parameter_that_does_not_move_the_tips_gets_an_infinite_standard_error():
+    """A Jacobian column 1e-13 of the others (below RANK_TOLERANCE): that parameter is undetermined, the
+    well-determined ones keep their finite standard errors s / |column|."""
+    from continuum_arm.identify import _uncertainty
+
+    rng = np.random.default_rng(3)
+    J = rng.normal(size=(200, 3))
+    J[:, 1] *= 1e-13
+    residuals = rng.normal(size=200)
+    se, _, sv, s2, _ = _uncertainty(J, residuals)
+    assert np.isinf(se[1]) and np.all(np.isfinite(se[[0, 2]]))
+    assert se[0] == pytest.approx(np.sqrt(s2) / np.linalg.norm(J[:, 0]), rel=0.2)
+    assert sv[-1] < 1e-10 * sv[0]

@@ -21,6 +21,7 @@ from continuum_arm.simulation import HeldInputs
 WINDOW = 1.0          # s of the comparison: the 6 bar step on l33 and the snap-through of the fold at ~0.3 s
 GRID = 1.0 / 256      # s, samples of the monolithic run the bound is computed on
 STEPS = (2.0 ** -7, 2.0 ** -8, 2.0 ** -9)   # s, coupling steps (powers of two, whole nanoseconds)
+SNAP_TIME = 0.25      # s, before l33 snaps through the fold of the tanh law (Sec. 4.3) after the 6 bar step
 
 
 @pytest.fixture(scope="module")
@@ -100,6 +101,9 @@ def test_the_two_fmus_agree_with_the_monolithic_ode_within_the_derived_bound(arm
         deviation = np.linalg.norm(tips - mono.tips[::every, 2], axis=1)
         bound = coupling_error_bound(arm, scenario.payload, mono, h)[::every]
         assert np.all(deviation <= bound), (h, float((deviation / np.maximum(bound, 1e-300)).max()))
+        # ... and no wider than it need be before the arm snaps through the fold (~0.3 s): measured 5-7 x
+        before = (result["time"] > 0.0) & (result["time"] < SNAP_TIME)
+        assert bound[before].max() < 10.0 * deviation[before].max(), h
         deviations[h] = deviation.max()
     # the deviation shrinks with the step (measured 45, 8.1 and 1.8 mm; first order from ~2 ms down)
     assert deviations[STEPS[0]] > 1.8 * deviations[STEPS[1]] > 1.8 ** 2 * deviations[STEPS[2]]

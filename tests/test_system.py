@@ -195,7 +195,7 @@ def test_a_section_outside_the_arm_is_refused(system_fmus):
 
 
 def test_events_on_connected_inputs_are_refused(system_fmus):
-    with pytest.raises(ValueError, match=r"'tip\[3\]\.Fz' is not an input of the FMU"):
+    with pytest.raises(ValueError, match=r"'tip\[3\]\.Fz' is connected to the payload FMU's output payload\.F\.z"):
         system.run_system_libcosim(*system_fmus, [hosts.InputEvent(0.0, "tip[3].Fz", 1.0)], SHORT, STEP)
 
 

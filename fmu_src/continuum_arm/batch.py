@@ -22,6 +22,7 @@ import multiprocessing
 import os
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import Executor, ProcessPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
 from functools import lru_cache
 from typing import Any
@@ -112,6 +113,14 @@ def _local_pool(max_workers: int | None) -> ProcessPoolExecutor:
     return _local[n]
 
 
+def _drop_local(pool: ProcessPoolExecutor) -> None:
+    """Forget a local pool (and stop what is left of it)."""
+    for n, cached in list(_local.items()):
+        if cached is pool:
+            del _local[n]
+    pool.shutdown(wait=False, cancel_futures=True)
+
+
 def shutdown_local() -> None:
     """Stop the local worker processes (they are started again on demand)."""
     while _local:
@@ -154,7 +163,8 @@ def run_many(jobs: Sequence[Callable[[], Any]], client: Any = None, max_workers:
     if isinstance(client, str):
         with connected(client) as dask_client:
             return run_many(jobs, dask_client, progress=progress, desc=desc)
-    if client is None:
+    local = client is None
+    if local:
         client = _local_pool(max_workers)
     if isinstance(client, Executor):
         submitted = list(enumerate(client.submit(_call, job) for job in jobs))
@@ -171,5 +181,7 @@ def run_many(jobs: Sequence[Callable[[], Any]], client: Any = None, max_workers:
         except Exception as err:
             for _, other in submitted:
                 other.cancel()
+            if local and isinstance(err, BrokenProcessPool):   # a worker died (a crash, a kill): the pool is
+                _drop_local(client)                             # broken for good; the next batch starts anew
             raise BatchError(index, jobs[index], err) from err
     return results

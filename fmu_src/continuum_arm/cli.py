@@ -83,16 +83,17 @@ def _identify(args: argparse.Namespace) -> int:
     from .batch import BatchError
     from .identify import run_identify
 
+    noise = {} if args.tip_sigma is None else {"tip_sigma": args.tip_sigma}   # else identify's TIP_SIGMA
     try:
-        result = run_identify(args.data, args.fit, args.output, params_path=args.params,
-                              tip_sigma=args.tip_sigma, order=args.order, scheduler=args.scheduler,
-                              max_workers=args.workers)
+        result = run_identify(args.data, args.fit, args.output, params_path=args.params, order=args.order,
+                              scheduler=args.scheduler, max_workers=args.workers, **noise)
     except BatchError as err:  # a candidate the solver cannot integrate: say which, as for bad input
         raise ValueError(f"a simulation of the fit failed: {err}") from err
     return 0 if result.identifiable else 1
 
 
 def _sweep(args: argparse.Namespace) -> int:
+    from .batch import BatchError
     from .parameters import ArmParameters
     from .scenarios import load_scenario
     from .sweep import check_table_path, parse_variation, sweep, write_table
@@ -100,9 +101,12 @@ def _sweep(args: argparse.Namespace) -> int:
     check_table_path(args.output)
     variations = [parse_variation(v) for v in args.vary]
     base = ArmParameters.load_json(args.params) if args.params else None
-    rows = sweep(load_scenario(args.scenario), variations, grid=args.grid, random=args.random, seed=args.seed,
-                 base=base, stop_time=args.stop_time, output_interval=args.output_interval, order=args.order,
-                 client=args.scheduler, max_workers=args.workers)
+    try:
+        rows = sweep(load_scenario(args.scenario), variations, grid=args.grid, random=args.random, seed=args.seed,
+                     base=base, stop_time=args.stop_time, output_interval=args.output_interval, order=args.order,
+                     client=args.scheduler, max_workers=args.workers)
+    except BatchError as err:  # the batch itself failed (a dead worker, a lost cluster): say so, exit 2
+        raise ValueError(f"the sweep's batch failed: {err}") from err
     path = write_table(rows, args.output)
     failed = sum(1 for r in rows if "error" in r)
     print(f"wrote {path} ({len(rows)} samples{f', {failed} failed' if failed else ''})")
@@ -173,8 +177,9 @@ def main(argv: list[str] | None = None) -> int:
 
     p = sub.add_parser("identify", help="fit arm parameters to recorded step responses (Sec. 4.3)",
                        description="Weighted least squares of simulated against measured section tips. "
-                                   "DATA: CSV files of data/'s layout (time, p[k]/tau[k], tip[i].x/y/z, "
-                                   "optional q0[k]; see continuum_arm/stepdata.py). Writes FITTED.json, "
+                                   "DATA: CSV files of data/'s layout (time, p[k]/tau[k] and tip[i].Fx/Fy/Fz "
+                                   "inputs, measured tip[i].x/y/z, optional q0[k]; see "
+                                   "continuum_arm/stepdata.py). Writes FITTED.json, "
                                    "FITTED.report.json, FITTED.report.txt and FITTED.tips.png. Exit code 1 "
                                    "when the data do not identify every fitted parameter.")
     p.add_argument("data", nargs="+", help="step-response CSV files (one per actuator step, as the paper)")
@@ -183,8 +188,8 @@ def main(argv: list[str] | None = None) -> int:
                                                 "actuator A (A, or A[4]), arm-wide Kmax, mu")
     p.add_argument("--params", help="ArmParameters JSON of the other parameters and the start values "
                                     "(default: the prototype)")
-    p.add_argument("--tip-sigma", type=float, default=1e-3,
-                   help="standard deviation of a measured tip coordinate, m (default 0.001)")
+    p.add_argument("--tip-sigma", type=float,
+                   help="standard deviation of a measured tip coordinate, m (default: 1 mm, a two-camera system's)")
     p.add_argument("-o", "--output", type=Path, required=True, help="FITTED.json, for continuum-arm build --params")
     _add_batch_options(p)
     p.set_defaults(func=_identify)

@@ -9,6 +9,7 @@ it (the right-hand side is Python around the compiled kernel), one solver run pe
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Callable
 
 import numpy as np
 from scipy.integrate import solve_ivp
@@ -33,6 +34,7 @@ class CoupledResult:
     mass: np.ndarray       # (n_t, 3) m, the payload's position
     mass_velocity: np.ndarray  # (n_t, 3) m/s
     force: np.ndarray      # (n_t, 3) N, the force of the payload on the tip
+    actuator_force: np.ndarray  # (n_t, 3N) N, tau + A p_limited from each sample on (after a step there)
 
 
 class _System:
@@ -53,7 +55,8 @@ class _System:
         x_tip, v_tip = self.tip(x[:n], x[n:2 * n])
         return payload_model.tip_force(self.params, x_tip, v_tip, x[2 * n:2 * n + 3], x[2 * n + 3:])
 
-    def rhs(self, t: float, x: np.ndarray, inputs: HeldInputs) -> np.ndarray:
+    def rhs(self, t: float, x: np.ndarray, inputs: Callable[[float], np.ndarray]) -> np.ndarray:
+        """dx/dt with the actuator force law inputs(t) (N, e.g. HeldInputs)."""
         n = self.n
         q, dq, x_m, v_m = (np.ascontiguousarray(x[a:b]) for a, b in
                            ((0, n), (n, 2 * n), (2 * n, 2 * n + 3), (2 * n + 3, 2 * n + 6)))
@@ -90,6 +93,7 @@ def simulate_with_payload(arm: ContinuumArm, params: payload_model.PayloadParame
     xs = np.empty((t_eval.size, x.size))
     xs[0] = x
     inputs = HeldInputs(arm, t_eval[0], tau[0], p[0], np.zeros(arm.n_dof))
+    actuator_force = np.empty(shape)
     # one solver run per held stretch: from each sample where an input changes to the next such sample
     changes = [0] + [k for k in range(1, t_eval.size)
                      if not (np.array_equal(tau[k], tau[k - 1]) and np.array_equal(p[k], p[k - 1]))] + [t_eval.size - 1]
@@ -103,17 +107,18 @@ def simulate_with_payload(arm: ContinuumArm, params: payload_model.PayloadParame
                 raise IntegrationError(f"arm + payload: LSODA failed between {span[0]:.6g} s and {span[-1]:.6g} s: "
                                        f"{sol.message}")
             xs[a:b + 1] = sol.y.T
+            actuator_force[a:b] = [inputs(s) for s in span[:-1]]
             x = sol.y[:, -1]
             bar.update(float(span[-1] - span[0]))
         inputs = HeldInputs(arm, t_eval[b], tau[b], p[b], inputs.pressure(t_eval[b]))
+    actuator_force[-1] = inputs(t_eval[-1])
     bar.close()
     n = arm.n_dof
     kin = [arm._model.tip_kinematics(np.ascontiguousarray(row[:n]), np.ascontiguousarray(row[n:2 * n])) for row in xs]
     return CoupledResult(t=t_eval, q=xs[:, :n], dq=xs[:, n:2 * n], tips=np.array([k["tips"] for k in kin]),
                          tip_velocity=np.array([k["v"][section] for k in kin]), mass=xs[:, 2 * n:2 * n + 3],
-                         mass_velocity=xs[:, 2 * n + 3:], force=np.array([system.force(row) for row in xs]))
-
-
+                         mass_velocity=xs[:, 2 * n + 3:], force=np.array([system.force(row) for row in xs]),
+                         actuator_force=actuator_force)
 
 
 def coupling_error_bound(arm: ContinuumArm, params: payload_model.PayloadParameters, result: CoupledResult,
@@ -134,10 +139,11 @@ def coupling_error_bound(arm: ContinuumArm, params: payload_model.PayloadParamet
     the tip's deviation is C e with C = [J, 0, 0, 0]; so
         |C e(t)| <= int_0^t (||C(t) Phi(t, s) B_a(s)||_2 |delta_a(s)| + ||C(t) Phi(t, s) B_m||_2 |delta_m(s)|) ds,
     Phi the variational equation's transition matrix, taken as expm(A dt) over each sample interval (A
-    frozen at the interval's midpoint), the integral as a sum over the intervals. Where the arm snaps
-    through the fold of the tanh law (Sec. 4.3; A has eigenvalues up to +125 1/s there) the bound is
-    loose by orders of magnitude after the snap: the deviation there is mostly a shift of the snap's
-    time, which the norms cannot see.
+    frozen at the interval's midpoint state and the actuator force at its start), the integral as a sum
+    over the intervals. Where the arm snaps through the fold of the tanh law (Sec. 4.3; A has
+    eigenvalues of up to ~+500 1/s there) the variational equation grows fast, and the bound is loose by
+    a factor 20-130 after the snap (5-7 before it): the deviation there is mostly a shift of the snap's
+    time, along the trajectory, which the norms cannot see.
     """
     from scipy.linalg import expm
 
@@ -145,7 +151,6 @@ def coupling_error_bound(arm: ContinuumArm, params: payload_model.PayloadParamet
     system = _System(arm, params, section)
     t, n = result.t, arm.n_dof
     dt = np.diff(t)
-    zero_inputs = HeldInputs(arm, t[0], np.zeros(n), np.zeros(n), np.zeros(n))   # df/dx does not depend on them
     states = np.hstack([result.q, result.dq, result.mass, result.mass_velocity])
     m = states.shape[1]
     eps = FD_RELATIVE_STEP * np.maximum(1.0, np.abs(states).max(axis=0))
@@ -159,11 +164,13 @@ def coupling_error_bound(arm: ContinuumArm, params: payload_model.PayloadParamet
     pushed = np.zeros((m, 0))   # Phi(t_j, t_i) [B_a, B_m](t_i) dt_i for every interval i < j, side by side
     for j in range(1, t.size):
         x = 0.5 * (states[j - 1] + states[j])               # the interval's midpoint state
+        force = result.actuator_force[j - 1]                # A depends on it (through ddq): its value at the start
         A = np.empty((m, m))
         for k in range(m):
             step = np.zeros(m)
             step[k] = eps[k]
-            A[:, k] = (system.rhs(0.0, x + step, zero_inputs) - system.rhs(0.0, x - step, zero_inputs)) / (2 * eps[k])
+            A[:, k] = (system.rhs(0.0, x + step, lambda _: force)
+                       - system.rhs(0.0, x - step, lambda _: force)) / (2 * eps[k])
         B_a = np.zeros((m, 3))
         B_a[n:2 * n] = np.linalg.solve(arm.mass_matrix(x[:n]), arm.tip_jacobian(x[:n], section).T)
         pushed = expm(A * dt[j - 1]) @ np.hstack([pushed, np.hstack([B_a, B_m]) * dt[j - 1]])

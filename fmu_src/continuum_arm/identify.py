@@ -48,11 +48,12 @@ FTOL = 1e-5            # ... or the cost (chi^2 / 2, about n / 2) by less than 1
                        # thousands of residuals of a fit, far below the 1/2 of one standard error
 FIT_RTOL = 1e-8        # solver tolerances of the fit's simulations: their error must sit well below the
 FIT_ATOL = 1e-10       # FD_STEP-sized changes of the tips (~1e-4 m), and below the 1e-3 m noise
-MAX_ITERATIONS = 50    # least-squares evaluations of the residuals before the fit gives up
+MAX_EVALUATIONS = 50   # least-squares evaluations of the residuals before the fit gives up
 CONFIDENCE = 0.95      # level of the reported intervals
 CORRELATION_LIMIT = 0.99   # |correlation| above this: the two parameters are not separately identifiable
 RELATIVE_SE_LIMIT = 0.25   # a standard error above 25 % of the value: the data do not determine it
 RANK_TOLERANCE = 1e-10     # singular values of J below this times the largest count as zero
+NULL_COMPONENT = 1e-6      # a parameter takes part in a null direction of J where its component exceeds this
 TITLE_NAMES = 6            # the figure's title lists the fitted parameters up to this many
 TITLE_HEIGHT = 0.4         # inches kept free for the figure's title
 _LMAX = re.compile(r"^section\[([0-9]+)\]\.lmax$")
@@ -249,7 +250,7 @@ def _uncertainty(J: np.ndarray, residuals: np.ndarray):
     cov = s2 * scaled @ scaled.T
     var = np.diag(cov).copy()
     null = Vt[~rank_ok]
-    var[np.any(np.abs(null) > 0.0, axis=0)] = np.inf
+    var[np.any(np.abs(null) > NULL_COMPONENT, axis=0)] = np.inf
     se = np.sqrt(var)
     with np.errstate(invalid="ignore", divide="ignore"):
         corr = cov / np.outer(se, se)
@@ -299,7 +300,7 @@ def identify(data: list[StepData], fit: str | list[str], base: ArmParameters | N
         problem = _Problem(data, base, names, start, tip_sigma, order, engine, max_workers, progress)
         solution = optimize.least_squares(problem.fun, np.zeros(start.size), jac=problem.jac,
                                           bounds=(lower, upper), method="trf", x_scale=1.0, xtol=XTOL, ftol=FTOL,
-                                          max_nfev=MAX_ITERATIONS)
+                                          max_nfev=MAX_EVALUATIONS)
         theta = solution.x
         tips_before, tips_after = problem.first, problem.tips(theta)
     residuals = problem.residuals_of(tips_after)

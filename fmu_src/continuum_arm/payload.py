@@ -11,7 +11,8 @@ spring-damper exerts on the tip is
     F = k (x_m - x_tip - d0) + c (v_m - v_tip)                     (on the mass: -F)
     m dv_m/dt = m g - F.
 
-At rest below a fixed tip the spring carries the weight: F = -m g, x_m = x_tip + d0 + m g / k.
+At rest below a fixed tip the spring carries the weight, and pulls the tip with it: F = m g (down),
+x_m = x_tip + d0 + m g / k.
 """
 from __future__ import annotations
 

@@ -37,7 +37,6 @@ from .stepdata import AXES, held_at
 
 __all__ = ["Variation", "SweepJob", "check_table_path", "parse_variation", "samples", "sweep", "write_table"]
 
-TIP_SPEED_STEP = 1e-6  # s, central-difference step along dq of the tip velocity d tip/dq . dq
 _INPUT = re.compile(r"^(p|tau)\[([1-9][0-9]*)\]$")
 
 
@@ -156,9 +155,7 @@ class SweepJob:
         summary = analysis.analyse(scenario, record, inputs, arm)
         for k, segment in enumerate(summary["segments"]):
             row[f"settling_time[{k + 1}]"] = segment["settling_time"]
-        step = TIP_SPEED_STEP
-        velocity = (arm.tip_positions(result.q + step * result.dq)
-                    - arm.tip_positions(result.q - step * result.dq)) / (2.0 * step)
+        velocity = np.array([arm.tip_velocities(q, dq) for q, dq in zip(result.q, result.dq)])   # J_i(q) dq
         row["peak_tip_speed"] = float(np.linalg.norm(velocity, axis=2).max())
         return row
 

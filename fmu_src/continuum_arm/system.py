@@ -130,6 +130,17 @@ class _System:
                     [(PAYLOAD, f"F.{a}") for a in AXES])
         return cls(arm, section, links, observed)
 
+    def changes(self, events: Iterable[InputEvent], step_size: float, n: int) -> dict[int, dict[str, float]]:
+        """The arm's input changes by step (`hosts.changes_by_step`); an event on an input the payload
+        drives is refused, naming the connection."""
+        driven = {inp: f"{src}.{out}" for src, out, dst, inp in self.links if dst == ARM}
+        events = [InputEvent(*e) for e in events]
+        wrong = [f"event {tuple(e)}: {e.name!r} is connected to the payload FMU's output {driven[e.name]}; the "
+                 f"engine sets it" for e in events if e.name in driven]
+        if wrong:
+            raise ValueError("input events refused:\n  " + "\n  ".join(wrong))
+        return hosts.changes_by_step(events, step_size, n, self.arm)
+
     def run(self, host: str, t: np.ndarray, rows: np.ndarray, log: str = "") -> SystemRun:
         """A SystemRun from rows (n+1, len(observed)) in the order of `observed`."""
         n, sections = self.arm.n_dof, self.arm.n_sections
@@ -168,7 +179,7 @@ def run_system_libcosim(arm_fmu: str | os.PathLike, payload_fmu: str | os.PathLi
     h_ns = round(step_size * hosts.NS_PER_S)
     if abs(h_ns - step_size * hosts.NS_PER_S) > 1e-3:
         raise ValueError(f"step_size = {step_size!r} s: libcosim needs a whole number of nanoseconds")
-    changes = hosts.changes_by_step(events, step_size, n, system.arm)
+    changes = system.changes(events, step_size, n)
     if log_level is not None:
         log_output_level(CosimLogLevel[log_level])
 
@@ -218,7 +229,7 @@ def run_system_ecos(arm_fmu: str | os.PathLike, payload_fmu: str | os.PathLike, 
     """
     system = _System.check(arm_fmu, payload_fmu, section)
     n, t = hosts.grid(stop_time, step_size)
-    changes = hosts.changes_by_step(events, step_size, n, system.arm)
+    changes = system.changes(events, step_size, n)
     from ecospy import EcosLib, EcosSimulation, EcosSimulationStructure  # loads libecosc.so (needs TBB)
 
     observed = [f"{instance}::{name}" for instance, name in system.observed]
@@ -296,7 +307,7 @@ def run_system_ecos_cli(arm_fmu: str | os.PathLike, payload_fmu: str | os.PathLi
     n, t = hosts.grid(stop_time, step_size)
     if n < hosts.ECOS_MIN_STEPS:
         raise ValueError(f"stop_time / step_size = {n}: `ecos simulate` needs at least {hosts.ECOS_MIN_STEPS} steps")
-    hosts.changes_by_step(events, step_size, n, system.arm)  # checks the events against the arm's inputs
+    system.changes(events, step_size, n)  # checks the events against the arm's inputs
     workdir = Path(workdir)
     workdir.mkdir(parents=True, exist_ok=True)
     ssp = write_ssp(workdir / SSP_NAME, arm_fmu, payload_fmu, system.section)

@@ -34,7 +34,7 @@ from .guards import RangeGuard, actuator_name
 
 CONFIG_NAME = "continuum_arm_fmu.json"  # in the FMU's resources, written by the builder
 CONFIG_FORMAT = 1                       # layout version of that file
-STATE_FORMAT = 1                        # layout version of a saved FMU state
+STATE_FORMAT = 2                        # layout version of a saved FMU state (2: the held tip forces)
 # Input changes smaller than this (relative) keep the held value and the running solver: hosts that
 # interpolate an input table, as fmpy does (w0 v0 + (1 - w0) v1), return a constant input with a last-bit
 # jitter, and restarting the solver at each would make the trajectory depend on the communication step.
@@ -257,10 +257,11 @@ class ContinuumArmSlave(GuardedSlave):
         return True
 
     def _likely_cause(self, sim: ArmSimulator) -> str:
-        """Why the solver needed so many steps: the largest actuator force against the elastic force at
-        that actuator's length limit (beyond it the tanh law stiffens by Kmax, Sec. 4.3)."""
+        """Why the solver needed so many steps: the largest actuator force (the generalized force of the
+        held tip forces included) against the elastic force at that actuator's length limit (beyond it
+        the tanh law stiffens by Kmax, Sec. 4.3)."""
         params = self._arm.params
-        force = sim.inputs(sim.t)
+        force = sim.inputs(sim.t) + self._arm.external_force(sim.q, sim.inputs.tip_forces)
         k = int(np.argmax(np.abs(force)))
         Kmin, lmin, lmax = (params.per_actuator(name)[k] for name in ("Kmin", "lmin", "lmax"))
         limit = max(abs((Kmin + params.Kmax / 2.0) * l) for l in (lmin, lmax))
@@ -269,7 +270,7 @@ class ContinuumArmSlave(GuardedSlave):
             return (f"the force of {force[k]:.4g} N on {name} is beyond the {limit:.4g} N that hold it at its "
                     f"length limit: it drives the actuator into the stiff end of its limit law (Kmax = "
                     f"{params.Kmax:.3g} N/m), where the solver must take tiny steps; lower that input "
-                    f"(tau[{k + 1}] in N, p[{k + 1}] in bar) or raise max_steps")
+                    f"(tau[{k + 1}] in N, p[{k + 1}] in bar, or the tip forces) or raise max_steps")
         return ("no actuator force is beyond its length limits (largest: "
                 f"{force[k]:.4g} N on {name}); the motion itself needs more steps: raise max_steps, or loosen "
                 "rtol/atol")

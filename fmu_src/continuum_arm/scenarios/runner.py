@@ -73,14 +73,15 @@ def ensure_fmu(scenario: Scenario, fmu: Path | None = None, progress: bool = Tru
 
 def ensure_payload_fmu(scenario: Scenario, progress: bool = True) -> Path:
     """build/Payload.fmu of the scenario's payload, (re)built when missing, older than the package's
-    sources, or built with other payload parameters."""
+    sources, or built with other payload parameters (m, k, c, rest_length, gravity)."""
     from fmpy import read_model_description
 
     from ..fmu.builder import build_payload_fmu
 
     path = PAYLOAD_FMU
     wanted = {"m": scenario.payload.m, "k": scenario.payload.k, "c": scenario.payload.c,
-              "rest_length": scenario.payload.rest_length}
+              "rest_length": scenario.payload.rest_length,
+              **{f"g[{a + 1}]": g for a, g in enumerate(scenario.payload.gravity)}}
     with _locked(path):
         fresh = path.is_file() and path.stat().st_mtime >= _newest_source()
         if fresh:

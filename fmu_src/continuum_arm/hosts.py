@@ -41,7 +41,7 @@ import stat
 import subprocess
 import sys
 import zipfile
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from importlib.util import find_spec
 from pathlib import Path
@@ -56,8 +56,10 @@ __all__ = [
     "HostError",
     "HostRun",
     "InputEvent",
+    "LibcosimRun",
     "changes_by_step",
     "csv_config_xml",
+    "ecos_rows",
     "ecos_executable",
     "event_steps",
     "fmu_interface",
@@ -268,45 +270,78 @@ def run_libcosim(fmu: str | os.PathLike, events: Iterable[InputEvent], stop_time
     `log_level` (a `CosimLogLevel` name) sets libcosim's process-wide log level (its default prints
     every FMI Library debug line); None leaves it as it is.
     """
-    from libcosimpy._internal import get_last_error_message
-    from libcosimpy.CosimEnums import CosimVariableType
-    from libcosimpy.CosimExecution import CosimExecution
-    from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
-    from libcosimpy.CosimManipulator import CosimManipulator
-    from libcosimpy.CosimObserver import CosimObserver
-    from libcosimpy.CosimSlave import CosimLocalSlave
-
-    if log_level is not None:
-        log_output_level(CosimLogLevel[log_level])
-
     iface = fmu_interface(fmu)
     n, t = grid(stop_time, step_size)
-    h_ns = round(step_size * NS_PER_S)
-    if abs(h_ns - step_size * NS_PER_S) > 1e-3:
-        raise ValueError(f"step_size = {step_size!r} s: libcosim needs a whole number of nanoseconds")
+    run = LibcosimRun(step_size, log_level)
     changes = changes_by_step(events, step_size, n, iface)
+    run.add(fmu, INSTANCE)
+    run.observe((INSTANCE, name) for name in iface.observed())
+    return _run("libcosim", iface, t, run.steps(t, changes, INSTANCE))
 
-    ex = CosimExecution.from_step_size(step_size=h_ns)
-    index = ex.add_local_slave(local_slave=CosimLocalSlave(fmu_path=str(Path(fmu).resolve()),
-                                                           instance_name=INSTANCE))
-    if index < 0:
-        raise HostError(f"libcosim could not load {fmu}: {get_last_error_message()}")
-    vr = {v.name.decode(): v.reference for v in ex.slave_variables(index)}
-    manipulator = CosimManipulator.create_override()
-    ex.add_manipulator(manipulator=manipulator)
-    series = CosimObserver.create_time_series()
-    ex.add_observer(observer=series)
-    observed = iface.observed()
-    for name in observed:
-        series.start_time_series(index, vr[name], CosimVariableType.REAL)
-    for k in range(n):
-        if k in changes:  # overrides act from the next step on (the first step initializes first)
-            names = list(changes[k])
-            manipulator.slave_real_values(index, [vr[x] for x in names], [changes[k][x] for x in names])
-        if not ex.step():
-            raise HostError(f"libcosim: the step from t = {t[k]!r} s failed: {get_last_error_message()}")
-    data = np.column_stack([libcosim_samples(series, index, vr[name], n) for name in observed])
-    return _run("libcosim", iface, t, data)
+
+class LibcosimRun:
+    """One OSP libcosim execution at a fixed step: FMUs added by instance name, an override manipulator
+    that sets inputs, a time-series observer that records outputs (`run_libcosim`, and the two-FMU
+    systems of `continuum_arm.system`). `ex`, `index` and `vr` (instance -> name -> value reference)
+    are there for what else a caller sets up (connections, start values)."""
+
+    def __init__(self, step_size: float, log_level: str | None = "WARNING"):
+        from libcosimpy.CosimExecution import CosimExecution
+        from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
+        from libcosimpy.CosimManipulator import CosimManipulator
+        from libcosimpy.CosimObserver import CosimObserver
+
+        h_ns = round(step_size * NS_PER_S)
+        if abs(h_ns - step_size * NS_PER_S) > 1e-3:
+            raise ValueError(f"step_size = {step_size!r} s: libcosim needs a whole number of nanoseconds")
+        if log_level is not None:
+            log_output_level(CosimLogLevel[log_level])
+        self.ex = CosimExecution.from_step_size(step_size=h_ns)
+        self.manipulator = CosimManipulator.create_override()
+        self.ex.add_manipulator(manipulator=self.manipulator)
+        self.series = CosimObserver.create_time_series()
+        self.ex.add_observer(observer=self.series)
+        self.index: dict[str, int] = {}
+        self.vr: dict[str, dict[str, int]] = {}
+        self.observed: list[tuple[str, str]] = []
+
+    def add(self, fmu: str | os.PathLike, instance: str) -> None:
+        from libcosimpy._internal import get_last_error_message
+        from libcosimpy.CosimSlave import CosimLocalSlave
+
+        index = self.ex.add_local_slave(local_slave=CosimLocalSlave(fmu_path=str(Path(fmu).resolve()),
+                                                                    instance_name=instance))
+        if index < 0:
+            raise HostError(f"libcosim could not load {fmu}: {get_last_error_message()}")
+        self.index[instance] = index
+        self.vr[instance] = {v.name.decode(): v.reference for v in self.ex.slave_variables(index)}
+
+    def observe(self, pairs: Iterable[tuple[str, str]]) -> None:
+        """Record these (instance, variable) at every communication point, in this order."""
+        from libcosimpy.CosimEnums import CosimVariableType
+
+        self.observed = list(pairs)
+        for instance, name in self.observed:
+            self.series.start_time_series(self.index[instance], self.vr[instance][name], CosimVariableType.REAL)
+
+    def steps(self, t: np.ndarray, changes: Mapping[int, Mapping[str, float]], instance: str,
+              step_finished: Callable[[float], None] | None = None) -> np.ndarray:
+        """Step over the grid t (n + 1 points), `changes` (step -> input -> value) set on `instance` before
+        its step; the observed values at every point, (n + 1, len(observed)). `step_finished(t)` after
+        every step (a progress bar's hook)."""
+        from libcosimpy._internal import get_last_error_message
+
+        n, index, vr = t.size - 1, self.index[instance], self.vr[instance]
+        for k in range(n):
+            if k in changes:  # overrides act from the next step on (the first step initializes first)
+                names = list(changes[k])
+                self.manipulator.slave_real_values(index, [vr[x] for x in names], [changes[k][x] for x in names])
+            if not self.ex.step():
+                raise HostError(f"libcosim: the step from t = {t[k]!r} s failed: {get_last_error_message()}")
+            if step_finished is not None:
+                step_finished(float(t[k + 1]))
+        return np.column_stack([libcosim_samples(self.series, self.index[i], self.vr[i][name], n)
+                                for i, name in self.observed])
 
 
 def libcosim_samples(series, index: int, reference: int, n: int) -> np.ndarray:
@@ -340,26 +375,37 @@ def run_ecos(fmu: str | os.PathLike, events: Iterable[InputEvent], stop_time: fl
     Ecos ignores fmi2Discard (the run goes on with frozen outputs), so a run whose state stops moving
     while inputs change is not reported as an error here; compare against another host.
     """
-    from ecospy import EcosLib, EcosSimulation, EcosSimulationStructure
+    from ecospy import EcosSimulationStructure
 
     iface = fmu_interface(fmu)
     n, t = grid(stop_time, step_size)
     changes = changes_by_step(events, step_size, n, iface)
-    observed = [f"{INSTANCE}::{name}" for name in iface.observed()]
-    rows = np.empty((n + 1, len(observed)))
     with EcosSimulationStructure() as structure:
         structure.add_model(INSTANCE, str(Path(fmu).resolve()))
-        with EcosSimulation(structure=structure, step_size=step_size) as sim:
-            if not sim.init():
-                raise HostError(f"Ecos could not initialize {fmu}: {EcosLib.get_last_error()}")
-            rows[0] = [sim.get_real(x) for x in observed]
-            for k in range(n):
-                for name, value in changes.get(k, {}).items():
-                    sim.set_real(f"{INSTANCE}::{name}", value)
-                sim.step()
-                rows[k + 1] = [sim.get_real(x) for x in observed]
-            sim.terminate()
+        rows = ecos_rows(structure, step_size, n, changes, INSTANCE,
+                         [f"{INSTANCE}::{name}" for name in iface.observed()], str(fmu))
     return _run("ecos", iface, t, rows)
+
+
+def ecos_rows(structure, step_size: float, n: int, changes: Mapping[int, Mapping[str, float]], instance: str,
+              observed: Sequence[str], what: str) -> np.ndarray:
+    """Run an `EcosSimulationStructure` for n steps: `changes` (step -> input name -> value) set on
+    `instance` before each step, the `observed` variables ("instance::name") read after initialization
+    and after every step; rows (n+1, len(observed)). `what` names the FMUs in an error."""
+    from ecospy import EcosLib, EcosSimulation
+
+    rows = np.empty((n + 1, len(observed)))
+    with EcosSimulation(structure=structure, step_size=step_size) as sim:
+        if not sim.init():
+            raise HostError(f"Ecos could not initialize {what}: {EcosLib.get_last_error()}")
+        rows[0] = [sim.get_real(x) for x in observed]
+        for k in range(n):
+            for name, value in changes.get(k, {}).items():
+                sim.set_real(f"{instance}::{name}", value)
+            sim.step()
+            rows[k + 1] = [sim.get_real(x) for x in observed]
+        sim.terminate()
+    return rows
 
 
 # ------------------------------------------------------------------------ Ecos, the `ecos` program

@@ -167,30 +167,14 @@ def run_system_libcosim(arm_fmu: str | os.PathLike, payload_fmu: str | os.PathLi
     every step (a progress bar's hook).
     """
     from libcosimpy._internal import get_last_error_message
-    from libcosimpy.CosimEnums import CosimVariableType
-    from libcosimpy.CosimExecution import CosimExecution
-    from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
-    from libcosimpy.CosimManipulator import CosimManipulator
-    from libcosimpy.CosimObserver import CosimObserver
-    from libcosimpy.CosimSlave import CosimLocalSlave
 
     system = _System.check(arm_fmu, payload_fmu, section)
     n, t = hosts.grid(stop_time, step_size)
-    h_ns = round(step_size * hosts.NS_PER_S)
-    if abs(h_ns - step_size * hosts.NS_PER_S) > 1e-3:
-        raise ValueError(f"step_size = {step_size!r} s: libcosim needs a whole number of nanoseconds")
+    run = hosts.LibcosimRun(step_size, log_level)
     changes = system.changes(events, step_size, n)
-    if log_level is not None:
-        log_output_level(CosimLogLevel[log_level])
-
-    ex = CosimExecution.from_step_size(step_size=h_ns)
-    index, vr = {}, {}
     for instance, fmu in ((ARM, arm_fmu), (PAYLOAD, payload_fmu)):
-        index[instance] = ex.add_local_slave(local_slave=CosimLocalSlave(fmu_path=str(Path(fmu).resolve()),
-                                                                         instance_name=instance))
-        if index[instance] < 0:
-            raise HostError(f"libcosim could not load {fmu}: {get_last_error_message()}")
-        vr[instance] = {v.name.decode(): v.reference for v in ex.slave_variables(index[instance])}
+        run.add(fmu, instance)
+    ex, index, vr = run.ex, run.index, run.vr
     for name, value in (start_values or {}).items():
         if name not in vr[ARM] or not ex.real_initial_value(index[ARM], vr[ARM][name], float(value)):
             raise HostError(f"libcosim could not set the start value {name} = {value!r} of the arm: "
@@ -198,23 +182,8 @@ def run_system_libcosim(arm_fmu: str | os.PathLike, payload_fmu: str | os.PathLi
     for src, out, dst, inp in system.links:
         if ex.connect_real_variables(index[src], vr[src][out], index[dst], vr[dst][inp]) != 0:
             raise HostError(f"libcosim could not connect {src}.{out} to {dst}.{inp}: {get_last_error_message()}")
-    manipulator = CosimManipulator.create_override()
-    ex.add_manipulator(manipulator=manipulator)
-    series = CosimObserver.create_time_series()
-    ex.add_observer(observer=series)
-    for instance, name in system.observed:
-        series.start_time_series(index[instance], vr[instance][name], CosimVariableType.REAL)
-    arm = index[ARM]
-    for k in range(n):
-        if k in changes:  # overrides act from the next step on (the first step initializes first)
-            names = list(changes[k])
-            manipulator.slave_real_values(arm, [vr[ARM][x] for x in names], [changes[k][x] for x in names])
-        if not ex.step():
-            raise HostError(f"libcosim: the step from t = {t[k]!r} s failed: {get_last_error_message()}")
-        if step_finished is not None:
-            step_finished(float(t[k + 1]))
-    data = np.column_stack([hosts.libcosim_samples(series, index[instance], vr[instance][name], n)
-                            for instance, name in system.observed])
+    run.observe(system.observed)
+    data = run.steps(t, changes, ARM, step_finished)
     return system.run("libcosim", t, data)
 
 
@@ -230,25 +199,16 @@ def run_system_ecos(arm_fmu: str | os.PathLike, payload_fmu: str | os.PathLike, 
     system = _System.check(arm_fmu, payload_fmu, section)
     n, t = hosts.grid(stop_time, step_size)
     changes = system.changes(events, step_size, n)
-    from ecospy import EcosLib, EcosSimulation, EcosSimulationStructure  # loads libecosc.so (needs TBB)
+    from ecospy import EcosSimulationStructure  # loads libecosc.so (needs TBB)
 
-    observed = [f"{instance}::{name}" for instance, name in system.observed]
-    rows = np.empty((n + 1, len(observed)))
     with EcosSimulationStructure() as structure:
         structure.add_model(ARM, str(Path(arm_fmu).resolve()))
         structure.add_model(PAYLOAD, str(Path(payload_fmu).resolve()))
         for src, out, dst, inp in system.links:
             structure.make_real_connection(f"{src}::{out}", f"{dst}::{inp}")
-        with EcosSimulation(structure=structure, step_size=step_size) as sim:
-            if not sim.init():
-                raise HostError(f"Ecos could not initialize {arm_fmu} and {payload_fmu}: {EcosLib.get_last_error()}")
-            rows[0] = [sim.get_real(x) for x in observed]
-            for k in range(n):
-                for name, value in changes.get(k, {}).items():
-                    sim.set_real(f"{ARM}::{name}", value)
-                sim.step()
-                rows[k + 1] = [sim.get_real(x) for x in observed]
-            sim.terminate()
+        rows = hosts.ecos_rows(structure, step_size, n, changes, ARM,
+                               [f"{instance}::{name}" for instance, name in system.observed],
+                               f"{arm_fmu} and {payload_fmu}")
     return system.run("ecos", t, rows)
 
 

@@ -41,6 +41,17 @@ def _event_lines(ax, scenario: Scenario, stop: float, annotate: bool) -> None:
                         xytext=(3, -3), textcoords="offset points", va="top", fontsize=7, color="0.3")
 
 
+def _save_over_time(plt, fig, axes, scenario: Scenario, t: np.ndarray, path: Path) -> Path:
+    """Finish a figure of subplots over time (shared time axis, the scenario as title) and write it."""
+    axes[-1].set_xlabel("time (s)")
+    axes[-1].set_xlim(t[0], t[-1])
+    fig.suptitle(f"{scenario.name}: {scenario.description}", fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=FIGURE_DPI)
+    plt.close(fig)
+    return path
+
+
 def plot_tips(scenario: Scenario, result: np.ndarray, inputs: np.ndarray, path: Path) -> Path:
     """Section tips over time (Fig. 9, 12, 14): one subplot per section (x, y, z) for up to three
     sections, else one per coordinate (every section); the inputs in the bottom subplot."""
@@ -99,13 +110,7 @@ def plot_tips(scenario: Scenario, result: np.ndarray, inputs: np.ndarray, path: 
         ax.legend(loc="center left", bbox_to_anchor=(1.0, 0.5), fontsize=7, ncol=1 + len(used) // 10)
         ax.grid(alpha=0.3)
         _event_lines(ax, scenario, t[-1], annotate=False)
-    axes[-1].set_xlabel("time (s)")
-    axes[-1].set_xlim(t[0], t[-1])
-    fig.suptitle(f"{scenario.name}: {scenario.description}", fontsize=10)
-    fig.tight_layout()
-    fig.savefig(path, dpi=FIGURE_DPI)
-    plt.close(fig)
-    return path
+    return _save_over_time(plt, fig, axes, scenario, t, path)
 
 
 def backbone(arm, q: np.ndarray, n_points: int = BACKBONE_POINTS) -> list[np.ndarray]:
@@ -261,10 +266,4 @@ def plot_coupling(scenario: Scenario, result: np.ndarray, comparison: dict, path
                  fontsize=9, loc="left")
     ax.legend(loc="center left", bbox_to_anchor=(1.0, 0.5), fontsize=7)
     ax.grid(alpha=0.3, which="both")
-    axes[-1].set_xlabel("time (s)")
-    axes[-1].set_xlim(t[0], t[-1])
-    fig.suptitle(f"{scenario.name}: {scenario.description}", fontsize=10)
-    fig.tight_layout()
-    fig.savefig(path, dpi=FIGURE_DPI)
-    plt.close(fig)
-    return path
+    return _save_over_time(plt, fig, axes, scenario, t, path)

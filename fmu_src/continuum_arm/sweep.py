@@ -162,6 +162,8 @@ class SweepJob:
 
 def _as_fmu_result(result, n: int, n_dof: int) -> np.ndarray:
     """A simulation result as the structured array of the FMU's outputs that `analysis` reads."""
+    from .scenarios.runner import structured
+
     columns = {"time": result.t}
     for i in range(n):
         for a, axis in enumerate(AXES):
@@ -169,10 +171,7 @@ def _as_fmu_result(result, n: int, n_dof: int) -> np.ndarray:
     for name, values in (("q", result.q), ("dq", result.dq), ("p_limited", result.p_limited)):
         for k in range(n_dof):
             columns[f"{name}[{k + 1}]"] = values[:, k]
-    record = np.empty(result.t.size, dtype=[(c, np.float64) for c in columns])
-    for c, v in columns.items():
-        record[c] = v
-    return record
+    return structured(columns)
 
 
 def sweep(scenario: Scenario, variations: list[Variation], grid: int | None = None, random: int | None = None,

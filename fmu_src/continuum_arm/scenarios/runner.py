@@ -382,7 +382,13 @@ def simulate_system(scenario: Scenario, fmu: Path, stop: float, inputs: np.ndarr
     for key, fmt in PAYLOAD_COLUMNS.items():
         columns.update({fmt.format(section=scenario.coupled_section, axis=axis): run[key][rows, a]
                         for a, axis in enumerate(AXES)})
-    table = np.empty(columns["time"].size, dtype=[(name, np.float64) for name in columns])
+    return structured(columns)
+
+
+def structured(columns: Mapping[str, np.ndarray]) -> np.ndarray:
+    """Columns of equal length as a structured array of float64 fields, in their order (fmpy's result
+    layout: "time" first)."""
+    table = np.empty(len(next(iter(columns.values()))), dtype=[(name, np.float64) for name in columns])
     for name, values in columns.items():
         table[name] = values
     return table

@@ -8,7 +8,7 @@ it (the right-hand side is Python around the compiled kernel), one solver run pe
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from typing import Callable
 
 import numpy as np
@@ -35,6 +35,10 @@ class CoupledResult:
     mass_velocity: np.ndarray  # (n_t, 3) m/s
     force: np.ndarray      # (n_t, 3) N, the force of the payload on the tip
     actuator_force: np.ndarray  # (n_t, 3N) N, tau + A p_limited from each sample on (after a step there)
+
+    def at(self, rows: np.ndarray) -> CoupledResult:
+        """The samples `rows` (indices) only."""
+        return CoupledResult(**{f.name: getattr(self, f.name)[rows] for f in fields(self)})
 
 
 class _System:

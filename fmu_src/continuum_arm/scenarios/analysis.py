@@ -120,15 +120,14 @@ def compare_with_monolithic(scenario: Scenario, result: np.ndarray, inputs: np.n
 
     section = scenario.coupled_section - 1
     t = np.asarray(result["time"], dtype=float)
-    names = [f"p[{k + 1}]" for k in range(scenario.n_dof)], [f"tau[{k + 1}]" for k in range(scenario.n_dof)]
-    p, tau = (np.array([held_inputs(inputs, cols, s) for s in t]) for cols in names)
-    mono = simulate_with_payload(arm, scenario.payload, t, np.zeros(arm.n_dof), np.zeros(arm.n_dof), tau=tau, p=p,
-                                 section=section, progress=progress)
-    deviation = np.linalg.norm(tips_of(result, scenario.n_sections)[:, section] - mono.tips[:, section], axis=1)
     fine = np.arange(0.0, min(BOUND_WINDOW, t[-1]) + TIME_EPS, BOUND_GRID)
-    p_fine, tau_fine = (np.array([held_inputs(inputs, cols, s) for s in fine]) for cols in names)
-    mono_fine = simulate_with_payload(arm, scenario.payload, fine, np.zeros(arm.n_dof), np.zeros(arm.n_dof),
-                                      tau=tau_fine, p=p_fine, section=section)
+    samples = np.union1d(t, fine)   # one monolithic run for both
+    names = [f"p[{k + 1}]" for k in range(scenario.n_dof)], [f"tau[{k + 1}]" for k in range(scenario.n_dof)]
+    p, tau = (np.array([held_inputs(inputs, cols, s) for s in samples]) for cols in names)
+    run = simulate_with_payload(arm, scenario.payload, samples, np.zeros(arm.n_dof), np.zeros(arm.n_dof), tau=tau,
+                                p=p, section=section, progress=progress)
+    mono, mono_fine = (run.at(np.searchsorted(samples, times)) for times in (t, fine))
+    deviation = np.linalg.norm(tips_of(result, scenario.n_sections)[:, section] - mono.tips[:, section], axis=1)
     bound = coupling_error_bound(arm, scenario.payload, mono_fine, scenario.coupling_step, section=section)
     return {"monolithic": mono, "deviation": deviation, "bound_t": fine, "bound": bound}
 

@@ -38,9 +38,14 @@ def _loads(arm: ContinuumArm, tau, p, tip_forces) -> tuple[np.ndarray, np.ndarra
     return tau + pressure_to_force(p, arm.params.per_actuator("area")), arm._tip_forces(tip_forces)
 
 
+def _load_force(arm: ContinuumArm, q: np.ndarray, F: np.ndarray | None) -> np.ndarray:
+    """G(q) - sum_i J_i^T F_i, from one pass of the recursion."""
+    terms = arm._model.terms(np.ascontiguousarray(q), F=F)
+    return terms["G"] if F is None else terms["G"] - terms["tau_ext"]
+
+
 def _residual(arm: ContinuumArm, q: np.ndarray, tau_p: np.ndarray, F: np.ndarray | None) -> np.ndarray:
-    r = arm.gravity_force(q) + arm.elastic_force(q) - tau_p
-    return r if F is None else r - arm.external_force(q, F)
+    return _load_force(arm, q, F) + arm.elastic_force(q) - tau_p
 
 
 def residual(arm: ContinuumArm, q, tau=None, p=None, tip_forces=None) -> np.ndarray:
@@ -62,22 +67,17 @@ def equilibrium(arm: ContinuumArm, tau=None, p=None, tip_forces=None, q0=None) -
     """
     tau_p, F = _loads(arm, tau, p, tip_forces)
     q0 = np.zeros(arm.n_dof) if q0 is None else arm._vector(q0, "q0")
-    params = arm.params
-    law = (params.per_actuator("Kmin"), params.Kmax, params.mu, params.per_actuator("lmin"),
-           params.per_actuator("lmax"))
+    law = arm._stiffness_law   # (Kmin, Kmax, mu, lmin, lmax) per actuator
 
     def solve(scale: float, start: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         load, forces = scale * tau_p, None if F is None else scale * F
-
-        def load_force(q):   # the part of the residual whose Jacobian is taken by differences
-            return arm.gravity_force(q) if forces is None else arm.gravity_force(q) - arm.external_force(q, forces)
 
         def jacobian(q):
             J = np.diag(elastic_stiffness(q, *law))
             for j in range(arm.n_dof):
                 e = np.zeros(arm.n_dof)
                 e[j] = FD_STEP
-                J[:, j] += (load_force(q + e) - load_force(q - e)) / (2.0 * FD_STEP)
+                J[:, j] += (_load_force(arm, q + e, forces) - _load_force(arm, q - e, forces)) / (2.0 * FD_STEP)
             return J
 
         x = root(lambda q: _residual(arm, q, load, forces), start, jac=jacobian, method="hybr",

@@ -220,3 +220,13 @@ def pytest_unconfigure(config):
 
 
 _EXIT_STATUS = pytest.StashKey[int]()
+
+
+@pytest.fixture(scope="module")
+def local_workers():
+    """Stop the local worker processes a module's batches started, at the module's end
+    (`batch.shutdown_local`); modules that run batches use it (their `pytestmark`)."""
+    from continuum_arm import batch
+
+    yield
+    batch.shutdown_local()

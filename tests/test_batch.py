@@ -22,11 +22,7 @@ distributed = pytest.importorskip("dask.distributed")
 RESULT_FIELDS = ("t", "q", "dq", "tips", "p_limited")
 
 
-@pytest.fixture(scope="module", autouse=True)
-def local_workers():
-    """Stop the local worker processes of this module's batches at its end (`batch.shutdown_local`)."""
-    yield
-    batch.shutdown_local()
+pytestmark = pytest.mark.usefixtures("local_workers")   # conftest: stops this module's local workers
 
 
 @pytest.fixture(scope="module")

@@ -16,7 +16,7 @@ import json
 import numpy as np
 import pytest
 
-from continuum_arm import batch, cli, identify_demo, tunable
+from continuum_arm import cli, identify_demo, tunable
 from continuum_arm.arm import ContinuumArm
 from continuum_arm.identify import identify, report_paths
 from continuum_arm.parameters import ArmParameters, ParameterError
@@ -27,11 +27,7 @@ PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 TRUTH_TOLERANCE = 0.05  # the issue: every estimate within 5 % of the truth
 
 
-@pytest.fixture(scope="module", autouse=True)
-def local_workers():
-    """Stop the local worker processes of this module's batches at its end (`batch.shutdown_local`)."""
-    yield
-    batch.shutdown_local()
+pytestmark = pytest.mark.usefixtures("local_workers")   # conftest: stops this module's local workers
 
 
 TEST_STEPS = ((0.1, 3.5), (1.0, 4.5))  # (s, bar): the demo's two step sizes, recorded 2 s instead of 3 s

@@ -8,7 +8,7 @@ import csv
 import numpy as np
 import pytest
 
-from continuum_arm import batch, cli, simulation, sweep, tunable
+from continuum_arm import cli, simulation, sweep, tunable
 from continuum_arm.arm import ContinuumArm
 from continuum_arm.parameters import ArmParameters
 from continuum_arm.scenarios import load_scenario
@@ -19,11 +19,7 @@ INTERVAL = 1.0 / 300.0   # s, output interval of the sweep under test
 FINE = 1.0 / 3000.0      # s, the sampling of the oracle's tips for the peak speed
 
 
-@pytest.fixture(scope="module", autouse=True)
-def local_workers():
-    """Stop the local worker processes of this module's batches at its end (`batch.shutdown_local`)."""
-    yield
-    batch.shutdown_local()
+pytestmark = pytest.mark.usefixtures("local_workers")   # conftest: stops this module's local workers
 
 
 @pytest.fixture(scope="module")

@@ -34,6 +34,20 @@ _Static_assert(R_END == CA_REDUCED_ROWS, "reduced table layout");
 static const int PAIR[3][3] = {{0, 1, 2}, {1, 3, 4}, {2, 4, 5}};   /* (j, k) -> index of j <= k */
 #define EXP_MAX 700.0   /* largest argument passed to exp (as actuation.EXP_MAX) */
 
+/* The reduced rows of a section that share one set of monomials: n_rows x n_cols dense coefficients,
+ * row by row (coef[g * n_cols + p]: row rows[g], monomial cols[p]), offsets into the model's block_rows,
+ * block_cols and block_coef. */
+typedef struct {
+    int32_t n_rows, n_cols;
+    int64_t rows, cols, coef;
+} block_t;
+
+/* Where a reduced row goes in tables_t: up to four places (a symmetric pair of a symmetric pair),
+ * counted in doubles from the start of the struct. */
+typedef struct {
+    int16_t count, at[4];
+} slots_t;
+
 /* Section i's integrals at w, expanded from the reduced rows. */
 typedef struct {
     double Ip[3], Ipk[3][3], Ipks[3][3][3], X[9], Y[3][9], Yks[3][3][9], S[3][3][9], Ss[3][3][3][9];
@@ -42,15 +56,19 @@ typedef struct {
 
 struct ca_model {
     int32_t N, n, n_mono, top;
-    int32_t *exponents, *indptr, *indices;
-    int64_t *start;                        /* first coefficient of each section */
-    double *data;
+    int32_t *exponents;
+    block_t *blocks;                       /* the tables' rows by sparsity pattern (`by_pattern`), */
+    int32_t *first_block;                  /* section i's from first_block[i] to first_block[i + 1], */
+    int32_t *kinematic_end;                /* those of Rt, Rtk, pt, ptk before kinematic_end[i] */
+    int32_t *block_cols, *block_rows;
+    double *block_coef;
+    slots_t slots[CA_REDUCED_ROWS];
     tables_t *cache;                       /* each section's tables at cache_w (N of each) */
     double *cache_w;
     int32_t *cached;
     double *m, *Ixx, *RJ, *pJ, *g, *B, *c, *Kmin, *lmin, *lmax, *D, Kmax, mu;
     /* workspace */
-    double *mono, *powers, *red;
+    double *mono, *powers, *gathered;
     double *a, *A, *ad, *Ad, *a2, *A2, *ad2, *Ad2, *b, *ab, *AX, *Mw, *Gw, *Fw, *Md, *grad;
     double *w, *Q, *Bp, *dw, *Mq, *rhs, *x1, *x2, *f1, *f2, *f3;
 };
@@ -133,7 +151,7 @@ static size_t workspace(ca_model *M, double *base)
     size_t used = 0;
     TAKE(mono, M->n_mono);
     TAKE(powers, 4 * (M->top + 1));
-    TAKE(red, CA_REDUCED_ROWS);
+    TAKE(gathered, M->n_mono);
     TAKE(a, 3 * n);
     TAKE(A, 9 * n);
     TAKE(ad, 3 * n);
@@ -165,6 +183,109 @@ static size_t workspace(ca_model *M, double *base)
 }
 #undef TAKE
 
+/* The places of the reduced rows in tables_t (slots_t), from the layout of the rows (the R_ offsets);
+ * -1 if a place has no row or a row more than four places. */
+static int place_rows(ca_model *M)
+{
+    tables_t t;
+    double *slot = (double *)&t;
+    const int n_slots = (int)(sizeof t / sizeof(double));
+    int16_t row_of[sizeof(tables_t) / sizeof(double)];
+    for (int k = 0; k < n_slots; k++) row_of[k] = -1;
+    /* the reduced row of every place */
+#define PUT(field, row) (row_of[(double *)&(field) - slot] = (int16_t)(row))
+    for (int a = 0; a < 3; a++) {
+        PUT(t.Ip[a], R_IP + a);
+        PUT(t.pt[a], R_PT + a);
+        for (int b = 0; b < 3; b++) {
+            PUT(t.Ipk[a][b], R_IPK + 3 * a + b);
+            PUT(t.ptk[a][b], R_PTK + 3 * a + b);
+        }
+    }
+    for (int a = 0; a < 9; a++) {
+        PUT(t.Rt[a], R_RT + a);
+        PUT(t.X[a], R_X + PAIR[a / 3][a % 3]);
+        for (int k = 0; k < 3; k++) {
+            PUT(t.Y[k][a], R_Y + 9 * k + a);
+            PUT(t.Rtk[k][a], R_RTK + 9 * k + a);
+            for (int s = 0; s < 3; s++) PUT(t.Yks[k][s][a], R_YKS + 27 * k + 9 * s + a);
+        }
+    }
+    for (int j = 0; j < 3; j++)
+        for (int k = 0; k < 3; k++) {
+            const int p = PAIR[j][k];
+            for (int a = 0; a < 3; a++) {
+                PUT(t.Ipks[j][k][a], R_IPKS + 3 * p + a);
+                PUT(t.ptks[j][k][a], R_PTKS + 3 * p + a);
+            }
+            for (int rc = 0; rc < 9; rc++) PUT(t.Rtks[j][k][rc], R_RTKS + 9 * p + rc);
+            for (int rc = 0; rc < 9; rc++) {
+                const int q = PAIR[rc / 3][rc % 3];
+                PUT(t.S[j][k][rc], R_Z + 6 * p + q);
+                for (int s = 0; s < 3; s++) PUT(t.Ss[j][k][s][rc], R_ZS + 18 * p + 6 * s + q);
+            }
+        }
+#undef PUT
+    for (int r = 0; r < CA_REDUCED_ROWS; r++) M->slots[r].count = 0;
+    for (int k = 0; k < n_slots; k++) {
+        if (row_of[k] < 0 || M->slots[row_of[k]].count == 4) return -1;   /* the layout is inconsistent */
+        slots_t *at = M->slots + row_of[k];
+        at->at[at->count++] = (int16_t)k;
+    }
+    return 0;
+}
+
+/* The rows of the frame chain without its second derivatives (Rt, Rtk, pt, ptk): all the tips need. */
+static int kinematic_row(int r) { return (r >= R_RT && r < R_RTKS) || (r >= R_PT && r < R_PTKS); }
+
+/* Section i's CSR rows (ca_model_new's) grouped by their monomials into blocks (block_t), appended to the
+ * model's, the kinematic rows' blocks first; *used counts the rows, columns and coefficients taken so far.
+ * The rows of a block are then evaluated together, as small dense matrix-vector products on the block's
+ * monomials gathered once (`evaluate_tables`). */
+static void by_pattern(ca_model *M, int i, const int32_t *ip, const int32_t *idx, const double *val, int64_t *used)
+{
+    const int R = CA_REDUCED_ROWS;
+    int32_t group[CA_REDUCED_ROWS], position[CA_REDUCED_ROWS];
+    block_t *blocks = M->blocks;
+    const int32_t first = M->first_block[i];
+    int32_t count = first;
+    for (int pass = 0; pass < 2; pass++) {               /* the kinematic rows, then the others */
+        const int32_t from = count;
+        for (int r = 0; r < R; r++) {
+            const int32_t len = ip[r + 1] - ip[r];
+            if (kinematic_row(r) != !pass) continue;
+            group[r] = -1;
+            if (len == 0) continue;
+            int32_t g = from;
+            while (g < count && !(blocks[g].n_cols == len
+                                  && !memcmp(M->block_cols + blocks[g].cols, idx + ip[r], sizeof(int32_t) * len)))
+                g++;
+            if (g == count) {
+                blocks[count++] = (block_t){0, len, 0, used[1], 0};
+                memcpy(M->block_cols + used[1], idx + ip[r], sizeof(int32_t) * len);
+                used[1] += len;
+            }
+            group[r] = g;
+            position[r] = blocks[g].n_rows++;
+        }
+        if (!pass) M->kinematic_end[i] = count;
+    }
+    for (int32_t g = first; g < count; g++) {
+        blocks[g].rows = used[0];
+        blocks[g].coef = used[2];
+        used[0] += blocks[g].n_rows;
+        used[2] += (int64_t)blocks[g].n_rows * blocks[g].n_cols;
+    }
+    for (int r = 0; r < R; r++) {
+        if (group[r] < 0) continue;
+        const block_t *bl = blocks + group[r];
+        M->block_rows[bl->rows + position[r]] = r;
+        for (int32_t p = 0; p < bl->n_cols; p++)
+            M->block_coef[bl->coef + (int64_t)position[r] * bl->n_cols + p] = val[ip[r] + p];
+    }
+    M->first_block[i + 1] = count;
+}
+
 ca_model *ca_model_new(int32_t n_sections, int32_t n_mono, const int32_t *exponents, const int32_t *indptr,
                        const int32_t *indices, const double *data, const double *params)
 {
@@ -176,24 +297,35 @@ ca_model *ca_model_new(int32_t n_sections, int32_t n_mono, const int32_t *expone
     M->n = n;
     M->n_mono = n_mono;
     M->exponents = copy_of(exponents, sizeof(int32_t) * 4 * (size_t)n_mono);
-    M->indptr = copy_of(indptr, sizeof(int32_t) * (size_t)N * (R + 1));
-    M->start = malloc(sizeof(int64_t) * (size_t)(N + 1));
+    M->first_block = malloc(sizeof(int32_t) * (size_t)(N + 1));
+    M->kinematic_end = malloc(sizeof(int32_t) * (size_t)N);
+    M->blocks = malloc(sizeof(block_t) * (size_t)N * R);
+    M->block_rows = malloc(sizeof(int32_t) * (size_t)N * R);
     M->cache = malloc(sizeof(tables_t) * (size_t)N);
     M->cache_w = malloc(sizeof(double) * 3 * (size_t)N);
     M->cached = calloc((size_t)N, sizeof(int32_t));
-    if (!M->exponents || !M->indptr || !M->start || !M->cache || !M->cache_w || !M->cached) {
+    if (!M->exponents || !M->first_block || !M->kinematic_end || !M->blocks || !M->block_rows || !M->cache || !M->cache_w
+        || !M->cached) {
         ca_model_free(M);
         return NULL;
     }
     M->top = 0;
     for (int k = 0; k < 4 * n_mono; k++) if (exponents[k] > M->top) M->top = exponents[k];
-    M->start[0] = 0;
-    for (int i = 0; i < N; i++) M->start[i + 1] = M->start[i] + indptr[(size_t)i * (R + 1) + R];
-    M->indices = copy_of(indices, sizeof(int32_t) * (size_t)M->start[N]);
-    M->data = copy_of(data, sizeof(double) * (size_t)M->start[N]);
+    int64_t nnz = 0;
+    for (int i = 0; i < N; i++) nnz += indptr[(size_t)i * (R + 1) + R];
+    M->block_cols = malloc(sizeof(int32_t) * (size_t)(nnz ? nnz : 1));
+    M->block_coef = malloc(sizeof(double) * (size_t)(nnz ? nnz : 1));
     size_t n_params = parameters(M, NULL);
     double *p = copy_of(params, sizeof(double) * n_params);
-    if (!M->indices || !M->data || !p) { free(p); ca_model_free(M); return NULL; }
+    if (!M->block_cols || !M->block_coef || !p) { free(p); ca_model_free(M); return NULL; }
+    int64_t used[3] = {0, 0, 0}, start = 0;   /* rows, columns, coefficients */
+    M->first_block[0] = 0;
+    for (int i = 0; i < N; i++) {
+        const int32_t *ip = indptr + (size_t)i * (R + 1);
+        by_pattern(M, i, ip, indices + start, data + start, used);
+        start += ip[R];
+    }
+    if (place_rows(M)) { free(p); ca_model_free(M); return NULL; }
     parameters(M, p);
     M->Kmax = p[n_params - 2];
     M->mu = p[n_params - 1];
@@ -207,13 +339,15 @@ void ca_model_free(ca_model *M)
 {
     if (!M) return;
     free(M->exponents);
-    free(M->indptr);
-    free(M->start);
+    free(M->first_block);
+    free(M->kinematic_end);
+    free(M->blocks);
+    free(M->block_rows);
     free(M->cache);
     free(M->cache_w);
     free(M->cached);
-    free(M->indices);
-    free(M->data);
+    free(M->block_cols);
+    free(M->block_coef);
     free(M->m);      /* the packed parameters */
     free(M->mono);   /* the workspace */
     free(M);
@@ -223,11 +357,12 @@ int32_t ca_model_dof(const ca_model *M) { return M->n; }
 
 /* -- the tables -- */
 
-/* Every reduced row of section i at w: the section's CSR matrix times the monomials in
- * (u, v, kappa = u^2 + v^2, s) (see `symbolic`), expanded into t. */
-static void evaluate_tables(ca_model *M, int i, const double *w, tables_t *t)
+/* The reduced rows of section i at w, the section's table times the monomials in (u, v, kappa = u^2 + v^2,
+ * s) (see `symbolic`), put in their places in t: every row, or without dynamics only those of the frame
+ * chain (Rt, Rtk, pt, ptk; the rest of t is left as it was). */
+static void evaluate_tables(ca_model *M, int i, const double *w, int dynamics, tables_t *t)
 {
-    const int top = M->top, R = CA_REDUCED_ROWS;
+    const int top = M->top;
     const double x[4] = {w[0], w[1], w[0] * w[0] + w[1] * w[1], w[2]};
     double *pw = M->powers;
     for (int v = 0; v < 4; v++) {
@@ -237,49 +372,35 @@ static void evaluate_tables(ca_model *M, int i, const double *w, tables_t *t)
     const int32_t *e = M->exponents;
     for (int k = 0; k < M->n_mono; k++, e += 4)
         M->mono[k] = pw[e[0]] * pw[(top + 1) + e[1]] * pw[2 * (top + 1) + e[2]] * pw[3 * (top + 1) + e[3]];
-    const int32_t *ip = M->indptr + (size_t)i * (R + 1);
-    const int32_t *idx = M->indices + M->start[i];
-    const double *val = M->data + M->start[i];
-    double *red = M->red;
-    const double *mono = M->mono;
-    for (int r = 0; r < R; r++) {        /* four partial sums: no chain of dependent additions per row */
-        double a0 = 0.0, a1 = 0.0, a2 = 0.0, a3 = 0.0;
-        const int32_t *id = idx + ip[r], *end = idx + ip[r + 1];
-        const double *v = val + ip[r];
-        for (; id + 4 <= end; id += 4, v += 4) {
-            a0 += v[0] * mono[id[0]];
-            a1 += v[1] * mono[id[1]];
-            a2 += v[2] * mono[id[2]];
-            a3 += v[3] * mono[id[3]];
-        }
-        for (; id < end; id++, v++) a0 += v[0] * mono[id[0]];
-        red[r] = (a0 + a1) + (a2 + a3);
+    double *mp = M->gathered, *slot = (double *)t;
+    if (dynamics) memset(t, 0, sizeof *t);
+    else {
+        memset(t->Rt, 0, sizeof t->Rt);
+        memset(t->Rtk, 0, sizeof t->Rtk);
+        memset(t->pt, 0, sizeof t->pt);
+        memset(t->ptk, 0, sizeof t->ptk);
     }
-    memcpy(t->Ip, red + R_IP, sizeof t->Ip);
-    memcpy(t->Ipk, red + R_IPK, sizeof t->Ipk);
-    memcpy(t->Y, red + R_Y, sizeof t->Y);
-    memcpy(t->Yks, red + R_YKS, sizeof t->Yks);
-    memcpy(t->Rt, red + R_RT, sizeof t->Rt);
-    memcpy(t->Rtk, red + R_RTK, sizeof t->Rtk);
-    memcpy(t->pt, red + R_PT, sizeof t->pt);
-    memcpy(t->ptk, red + R_PTK, sizeof t->ptk);
-    for (int r = 0; r < 3; r++)
-        for (int c = 0; c < 3; c++) t->X[3 * r + c] = red[R_X + PAIR[r][c]];
-    for (int j = 0; j < 3; j++)
-        for (int k = 0; k < 3; k++) {
-            const int p = PAIR[j][k];
-            for (int a = 0; a < 3; a++) {
-                t->Ipks[j][k][a] = red[R_IPKS + 3 * p + a];
-                t->ptks[j][k][a] = red[R_PTKS + 3 * p + a];
+    const int32_t end = dynamics ? M->first_block[i + 1] : M->kinematic_end[i];
+    for (int32_t b = M->first_block[i]; b < end; b++) {
+        const block_t *bl = M->blocks + b;
+        const int32_t P = bl->n_cols, *cols = M->block_cols + bl->cols, *rows = M->block_rows + bl->rows;
+        const double *coef = M->block_coef + bl->coef;
+        for (int32_t p = 0; p < P; p++) mp[p] = M->mono[cols[p]];   /* the block's monomials, once */
+        for (int32_t g = 0; g < bl->n_rows; g++, coef += P) {
+            double a0 = 0.0, a1 = 0.0, a2 = 0.0, a3 = 0.0;   /* four partial sums: no chain of additions */
+            int32_t p = 0;
+            for (; p + 4 <= P; p += 4) {
+                a0 += coef[p] * mp[p];
+                a1 += coef[p + 1] * mp[p + 1];
+                a2 += coef[p + 2] * mp[p + 2];
+                a3 += coef[p + 3] * mp[p + 3];
             }
-            for (int rc = 0; rc < 9; rc++) t->Rtks[j][k][rc] = red[R_RTKS + 9 * p + rc];
-            for (int r = 0; r < 3; r++)
-                for (int c = 0; c < 3; c++) {
-                    const int q = PAIR[r][c];
-                    t->S[j][k][3 * r + c] = red[R_Z + 6 * p + q];
-                    for (int s = 0; s < 3; s++) t->Ss[j][k][s][3 * r + c] = red[R_ZS + 18 * p + 6 * s + q];
-                }
+            for (; p < P; p++) a0 += coef[p] * mp[p];
+            const double value = (a0 + a1) + (a2 + a3);
+            const slots_t *at = M->slots + rows[g];
+            for (int k = 0; k < at->count; k++) slot[at->at[k]] = value;
         }
+    }
 }
 
 /* -- the recursion -- */
@@ -425,15 +546,57 @@ static void tip_terms(ca_model *M, int i, const double *Th, const double *Psi, c
     }
 }
 
-/* Algorithm 1 in w-coordinates: M->Mw, M->Gw, and with coriolis M->Md, M->grad (for C dw, velocity M->dw);
- * with F (N x 3) the generalized force of the tip forces in M->Fw; the tip outputs asked for in out. */
-static void recursion(ca_model *M, int coriolis, const double *F, const tip_outputs *out)
+/* Section i's share of M->Mw and M->Gw (Eq. 39-51, 55), of *Pg (Eq. 25) and with coriolis of C dw, from its
+ * tables tp and the base frame (Th, Psi) and its derivatives (M->a, M->A) carried up to it. */
+static void section_terms(ca_model *M, const tables_t *tp, int i, const double *Th, const double *Psi, double *Pg,
+                          int coriolis)
+{
+    const int n = M->n, P = 3 * i;
+    const double mi = M->m[i], *g = M->g;
+    double *Mw = M->Mw, *Gw = M->Gw;
+    double gram[9], c[3][3], tmp[3];
+    const double *a = M->a, *A = M->A;
+    mtm(Th, Th, gram);
+    for (int k = 0; k < 3; k++) mv(Th, tp->Ipk[k], c[k]);
+    for (int k = 0; k < 3; k++) {                    /* Case 3 (Eq. 43, 51); Eq. 55, local case */
+        Gw[P + k] -= mi * dot3(c[k], g);
+        for (int j = 0; j < 3; j++) Mw[(P + j) * n + P + k] += frob(tp->S[j][k], gram);
+    }
+    mv(Th, tp->Ip, tmp);
+    *Pg -= mi * (dot3(Psi, g) + dot3(tmp, g));        /* Eq. 25 */
+    double *b = M->b, *ab = M->ab, *AX = M->AX;
+    for (int j = 0; j < P; j++) {
+        mv(A + 9 * j, tp->Ip, b + 3 * j);
+        for (int r = 0; r < 3; r++) ab[3 * j + r] = a[3 * j + r] + b[3 * j + r];
+        mm(A + 9 * j, tp->X, AX + 9 * j);              /* A_j X^T, X symmetric */
+    }
+    for (int j = 0; j < P; j++) {
+        const double *aj = a + 3 * j, *Aj = A + 9 * j;
+        Gw[j] -= mi * dot3(ab + 3 * j, g);           /* Eq. 55, prior case */
+        for (int k = j; k < P; k++) {                /* Case 1 (Eq. 39, 47), symmetric in j, k */
+            const double v = mi * (dot3(aj, ab + 3 * k) + dot3(b + 3 * j, a + 3 * k)) + frob(Aj, AX + 9 * k);
+            Mw[j * n + k] += v;
+            if (k != j) Mw[k * n + j] += v;
+        }
+        double U[9];
+        mtm(Aj, Th, U);
+        for (int k = 0; k < 3; k++) {                /* Case 2 (Eq. 41, 49) */
+            const double v = mi * dot3(aj, c[k]) + frob(U, tp->Y[k]);
+            Mw[j * n + P + k] += v;
+            Mw[(P + k) * n + j] += v;
+        }
+    }
+    if (coriolis) coriolis_terms(M, tp, P, mi, Th, gram, (const double (*)[3])c);
+}
+
+/* Algorithm 1 in w-coordinates: with dynamics M->Mw, M->Gw, and with coriolis (which needs dynamics) M->Md,
+ * M->grad (for C dw, velocity M->dw); with F (N x 3) the generalized force of the tip forces in M->Fw; the
+ * tip outputs asked for in out (without dynamics, only the frame chain is carried: the tips alone). */
+static void recursion(ca_model *M, int dynamics, int coriolis, const double *F, const tip_outputs *out)
 {
     const int N = M->N, n = M->n;
-    double *Mw = M->Mw, *Gw = M->Gw;
-    const double *g = M->g;
-    memset(Mw, 0, sizeof(double) * (size_t)n * n);
-    memset(Gw, 0, sizeof(double) * n);
+    memset(M->Mw, 0, sizeof(double) * (size_t)n * n);
+    memset(M->Gw, 0, sizeof(double) * n);
     memset(M->Md, 0, sizeof(double) * n);
     memset(M->grad, 0, sizeof(double) * n);
     memset(M->Fw, 0, sizeof(double) * n);
@@ -441,48 +604,18 @@ static void recursion(ca_model *M, int coriolis, const double *F, const tip_outp
     memcpy(Th, M->Q, sizeof Th);                         /* the base frame turned by Q_0 (see to_w) */
     for (int i = 0; i < N; i++) {
         const int P = 3 * i;
-        const double mi = M->m[i];
         const double *wi = M->w + 3 * i;                 /* tables depend on w only: the Jacobian's dq */
-        if (!M->cached[i] || memcmp(M->cache_w + 3 * i, wi, 3 * sizeof(double))) {   /* columns reuse them */
-            evaluate_tables(M, i, wi, M->cache + i);
+        const int32_t need = dynamics ? 2 : 1;           /* cached: 1 the frame chain's rows, 2 all */
+        if (M->cached[i] < need || memcmp(M->cache_w + 3 * i, wi, 3 * sizeof(double))) {   /* columns reuse them */
+            evaluate_tables(M, i, wi, dynamics, M->cache + i);
             memcpy(M->cache_w + 3 * i, wi, 3 * sizeof(double));
-            M->cached[i] = 1;
+            M->cached[i] = need;
         }
         const tables_t *tp = M->cache + i;
         const double *Q = M->Q + 9 * i;
-        double gram[9], c[3][3], tmp[3];
-        mtm(Th, Th, gram);
-        for (int k = 0; k < 3; k++) mv(Th, tp->Ipk[k], c[k]);
-        for (int k = 0; k < 3; k++) {                    /* Case 3 (Eq. 43, 51); Eq. 55, local case */
-            Gw[P + k] -= mi * dot3(c[k], g);
-            for (int j = 0; j < 3; j++) Mw[(P + j) * n + P + k] += frob(tp->S[j][k], gram);
-        }
-        mv(Th, tp->Ip, tmp);
-        Pg -= mi * (dot3(Psi, g) + dot3(tmp, g));        /* Eq. 25 */
+        double tmp[3];
         const double *a = M->a, *A = M->A;
-        double *b = M->b, *ab = M->ab, *AX = M->AX;
-        for (int j = 0; j < P; j++) {
-            mv(A + 9 * j, tp->Ip, b + 3 * j);
-            for (int r = 0; r < 3; r++) ab[3 * j + r] = a[3 * j + r] + b[3 * j + r];
-            mm(A + 9 * j, tp->X, AX + 9 * j);              /* A_j X^T, X symmetric */
-        }
-        for (int j = 0; j < P; j++) {
-            const double *aj = a + 3 * j, *Aj = A + 9 * j;
-            Gw[j] -= mi * dot3(ab + 3 * j, g);           /* Eq. 55, prior case */
-            for (int k = j; k < P; k++) {                /* Case 1 (Eq. 39, 47), symmetric in j, k */
-                const double v = mi * (dot3(aj, ab + 3 * k) + dot3(b + 3 * j, a + 3 * k)) + frob(Aj, AX + 9 * k);
-                Mw[j * n + k] += v;
-                if (k != j) Mw[k * n + j] += v;
-            }
-            double U[9];
-            mtm(Aj, Th, U);
-            for (int k = 0; k < 3; k++) {                /* Case 2 (Eq. 41, 49) */
-                const double v = mi * dot3(aj, c[k]) + frob(U, tp->Y[k]);
-                Mw[j * n + P + k] += v;
-                Mw[(P + k) * n + j] += v;
-            }
-        }
-        if (coriolis) coriolis_terms(M, tp, P, mi, Th, gram, (const double (*)[3])c);
+        if (dynamics) section_terms(M, tp, i, Th, Psi, &Pg, coriolis);
         /* Carry the base frame and its derivatives across the section and its joint (Eq. 28-33, 57) */
         double RJ[9], pJ[3], m33[9];                     /* the joint, between Q_i^T and Q_{i+1} */
         mtm(Q, M->RJ + 9 * i, m33);
@@ -659,7 +792,7 @@ int32_t ca_forward_dynamics(ca_model *M, const double *q, const double *dq, cons
 {
     const int n = M->n;
     to_w(M, q, dq);
-    recursion(M, 1, F, &NO_TIP_OUTPUTS);
+    recursion(M, 1, 1, F, &NO_TIP_OUTPUTS);
     for (int k = 0; k < n; k++) M->Gw[k] += M->Md[k] - 0.5 * M->grad[k] - M->Fw[k];   /* C dw + G - J^T F, in w */
     force_to_q(M, M->Gw, ddq, 0);
     for (int k = 0; k < n; k++) ddq[k] = tau[k] - M->D[k] * dq[k] - elastic_force(M, k, q[k]) - ddq[k];
@@ -673,7 +806,7 @@ int32_t ca_terms(ca_model *M, const double *q, const double *dq, const double *F
     const int n = M->n;
     const tip_outputs out = {tips, NULL, NULL, NULL, P_g};
     to_w(M, q, dq);
-    recursion(M, dq != NULL, F, &out);
+    recursion(M, 1, dq != NULL, F, &out);
     if (Mq) {
         inertia_to_q(M);
         memcpy(Mq, M->Mq, sizeof(double) * (size_t)n * n);
@@ -694,7 +827,7 @@ int32_t ca_tip_kinematics(ca_model *M, const double *q, const double *dq, double
 {
     const tip_outputs out = {tips, R, J, dq ? v : NULL, NULL};
     to_w(M, q, dq);
-    recursion(M, 0, NULL, &out);
+    recursion(M, 0, 0, NULL, &out);
     return 0;
 }
 

@@ -71,7 +71,7 @@ def test_cvode_failure_is_reported_and_the_state_kept():
     """Past its step budget CVODE stops; the message names the time and the cause, the state stays at the
     last good time, and a later advance from there works."""
     arm = ContinuumArm(ArmParameters.prototype(), progress=False)
-    solver = native.Solver(arm._model, arm.params.per_actuator("area"), arm.params.pressure_rate,
+    solver = native.Solver(arm.kernel, arm.params.per_actuator("area"), arm.params.pressure_rate,
                            1e-6, 1e-9, FIRST_STEP, max_steps=20)
     x0 = np.zeros(18)
     solver.set_state(0.0, x0)
@@ -87,6 +87,6 @@ def test_cvode_failure_is_reported_and_the_state_kept():
 def test_solver_settings_are_checked():
     arm = ContinuumArm(ArmParameters.uniform(1), progress=False)
     with pytest.raises(ValueError, match=r"jacobian = 'exact': expected one of \['forward', 'central'\]"):
-        native.Solver(arm._model, np.zeros(3), 0.0, 1e-6, 1e-9, FIRST_STEP, 100, jacobian="exact")
+        native.Solver(arm.kernel, np.zeros(3), 0.0, 1e-6, 1e-9, FIRST_STEP, 100, jacobian="exact")
     with pytest.raises(ValueError, match="expected a contiguous float64 array of 3 entries"):
-        arm._model.forward_dynamics(np.zeros(4), np.zeros(3), np.zeros(3))
+        arm.kernel.forward_dynamics(np.zeros(4), np.zeros(3), np.zeros(3))

@@ -52,7 +52,7 @@ def test_a_second_thread_is_refused_with_the_holder_named(arm):
         inside.set()
         leave.wait(DEADLINE)
 
-    holder = threading.Thread(target=arm._model.run, args=(hold,), name="holder-thread")
+    holder = threading.Thread(target=arm.kernel.run, args=(hold,), name="holder-thread")
     holder.start()
     try:
         assert inside.wait(DEADLINE)
@@ -80,7 +80,7 @@ def test_the_guard_is_let_go_when_a_call_fails(arm):
         raise np.linalg.LinAlgError("inside")
 
     with pytest.raises(np.linalg.LinAlgError, match="inside"):
-        arm._model.run(fail)
+        arm.kernel.run(fail)
     q, dq, tau = _poses(arm, 3)
     assert np.all(np.isfinite(arm.forward_dynamics(q, dq, tau)))
 

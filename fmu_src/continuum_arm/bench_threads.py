@@ -128,7 +128,7 @@ def guard_figures() -> None:
     """Prints the guard's cost per call beside that of the forward dynamics (two poses alternating, so
     that the kernel reuses nothing of the last call)."""
     arm = batch._build_arm(json.dumps(ArmParameters.prototype().to_dict()), 11)
-    model, n = arm._model, arm.n_dof
+    model, n = arm.kernel, arm.n_dof
     rng = np.random.default_rng(0)
     params = arm.params
     qs = [np.ascontiguousarray(rng.uniform(params.per_actuator("lmin"), params.per_actuator("lmax")))

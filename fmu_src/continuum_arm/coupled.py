@@ -17,7 +17,7 @@ from tqdm import tqdm
 
 from . import payload as payload_model
 from .arm import ContinuumArm
-from .simulation import FIRST_STEP, HeldInputs, IntegrationError, _samples
+from .simulation import FIRST_STEP, HeldInputs, IntegrationError, input_samples
 
 DEFAULT_RTOL = 1e-9    # the reference of the co-simulation: well below its coupling error
 DEFAULT_ATOL = 1e-12   # m, m/s
@@ -51,7 +51,7 @@ class _System:
 
     def tip(self, q: np.ndarray, dq: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Position and velocity of the payload's tip."""
-        kin = self.arm._model.tip_kinematics(np.ascontiguousarray(q), np.ascontiguousarray(dq))
+        kin = self.arm.kernel.tip_kinematics(np.ascontiguousarray(q), np.ascontiguousarray(dq))
         return kin["tips"][self.section], kin["v"][self.section]
 
     def force(self, x: np.ndarray) -> np.ndarray:
@@ -66,7 +66,7 @@ class _System:
                            ((0, n), (n, 2 * n), (2 * n, 2 * n + 3), (2 * n + 3, 2 * n + 6)))
         x_tip, v_tip = self.tip(q, dq)
         self.forces[self.section] = payload_model.tip_force(self.params, x_tip, v_tip, x_m, v_m)
-        ddq = self.arm._model.forward_dynamics(q, dq, np.asarray(inputs(t), dtype=float), self.forces)
+        ddq = self.arm.kernel.forward_dynamics(q, dq, np.asarray(inputs(t), dtype=float), self.forces)
         a_m = payload_model.mass_acceleration(self.params, x_tip, v_tip, x_m, v_m)
         return np.concatenate([dq, ddq, v_m, a_m])
 
@@ -82,11 +82,11 @@ def simulate_with_payload(arm: ContinuumArm, params: payload_model.PayloadParame
     t_eval = np.asarray(t_eval, dtype=float)
     if t_eval.ndim != 1 or t_eval.size == 0 or not np.all(np.isfinite(t_eval)) or np.any(np.diff(t_eval) <= 0):
         raise ValueError(f"t_eval: expected a non-empty, finite, increasing 1-D array, got {t_eval!r}")
-    section = arm.n_sections - 1 if section is None else arm._section(section)
+    section = arm.n_sections - 1 if section is None else arm.section_index(section)
     system = _System(arm, params, section)
     shape = (t_eval.size, arm.n_dof)
-    tau, p = _samples(tau, "tau", shape), _samples(p, "p", shape)
-    q0, dq0 = arm._vector(q0, "q0"), arm._vector(dq0, "dq0")
+    tau, p = input_samples(tau, "tau", shape), input_samples(p, "p", shape)
+    q0, dq0 = arm.as_vector(q0, "q0"), arm.as_vector(dq0, "dq0")
     x_tip, _ = system.tip(q0, dq0)
     mass0 = payload_model.rest_position(params, x_tip) if mass0 is None else np.asarray(mass0, dtype=float)
     mass_velocity0 = np.zeros(3) if mass_velocity0 is None else np.asarray(mass_velocity0, dtype=float)
@@ -118,7 +118,7 @@ def simulate_with_payload(arm: ContinuumArm, params: payload_model.PayloadParame
     actuator_force[-1] = inputs(t_eval[-1])
     bar.close()
     n = arm.n_dof
-    kin = [arm._model.tip_kinematics(np.ascontiguousarray(row[:n]), np.ascontiguousarray(row[n:2 * n])) for row in xs]
+    kin = [arm.kernel.tip_kinematics(np.ascontiguousarray(row[:n]), np.ascontiguousarray(row[n:2 * n])) for row in xs]
     return CoupledResult(t=t_eval, q=xs[:, :n], dq=xs[:, n:2 * n], tips=np.array([k["tips"] for k in kin]),
                          tip_velocity=np.array([k["v"][section] for k in kin]), mass=xs[:, 2 * n:2 * n + 3],
                          mass_velocity=xs[:, 2 * n + 3:], force=np.array([system.force(row) for row in xs]),
@@ -151,7 +151,7 @@ def coupling_error_bound(arm: ContinuumArm, params: payload_model.PayloadParamet
     """
     from scipy.linalg import expm
 
-    section = arm.n_sections - 1 if section is None else arm._section(section)
+    section = arm.n_sections - 1 if section is None else arm.section_index(section)
     system = _System(arm, params, section)
     t, n = result.t, arm.n_dof
     dt = np.diff(t)

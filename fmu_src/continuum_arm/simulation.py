@@ -67,7 +67,7 @@ class Integrator:
             raise ValueError("method = 'CVODE' takes held inputs (ArmSimulator), not a Python force law")
         self.arm, self.rtol, self.atol, self.method = arm, rtol, atol, method
         self.t = float(t0)
-        self.x = np.concatenate([arm._vector(q0, "q0"), arm._vector(dq0, "dq0")])
+        self.x = np.concatenate([arm.as_vector(q0, "q0"), arm.as_vector(dq0, "dq0")])
         self.nfev = 0
         self.set_force(force)
 
@@ -94,12 +94,12 @@ class Integrator:
         self.nfev += 1
         n = self.arm.n_dof
         x = np.ascontiguousarray(x)
-        return np.concatenate([x[n:], self.arm._model.forward_dynamics(x[:n], x[n:], self.force(t), self.tip_forces)])
+        return np.concatenate([x[n:], self.arm.kernel.forward_dynamics(x[:n], x[n:], self.force(t), self.tip_forces)])
 
     def _jac(self, t: float, x: np.ndarray) -> np.ndarray:
         n = self.arm.n_dof
         x = np.ascontiguousarray(x)
-        J_q, J_dq = self.arm._model.state_jacobian(x[:n], x[n:], np.asarray(self.force(t), dtype=float),
+        J_q, J_dq = self.arm.kernel.state_jacobian(x[:n], x[n:], np.asarray(self.force(t), dtype=float),
                                                    self.tip_forces, central=False)   # as CVODE's: 1/3 the cost
         return np.block([[np.zeros((n, n)), np.eye(n)], [J_q, J_dq]])
 
@@ -132,7 +132,7 @@ class CvodeIntegrator:
     def __init__(self, arm: ContinuumArm, t0: float, x0: np.ndarray, force: HeldInputs, rtol: float,
                  atol: float, jacobian: str, max_steps: int):
         self.max_steps = max_steps
-        self._solver = native.Solver(arm._model, arm.params.per_actuator("area"), arm.params.pressure_rate,
+        self._solver = native.Solver(arm.kernel, arm.params.per_actuator("area"), arm.params.pressure_rate,
                                      rtol, atol, FIRST_STEP, max_steps, jacobian)
         self.set_state(t0, x0)
         self.set_force(force)
@@ -217,7 +217,7 @@ class ArmSimulator:
         self.arm, self.method = arm, method
         zero = np.zeros(arm.n_dof)
         self.inputs = HeldInputs(arm, t0, zero, zero, zero)
-        x0 = np.concatenate([arm._vector(q0, "q0"), arm._vector(dq0, "dq0")])
+        x0 = np.concatenate([arm.as_vector(q0, "q0"), arm.as_vector(dq0, "dq0")])
         if method == CVODE:
             self.integrator = CvodeIntegrator(arm, t0, x0, self.inputs, rtol, atol, jacobian, max_steps)
         else:
@@ -254,9 +254,9 @@ class ArmSimulator:
     def set_inputs(self, tau, p, tip_forces=None) -> None:
         """Hold actuator forces tau (N), pressure commands p (bar) and forces at the section tips
         (N, 3) N (None: none) from now on."""
-        tau = self.arm._vector(tau, "tau")
-        p = self.arm._vector(p, "p")
-        F = self.arm._tip_forces(np.zeros((self.arm.n_sections, 3)) if tip_forces is None else tip_forces)
+        tau = self.arm.as_vector(tau, "tau")
+        p = self.arm.as_vector(p, "p")
+        F = self.arm.as_tip_forces(np.zeros((self.arm.n_sections, 3)) if tip_forces is None else tip_forces)
         held = self.inputs
         if np.array_equal(tau, held.tau_cmd) and np.array_equal(p, held.p_cmd) and np.array_equal(F, held.tip_forces):
             return
@@ -324,7 +324,7 @@ def simulate(arm: ContinuumArm, t_eval, q0, dq0, tau=None, p=None, rtol: float =
     else:
         sim = ArmSimulator(arm, t_eval[0], q0, dq0, rtol=rtol, atol=atol, method=method or DEFAULT_METHOD,
                            jacobian=jacobian)
-        samples = [_samples(x, name, s) for x, name, s in ((tau, "tau", shape), (p, "p", shape),
+        samples = [input_samples(x, name, s) for x, name, s in ((tau, "tau", shape), (p, "p", shape),
                                                            (tip_forces, "tip_forces", (*shape[:1], arm.n_sections, 3)))]
     xs = np.empty((t_eval.size, 2 * arm.n_dof))
     p_lim = np.zeros(shape)
@@ -338,7 +338,7 @@ def simulate(arm: ContinuumArm, t_eval, q0, dq0, tau=None, p=None, rtol: float =
                             p_limited=p_lim, nfev=sim.stats()["rhs_evaluations"], stats=sim.stats())
 
 
-def _samples(x, name: str, shape: tuple[int, ...]) -> np.ndarray:
+def input_samples(x, name: str, shape: tuple[int, ...]) -> np.ndarray:
     """Input samples of the given shape (zeros when x is None)."""
     if x is None:
         return np.zeros(shape)

@@ -33,14 +33,14 @@ class Equilibrium:
 def _loads(arm: ContinuumArm, tau, p, tip_forces) -> tuple[np.ndarray, np.ndarray | None]:
     """(tau + A p, tip forces) from the optional inputs, checked."""
     zero = np.zeros(arm.n_dof)
-    tau = zero if tau is None else arm._vector(tau, "tau")
-    p = zero if p is None else arm._vector(p, "p")
-    return tau + pressure_to_force(p, arm.params.per_actuator("area")), arm._tip_forces(tip_forces)
+    tau = zero if tau is None else arm.as_vector(tau, "tau")
+    p = zero if p is None else arm.as_vector(p, "p")
+    return tau + pressure_to_force(p, arm.params.per_actuator("area")), arm.as_tip_forces(tip_forces)
 
 
 def _load_force(arm: ContinuumArm, q: np.ndarray, F: np.ndarray | None) -> np.ndarray:
     """G(q) - sum_i J_i^T F_i, from one pass of the recursion."""
-    terms = arm._model.terms(np.ascontiguousarray(q), F=F)
+    terms = arm.kernel.terms(np.ascontiguousarray(q), F=F)
     return terms["G"] if F is None else terms["G"] - terms["tau_ext"]
 
 
@@ -50,7 +50,7 @@ def _residual(arm: ContinuumArm, q: np.ndarray, tau_p: np.ndarray, F: np.ndarray
 
 def residual(arm: ContinuumArm, q, tau=None, p=None, tip_forces=None) -> np.ndarray:
     """G(q) + K(q) q - tau - A p - sum_i J_i^T F_i per actuator (N): zero at rest (Eq. 58)."""
-    return _residual(arm, arm._vector(q, "q"), *_loads(arm, tau, p, tip_forces))
+    return _residual(arm, arm.as_vector(q, "q"), *_loads(arm, tau, p, tip_forces))
 
 
 def equilibrium(arm: ContinuumArm, tau=None, p=None, tip_forces=None, q0=None) -> Equilibrium:
@@ -66,8 +66,8 @@ def equilibrium(arm: ContinuumArm, tau=None, p=None, tip_forces=None, q0=None) -
     the elastic law can have several equilibria; `converged` is False when none is found.
     """
     tau_p, F = _loads(arm, tau, p, tip_forces)
-    q0 = np.zeros(arm.n_dof) if q0 is None else arm._vector(q0, "q0")
-    law = arm._stiffness_law   # (Kmin, Kmax, mu, lmin, lmax) per actuator
+    q0 = np.zeros(arm.n_dof) if q0 is None else arm.as_vector(q0, "q0")
+    law = arm.stiffness_law   # (Kmin, Kmax, mu, lmin, lmax) per actuator
 
     def solve(scale: float, start: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         load, forces = scale * tau_p, None if F is None else scale * F

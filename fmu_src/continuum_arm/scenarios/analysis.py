@@ -11,7 +11,7 @@ import numpy as np
 from .. import statics
 from ..parameters import ArmParameters
 from .definitions import TIME_EPS, Scenario
-from .runner import _fmu_sections
+from .runner import fmu_sections
 
 SETTLE_FRACTION = 0.02        # settled: every tip within 2 % of the step's tip travel of its place at rest (q*)
 
@@ -25,7 +25,7 @@ def arm_of(scenario: Scenario, fmu: Path):
     from ..fmu import variables as fmu_vars
 
     md = read_model_description(str(fmu))
-    n = _fmu_sections(md)
+    n = fmu_sections(md)
     values = {v.name: float(v.start) for v in md.modelVariables
               if v.causality in ("input", "parameter") and v.start is not None}
     values.update(scenario.start_values)

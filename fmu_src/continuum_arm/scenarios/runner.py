@@ -105,7 +105,7 @@ def fmu_inputs(scenario: Scenario, model_description) -> list[str]:
     return [v.name for v in model_description.modelVariables if v.causality == "input" and v.name not in connected]
 
 
-def _fmu_sections(model_description) -> int:
+def fmu_sections(model_description) -> int:
     return sum(1 for v in model_description.modelVariables if re.fullmatch(r"q\[[0-9]+\]", v.name)) // N_ACTUATORS
 
 
@@ -267,7 +267,7 @@ def simulate(scenario: Scenario, fmu: Path, stop_time: float | None = None, inpu
 
     stop = scenario.stop_time if stop_time is None else float(stop_time)
     md = read_model_description(str(fmu))
-    n = _fmu_sections(md)
+    n = fmu_sections(md)
     if n != scenario.n_sections:
         raise ValueError(f"the FMU {fmu} models {n} sections; scenario {scenario.name!r} needs "
                          f"{scenario.n_sections}")

@@ -7,16 +7,16 @@ put on the coupling grid (3.25 s and 7.5 s for the paper's 3.2 s and 7.55 s). Ru
 ``continuum-arm scenario payload`` or ``python scenarios/payload.py``.
 """
 from continuum_arm.payload import PayloadParameters
-from continuum_arm.scenarios import Event, Scenario, main
+from continuum_arm.scenarios import InputEvent, Scenario, main
 
 SCENARIO = Scenario(
     name="payload",
     description="Sec. 5.4 pressures lifting a 50 g mass hung from tip 3 on a spring-damper (two FMUs, libcosim)",
     stop_time=12.0,
     events=(
-        Event(0.0, "p[9]", 6.0, "l33: 6 bar"),
-        Event(3.25, "p[5]", 5.0, "l22: 5 bar"),
-        Event(7.5, "p[1]", 5.0, "l11: 5 bar"),
+        InputEvent(0.0, "p[9]", 6.0, "l33: 6 bar"),
+        InputEvent(3.25, "p[5]", 5.0, "l22: 5 bar"),
+        InputEvent(7.5, "p[1]", 5.0, "l11: 5 bar"),
     ),
     payload=PayloadParameters(),   # 50 g, 100 N/m, 0.9 N s/m, 5 cm rest length
     output_interval=1.0 / 32.0,    # s, a whole number of coupling steps (16)

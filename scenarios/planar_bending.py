@@ -5,16 +5,16 @@ held to the end; the FMU rate limits them to 12.5 bar/s (Sec. 5.1). With the joi
 these three actuators all lie in the x-z plane, so the arm stays in y = 0. Run:
 ``continuum-arm scenario planar_bending`` or ``python scenarios/planar_bending.py``.
 """
-from continuum_arm.scenarios import Event, Scenario, main
+from continuum_arm.scenarios import InputEvent, Scenario, main
 
 SCENARIO = Scenario(
     name="planar_bending",
     description="Sec. 5.4: l33 6 bar at 0 s, l22 5 bar at 3.2 s, l11 5 bar at 7.55 s (planar)",
     stop_time=12.0,  # s, Fig. 9
     events=(
-        Event(0.0, "p[9]", 6.0, "l33: 6 bar"),
-        Event(3.2, "p[5]", 5.0, "l22: 5 bar"),
-        Event(7.55, "p[1]", 5.0, "l11: 5 bar"),
+        InputEvent(0.0, "p[9]", 6.0, "l33: 6 bar"),
+        InputEvent(3.2, "p[5]", 5.0, "l22: 5 bar"),
+        InputEvent(7.55, "p[1]", 5.0, "l11: 5 bar"),
     ),
     reference=("tip[1].x", "tip[1].z", "tip[2].x", "tip[2].z", "tip[3].x", "tip[3].z", "q[1]", "q[5]", "q[9]"),
     snapshots=(0.5, 3.2, 5.0, 7.55, 9.0, 11.4),  # 11.4 s: the pose of Fig. 10

@@ -51,7 +51,7 @@ def main(folder: Path) -> None:
 
     scenario = definitions.load_scenario("ten_sections")
     fmu = build_fmu(folder / "ContinuumArm10.fmu", ArmParameters.uniform(scenario.n_sections))
-    result = runner.simulate(scenario, fmu, stop_time=REST_HORIZON, output_interval=OUTPUT_INTERVAL,
+    result = runner.run_fmu(scenario, fmu, stop_time=REST_HORIZON, output_interval=OUTPUT_INTERVAL,
                              progress=False)
     np.save(folder / "result.npy", result)
 

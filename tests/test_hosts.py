@@ -173,11 +173,11 @@ def test_each_host_applies_an_input_from_its_communication_point(planar_runs):
     set_real and the scenario file each act at the right step)."""
     for event in PLANAR:
         k = round(event.time / STEP)
-        j = int(event.name[2:-1]) - 1
+        j = int(event.input[2:-1]) - 1
         for host, run in planar_runs.items():
             p = run["p_limited"][:, j]
-            assert np.all(p[: k + 1] == 0.0), f"{host}: {event.name} moved before its event at {event.time} s"
-            assert p[k + 1] == pytest.approx(RATE * STEP, abs=1e-6), f"{host}: {event.name} at step {k + 1}"
+            assert np.all(p[: k + 1] == 0.0), f"{host}: {event.input} moved before its event at {event.time} s"
+            assert p[k + 1] == pytest.approx(RATE * STEP, abs=1e-6), f"{host}: {event.input} at step {k + 1}"
 
 
 def test_the_arm_bends_in_the_plane_of_the_scenario(planar_runs):

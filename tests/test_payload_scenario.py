@@ -42,7 +42,7 @@ def test_the_monolithic_ode_keeps_the_energy_balance(arm):
     dampers: dE/dt = -dq^T D dq - c |v_m - v_tip|^2 (the tip and the mass feel opposite forces), at
     random states; dE/dt by central differences of E along f."""
     params = PayloadParameters()
-    system = coupled._System(arm, params, 2)
+    system = coupled.ArmPayloadODE(arm, params, 2)
     zero = HeldInputs(arm, 0.0, np.zeros(9), np.zeros(9), np.zeros(9))
     rng = np.random.default_rng(12)
     D = arm.params.per_actuator("D")
@@ -87,7 +87,7 @@ def window_runs(arm):
     runs = {}
     for h in STEPS:
         short = dataclasses.replace(scenario, coupling_step=h, output_interval=STEPS[0], events=scenario.events[:1])
-        runs[h] = runner.simulate(short, fmu, stop_time=WINDOW, progress=False)
+        runs[h] = runner.run_fmu(short, fmu, stop_time=WINDOW, progress=False)
     return scenario, mono, runs
 
 
@@ -121,7 +121,7 @@ def test_the_payload_scenario_checks_against_its_cross_check_files():
 
 
 @pytest.mark.parametrize("change, message", [
-    ({"events": (definitions.Event(3.2, "p[5]", 5.0),)}, r"the event at 3\.2 s: expected a multiple of the coupling step"),
+    ({"events": (definitions.InputEvent(3.2, "p[5]", 5.0),)}, r"the event at 3\.2 s: expected a multiple of the coupling step"),
     ({"output_interval": 1.0 / 30.0}, r"output_interval: expected a multiple of the coupling step"),
     ({"payload_section": 4}, r"payload_section = 4: expected None or a section 1\.\.3"),
 ])
@@ -138,4 +138,4 @@ def test_without_libcosim_the_payload_scenario_says_what_to_install(monkeypatch)
     real = importlib.util.find_spec
     monkeypatch.setattr(importlib.util, "find_spec", lambda name, *a: None if name == "libcosimpy" else real(name, *a))
     with pytest.raises(ValueError, match=r"runs two FMUs in OSP libcosim, which is not installed: pip install libcosimpy"):
-        runner.simulate(scenario, fmu, stop_time=0.1, progress=False)
+        runner.run_fmu(scenario, fmu, stop_time=0.1, progress=False)

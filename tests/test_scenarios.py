@@ -62,7 +62,7 @@ def short_run(fmus):
     def run(name: str) -> np.ndarray:
         if name not in _SHORT_RUNS:
             scenario = definitions.load_scenario(name)
-            _SHORT_RUNS[name] = runner.simulate(scenario, fmus[scenario.n_sections], stop_time=SHORT[name],
+            _SHORT_RUNS[name] = runner.run_fmu(scenario, fmus[scenario.n_sections], stop_time=SHORT[name],
                                             progress=False, output_interval=OUTPUT_INTERVALS.get(name, 1 / 30))
         return _SHORT_RUNS[name]
     return run
@@ -182,7 +182,7 @@ def test_input_table_repeats_the_time_of_every_step():
 
 def test_a_scenario_with_problems_is_refused_with_all_of_them():
     with pytest.raises(ValueError) as info:
-        definitions.Scenario(name="bad", description="", stop_time=1.0, events=(definitions.Event(2.0, "p[10]", 1.0),),
+        definitions.Scenario(name="bad", description="", stop_time=1.0, events=(definitions.InputEvent(2.0, "p[10]", 1.0),),
                     reference=tuple(f"q[{k}]" for k in range(1, 12)))
     message = str(info.value)
     assert "events[0].input = 'p[10]'" in message and "events[0].time = 2.0" in message
@@ -322,7 +322,7 @@ def test_each_step_held_to_rest_ends_in_static_equilibrium(name, fmus, arms):
     """The paper's steps, each held HOLDS[name] s (definitions.held): at the end of every step the FMU's
     pose is a static equilibrium, G(q) + K(q) q = tau within 1e-4 N (Eq. 58 with dq = ddq = 0), at rest."""
     scenario = definitions.held(definitions.load_scenario(name), HOLDS[name])
-    result = runner.simulate(scenario, fmus[3], progress=False)
+    result = runner.run_fmu(scenario, fmus[3], progress=False)
     arm, _ = arms[name]
     inputs = runner.input_table(scenario, input_names(3))
     segments = analysis.analyse(scenario, result, inputs, arm)["segments"]
@@ -473,13 +473,13 @@ def test_a_refused_parameter_is_reported_not_truncated(fmus):
     fails with the FMU's message naming it, rather than returning a truncated result."""
     s = definitions.load_scenario("planar_bending")
     with pytest.raises(runner.FMUSimulationError, match=r"section\[1\]\.m") as info:
-        runner.simulate(s, fmus[3], stop_time=0.2, start_values={"section[1].m": -1.0}, progress=False)
+        runner.run_fmu(s, fmus[3], stop_time=0.2, start_values={"section[1].m": -1.0}, progress=False)
     assert "fmi2ExitInitializationMode failed with status 3" in str(info.value) and info.value.messages
 
 
 def test_a_scenario_needs_an_fmu_of_its_arm(fmus):
     with pytest.raises(ValueError, match="models 3 sections; scenario 'ten_sections' needs 10"):
-        runner.simulate(definitions.load_scenario("ten_sections"), fmus[3], stop_time=0.1, progress=False)
+        runner.run_fmu(definitions.load_scenario("ten_sections"), fmus[3], stop_time=0.1, progress=False)
 
 
 def test_scenario_file_runs_as_a_script(fmus, tmp_path):

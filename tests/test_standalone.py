@@ -138,7 +138,7 @@ def test_the_c_slave_builds_the_model_python_builds(changes, make_arm):
 
 def _scenario_run(fmu: Path, stop: float, start_values=None) -> np.ndarray:
     scenario = definitions.load_scenario("planar_bending")
-    return runner.simulate(scenario, fmu, stop_time=stop, start_values=start_values, progress=False)
+    return runner.run_fmu(scenario, fmu, stop_time=stop, start_values=start_values, progress=False)
 
 
 def test_planar_bending_gives_the_pythonfmu_fmus_outputs(fmus):
@@ -160,7 +160,7 @@ def test_every_scenario_gives_the_pythonfmu_fmus_outputs(build_arm_fmu, name):
     same C slave runs in both)."""
     scenario = definitions.load_scenario(name)
     stop = min(SCENARIO_STOP, scenario.stop_time)
-    a, b = (runner.simulate(scenario, build_arm_fmu(kind, scenario.n_sections), stop_time=stop, progress=False)
+    a, b = (runner.run_fmu(scenario, build_arm_fmu(kind, scenario.n_sections), stop_time=stop, progress=False)
             for kind in ("standalone", "pythonfmu"))
     assert a.dtype.names == b.dtype.names and len(a) == len(b) > 10
     assert all(np.array_equal(a[n], b[n]) for n in a.dtype.names), "not bitwise equal"

@@ -52,7 +52,7 @@ import sys, time
 from continuum_arm import hosts
 from continuum_arm.scenarios import definitions
 host, fmu, h, stop = sys.argv[1], sys.argv[2], float(sys.argv[3]), float(sys.argv[4])
-events = [hosts.InputEvent(e.time, e.input, e.value) for e in definitions.load_scenario(sys.argv[5]).events
+events = [e for e in definitions.load_scenario(sys.argv[5]).events
           if e.time < stop]
 iface = hosts.fmu_interface(fmu)
 n, t = hosts.grid(stop, h)

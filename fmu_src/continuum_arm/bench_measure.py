@@ -81,9 +81,10 @@ def held_inputs(scenario, names, t):
     """The scenario's inputs sampled at t, each sample the value held from t on."""
     from continuum_arm.scenarios import runner
 
+    from continuum_arm.hosts import held_at
+
     table = runner.input_table(scenario, names, scenario.stop_time)
-    rows = np.searchsorted(table["time"], t, side="right") - 1
-    return np.stack([table[name][rows] for name in names], axis=1)
+    return held_at(table["time"], np.stack([table[name] for name in names], axis=1), t)
 
 
 def library_figures(method: str | None, sim_time: float) -> dict:

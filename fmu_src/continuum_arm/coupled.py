@@ -41,7 +41,7 @@ class CoupledResult:
         return CoupledResult(**{f.name: getattr(self, f.name)[rows] for f in fields(self)})
 
 
-class _System:
+class ArmPayloadODE:
     """The right-hand side of arm + payload, the payload at section `section` (0-based)."""
 
     def __init__(self, arm: ContinuumArm, params: payload_model.PayloadParameters, section: int):
@@ -83,7 +83,7 @@ def simulate_with_payload(arm: ContinuumArm, params: payload_model.PayloadParame
     if t_eval.ndim != 1 or t_eval.size == 0 or not np.all(np.isfinite(t_eval)) or np.any(np.diff(t_eval) <= 0):
         raise ValueError(f"t_eval: expected a non-empty, finite, increasing 1-D array, got {t_eval!r}")
     section = arm.n_sections - 1 if section is None else arm.section_index(section)
-    system = _System(arm, params, section)
+    system = ArmPayloadODE(arm, params, section)
     shape = (t_eval.size, arm.n_dof)
     tau, p = input_samples(tau, "tau", shape), input_samples(p, "p", shape)
     q0, dq0 = arm.as_vector(q0, "q0"), arm.as_vector(dq0, "dq0")
@@ -152,7 +152,7 @@ def coupling_error_bound(arm: ContinuumArm, params: payload_model.PayloadParamet
     from scipy.linalg import expm
 
     section = arm.n_sections - 1 if section is None else arm.section_index(section)
-    system = _System(arm, params, section)
+    system = ArmPayloadODE(arm, params, section)
     t, n = result.t, arm.n_dof
     dt = np.diff(t)
     states = np.hstack([result.q, result.dq, result.mass, result.mass_velocity])

@@ -72,6 +72,7 @@ __all__ = [
     "run_fmpy",
     "run_libcosim",
     "scenario_config_xml",
+    "held_at",
     "zero_order_hold",
 ]
 
@@ -91,11 +92,17 @@ class HostError(RuntimeError):
 
 
 class InputEvent(NamedTuple):
-    """From `time` (s, a communication point) on, the input `name` (an FMI name, e.g. "p[9]") is `value`."""
+    """An input step: from `time` (s, a communication point) on, the FMU input `input` (an FMI name, e.g.
+    "p[9]") holds `value` (bar for p[k], N for tau[k] and tip[i].F*). The one event type of hosts,
+    scenarios and sweeps; `label` is shown in the figures, e.g. "l33: 6 bar"."""
 
     time: float
-    name: str
+    input: str
     value: float
+    label: str = ""
+
+    def __str__(self) -> str:
+        return f"event ({self.time!r}, {self.input!r}, {self.value!r})"
 
 
 @dataclass(frozen=True)
@@ -180,17 +187,24 @@ def event_steps(events: Iterable[InputEvent], step_size: float, n: int,
         e = InputEvent(*e)
         k = round(e.time / step_size) if math.isfinite(e.time) else -1
         if not (0 <= k <= n - 1) or abs(k * step_size - e.time) > GRID_TOL:
-            problems.append(f"event {tuple(e)}: time {e.time!r} s: expected a communication point "
+            problems.append(f"{e}: time {e.time!r} s: expected a communication point "
                             f"k * {step_size!r} s with 0 <= k < {n}")
-        elif inputs is not None and e.name not in inputs:
-            problems.append(f"event {tuple(e)}: {e.name!r} is not an input of the FMU")
+        elif inputs is not None and e.input not in inputs:
+            problems.append(f"{e}: {e.input!r} is not an input of the FMU")
         elif not math.isfinite(e.value):
-            problems.append(f"event {tuple(e)}: value {e.value!r}: expected a finite number")
+            problems.append(f"{e}: value {e.value!r}: expected a finite number")
         else:
-            out.append((k, e.name, float(e.value)))
+            out.append((k, e.input, float(e.value)))
     if problems:
         raise ValueError("input events refused:\n  " + "\n  ".join(problems))
     return sorted(out, key=lambda x: x[0])  # stable: later events at one step win
+
+
+def held_at(times: np.ndarray, values: np.ndarray, t) -> np.ndarray:
+    """The zero-order hold of a table (rows `values` from their `times` on, times non-decreasing; a step
+    is two rows at one time) at t: the last row with a time <= t, i.e. the value after a step at t. The
+    one sampler of held inputs (recorded steps, sweeps, scenarios, benchmarks)."""
+    return values[np.searchsorted(times, t, side="right") - 1]
 
 
 def zero_order_hold(events: Iterable[InputEvent], names: Sequence[str], t: np.ndarray,

@@ -10,6 +10,7 @@ is the only thing that decides the trajectory, not how often it is sampled.
 """
 from __future__ import annotations
 
+from abc import ABC, abstractmethod
 from dataclasses import dataclass
 from typing import Callable
 
@@ -56,42 +57,88 @@ def _check_settings(rtol: float, atol: float, method: str) -> None:
             raise ValueError(f"{name} = {value}: expected a finite number > 0")
 
 
-class Integrator:
-    """Integrates x = [q, dq] of Eq. 58 with one of scipy's solvers under a force law tau(t) (a Python
-    callable), one solver per force law; the right-hand side is the compiled kernel."""
+class Integrator(ABC):
+    """The interface of the integrators of x = [q, dq] (Eq. 58) behind `ArmSimulator`: a state (t, x), a
+    force law that holds from the current time on (`set_force`; the solver restarts there), `advance`,
+    and `stats`, the counts since the start under the names of `native.STATS` (zeros where a solver
+    does not count that)."""
 
-    def __init__(self, arm: ContinuumArm, t0: float, q0, dq0, force: Force,
-                 rtol: float = DEFAULT_RTOL, atol: float = DEFAULT_ATOL, method: str = "LSODA"):
+    t: float
+
+    @property
+    @abstractmethod
+    def x(self) -> np.ndarray:
+        """The state [q, dq] at time t."""
+
+    @abstractmethod
+    def set_force(self, force: Force) -> None:
+        """Use this force law from the current time on; the solver restarts here."""
+
+    @abstractmethod
+    def restart(self) -> None:
+        """Drop the live solver run; the next advance starts a new one from the current state."""
+
+    @abstractmethod
+    def set_state(self, t: float, x: np.ndarray) -> None:
+        """Jump to the state x = [q, dq] at time t; the solver restarts there."""
+
+    @abstractmethod
+    def stats(self) -> dict[str, int]:
+        """The solver's counts since the start (`native.STATS`)."""
+
+    @abstractmethod
+    def advance(self, t1: float) -> np.ndarray:
+        """Integrate to t1 >= t and return x(t1); on failure (IntegrationError) the state stays at the
+        last good time."""
+
+
+class ScipyIntegrator(Integrator):
+    """One of scipy's solvers ("LSODA", "BDF", "Radau") under a force law tau(t) (a Python callable, or
+    held inputs), one solver run per force law; the right-hand side is the compiled kernel, called from
+    Python at every evaluation."""
+
+    def __init__(self, arm: ContinuumArm, t0: float, x0, force: Force, rtol: float = DEFAULT_RTOL,
+                 atol: float = DEFAULT_ATOL, method: str = "LSODA"):
         _check_settings(rtol, atol, method)
         if method == CVODE:
-            raise ValueError("method = 'CVODE' takes held inputs (ArmSimulator), not a Python force law")
+            raise ValueError("method = 'CVODE' takes held inputs (CvodeIntegrator), not a Python force law")
         self.arm, self.rtol, self.atol, self.method = arm, rtol, atol, method
-        self.t = float(t0)
-        self.x = np.concatenate([arm.as_vector(q0, "q0"), arm.as_vector(dq0, "dq0")])
-        self.nfev = 0
+        self._counts = dict.fromkeys(native.STATS, 0)
+        self._solver = None
+        self.set_state(t0, x0)
         self.set_force(force)
 
+    @property
+    def x(self) -> np.ndarray:
+        return self._x
+
     def set_force(self, force: Force) -> None:
-        """Use a new force law from the current time on (held inputs bring their forces at the section
-        tips; a plain callable has none); the solver restarts here."""
+        """Held inputs bring their forces at the section tips; a plain callable has none."""
         self.force = force
         self.tip_forces = force.tip_forces if isinstance(force, HeldInputs) else None
         self.restart()
 
     def restart(self) -> None:
-        """Drop the live solver; the next advance starts a new one from the current state."""
+        solver = self._solver
+        if solver is not None:   # the finished run's counts
+            for name, count in (("rhs_evaluations", solver.nfev), ("jacobians", solver.njev),
+                                ("linear_setups", solver.nlu)):
+                self._counts[name] += count
         self._solver = None
 
     def set_state(self, t: float, x: np.ndarray) -> None:
-        """Jump to the state x = [q, dq] at time t; the solver restarts there."""
-        self.t, self.x = float(t), np.array(x, dtype=float)
         self.restart()
+        self.t, self._x = float(t), np.array(x, dtype=float)
 
     def stats(self) -> dict[str, int]:
-        return {"rhs_evaluations": self.nfev}
+        counts = dict(self._counts)
+        if self._solver is not None:
+            for name, count in (("rhs_evaluations", self._solver.nfev), ("jacobians", self._solver.njev),
+                                ("linear_setups", self._solver.nlu)):
+                counts[name] += count
+        return counts
 
     def _rhs(self, t: float, x: np.ndarray) -> np.ndarray:
-        self.nfev += 1
         n = self.arm.n_dof
         x = np.ascontiguousarray(x)
         return np.concatenate([x[n:], self.arm.kernel.forward_dynamics(x[:n], x[n:], self.force(t), self.tip_forces)])
@@ -104,7 +151,6 @@ class Integrator:
         return np.block([[np.zeros((n, n)), np.eye(n)], [J_q, J_dq]])
 
     def advance(self, t1: float) -> np.ndarray:
-        """Integrate to t1 >= t and return x(t1)."""
         if not t1 >= self.t:
             raise ValueError(f"t1 = {t1}: expected a time >= the current time {self.t}")
         if t1 == self.t:
@@ -112,25 +158,28 @@ class Integrator:
         if self._solver is None:
             self._solver = SOLVERS[self.method](self._rhs, self.t, self.x, HORIZON, rtol=self.rtol,
                                                 atol=self.atol, jac=self._jac, first_step=FIRST_STEP)
+            self._counts["runs"] += 1
         solver = self._solver
         while solver.t < t1:
             message = solver.step()
+            self._counts["steps"] += 1
             if solver.status == "failed" or not np.all(np.isfinite(solver.y)):
-                self._solver = None
+                self.restart()
                 raise IntegrationError(f"the {self.method} solver failed at t = {solver.t:.6g} s on the "
                                        f"way to {t1:.6g} s: {message or 'non-finite state'}")
         x = solver.y if solver.t == t1 else solver.dense_output()(t1)
-        self.t, self.x = float(t1), np.array(x)
+        self.t, self._x = float(t1), np.array(x)
         return self.x
 
 
-class CvodeIntegrator:
-    """SUNDIALS CVODE in compiled code (`native.Solver`) behind Integrator's interface. Its force law
-    runs in the compiled code too, so it must be held inputs (HeldInputs); each advance takes at most
-    max_steps steps (StepBudgetError past them, the state kept)."""
+class CvodeIntegrator(Integrator):
+    """SUNDIALS CVODE in compiled code (`native.Solver`). Its force law runs in the compiled code too, so
+    it must be held inputs (HeldInputs); each advance takes at most max_steps steps (StepBudgetError past
+    them, the state kept); its Jacobian: forward or central differences of the kernel."""
 
-    def __init__(self, arm: ContinuumArm, t0: float, x0: np.ndarray, force: HeldInputs, rtol: float,
-                 atol: float, jacobian: str, max_steps: int):
+    def __init__(self, arm: ContinuumArm, t0: float, x0, force: HeldInputs, rtol: float = DEFAULT_RTOL,
+                 atol: float = DEFAULT_ATOL, jacobian: str = "forward", max_steps: int = DEFAULT_MAX_STEPS):
+        _check_settings(rtol, atol, CVODE)
         self.max_steps = max_steps
         self._solver = native.Solver(arm.kernel, arm.params.per_actuator("area"), arm.params.pressure_rate,
                                      rtol, atol, FIRST_STEP, max_steps, jacobian)
@@ -142,7 +191,6 @@ class CvodeIntegrator:
         return self._solver.x
 
     def set_force(self, force: HeldInputs) -> None:
-        """Hold these inputs from the current time on; the solver restarts here."""
         if not isinstance(force, HeldInputs):
             raise TypeError(f"force: CVODE takes held inputs (HeldInputs), got {type(force).__name__}")
         self._solver.set_inputs(force.t_ref, force.tau_cmd, force.p_cmd, force.p_ref, force.tip_forces)
@@ -158,7 +206,6 @@ class CvodeIntegrator:
         return self._solver.stats()
 
     def advance(self, t1: float) -> np.ndarray:
-        """Integrate to t1 >= t and return x(t1); on failure the state stays at the last good time."""
         if not t1 >= self.t:
             raise ValueError(f"t1 = {t1}: expected a time >= the current time {self.t}")
         problem = self._solver.advance(float(t1))
@@ -221,8 +268,7 @@ class ArmSimulator:
         if method == CVODE:
             self.integrator = CvodeIntegrator(arm, t0, x0, self.inputs, rtol, atol, jacobian, max_steps)
         else:
-            self.integrator = Integrator(arm, t0, x0[:arm.n_dof], x0[arm.n_dof:], self.inputs, rtol=rtol,
-                                         atol=atol, method=method)
+            self.integrator = ScipyIntegrator(arm, t0, x0, self.inputs, rtol=rtol, atol=atol, method=method)
 
     @property
     def t(self) -> float:

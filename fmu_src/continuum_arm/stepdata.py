@@ -28,9 +28,10 @@ from pathlib import Path
 
 import numpy as np
 
+from .hosts import held_at
 from .parameters import N_ACTUATORS
 
-__all__ = ["AXES", "StepData", "StepDataError", "held_at", "read_step_data", "write_step_data"]
+__all__ = ["AXES", "StepData", "StepDataError", "read_step_data", "write_step_data"]
 
 AXES = "xyz"
 _INPUT = re.compile(r"^(p|tau)\[([1-9][0-9]*)\]$")
@@ -128,12 +129,6 @@ def _number(text: str) -> float:
     """A cell as a float; '' is NaN (empty); raises ValueError on anything else that is not a number."""
     text = text.strip()
     return math.nan if text == "" else float(text)
-
-
-def held_at(row_times: np.ndarray, row_values: np.ndarray, t: np.ndarray) -> np.ndarray:
-    """The input rows (non-decreasing times; a step is two rows at one time) held on the grid `t`:
-    at each t[k] the value of the last row with a time <= t[k], i.e. the value after a step at t[k]."""
-    return row_values[np.searchsorted(row_times, t, side="right") - 1]
 
 
 def read_step_data(path: str | PathLike) -> StepData:

@@ -33,7 +33,8 @@ import numpy as np
 from . import batch, tunable
 from .parameters import ArmParameters
 from .scenarios.definitions import TIME_EPS, Scenario
-from .stepdata import AXES, held_at
+from .hosts import held_at
+from .stepdata import AXES
 
 __all__ = ["Variation", "SweepJob", "check_table_path", "parse_variation", "samples", "sweep", "write_table"]
 
@@ -97,7 +98,7 @@ def samples(variations: list[Variation], grid: int | None = None, random: int | 
 
 def _scenario_with(scenario: Scenario, inputs: dict[str, float], stop_time: float) -> Scenario:
     """The scenario cut at `stop_time`, every event of each input in `inputs` given its value."""
-    events = tuple(dataclasses.replace(e, value=inputs.get(e.input, e.value))
+    events = tuple(e._replace(value=inputs.get(e.input, e.value))
                    for e in scenario.events if e.time < stop_time - TIME_EPS)
     snapshots = tuple(t for t in scenario.snapshots if t <= stop_time)
     return dataclasses.replace(scenario, events=events, stop_time=stop_time, snapshots=snapshots)

@@ -93,7 +93,7 @@ def _causalities(fmu: str | os.PathLike) -> dict[str, str]:
 
 
 @dataclass(frozen=True)
-class _System:
+class _CheckedSystem:
     """A checked system: the arm's interface, the coupled section, the connections, what is recorded."""
 
     arm: hosts.FmuInterface     # the arm's interface, its connected inputs removed (events cannot set them)
@@ -102,7 +102,7 @@ class _System:
     observed: list[tuple[str, str]]  # (instance, variable), in the order `run` splits them
 
     @classmethod
-    def check(cls, arm_fmu, payload_fmu, section: int | None) -> _System:
+    def check(cls, arm_fmu, payload_fmu, section: int | None) -> _CheckedSystem:
         arm = hosts.fmu_interface(arm_fmu)
         if section is None:
             section = arm.n_sections
@@ -135,8 +135,8 @@ class _System:
         drives is refused, naming the connection."""
         driven = {inp: f"{src}.{out}" for src, out, dst, inp in self.links if dst == ARM}
         events = [InputEvent(*e) for e in events]
-        wrong = [f"event {tuple(e)}: {e.name!r} is connected to the payload FMU's output {driven[e.name]}; the "
-                 f"engine sets it" for e in events if e.name in driven]
+        wrong = [f"{e}: {e.input!r} is connected to the payload FMU's output {driven[e.input]}; the "
+                 f"engine sets it" for e in events if e.input in driven]
         if wrong:
             raise ValueError("input events refused:\n  " + "\n  ".join(wrong))
         return hosts.changes_by_step(events, step_size, n, self.arm)
@@ -168,7 +168,7 @@ def run_system_libcosim(arm_fmu: str | os.PathLike, payload_fmu: str | os.PathLi
     """
     from libcosimpy._internal import get_last_error_message
 
-    system = _System.check(arm_fmu, payload_fmu, section)
+    system = _CheckedSystem.check(arm_fmu, payload_fmu, section)
     n, t = hosts.grid(stop_time, step_size)
     run = hosts.LibcosimRun(step_size, log_level)
     changes = system.changes(events, step_size, n)
@@ -196,7 +196,7 @@ def run_system_ecos(arm_fmu: str | os.PathLike, payload_fmu: str | os.PathLike, 
     Input events act on the arm as in `hosts.run_ecos` (`set_real` before the step); the outputs are read
     with `get_real` after each step. Ecos ignores fmi2Discard, as there.
     """
-    system = _System.check(arm_fmu, payload_fmu, section)
+    system = _CheckedSystem.check(arm_fmu, payload_fmu, section)
     n, t = hosts.grid(stop_time, step_size)
     changes = system.changes(events, step_size, n)
     from ecospy import EcosSimulationStructure  # loads libecosc.so (needs TBB)
@@ -219,7 +219,7 @@ SSC_NS = "http://ssp-standard.org/SSP1/SystemStructureCommon"
 SSP_NAME = "ArmPayload.ssp"  # the archive `ecos simulate` runs; its CSV is named after it
 
 
-def system_structure_xml(system: _System, fmu_names: dict[str, str]) -> str:
+def system_structure_xml(system: _CheckedSystem, fmu_names: dict[str, str]) -> str:
     """SystemStructure.ssd (SSP 1.0) of the system: both FMUs from resources/, every connection."""
     lines = ['<?xml version="1.0" encoding="UTF-8"?>',
              f'<ssd:SystemStructureDescription xmlns:ssd="{SSD_NS}" xmlns:ssc="{SSC_NS}" name="arm_payload" '
@@ -244,7 +244,7 @@ def system_structure_xml(system: _System, fmu_names: dict[str, str]) -> str:
 def write_ssp(output: str | os.PathLike, arm_fmu: str | os.PathLike, payload_fmu: str | os.PathLike,
               section: int | None = None) -> Path:
     """An SSP archive at `output`: SystemStructure.ssd and the two FMUs in resources/."""
-    system = _System.check(arm_fmu, payload_fmu, section)
+    system = _CheckedSystem.check(arm_fmu, payload_fmu, section)
     files = {ARM: Path(arm_fmu), PAYLOAD: Path(payload_fmu)}
     names = {ARM: f"{ARM}_{files[ARM].name}", PAYLOAD: f"{PAYLOAD}_{files[PAYLOAD].name}"}  # never the same
     output = Path(output)
@@ -263,7 +263,7 @@ def run_system_ecos_cli(arm_fmu: str | os.PathLike, payload_fmu: str | os.PathLi
     The events act on the arm through a ScenarioConfig, as in `hosts.run_ecos_cli`; the program logs every
     variable of both FMUs, with 6 decimals. Writes the SSP, scenario.xml and the CSV into `workdir`.
     """
-    system = _System.check(arm_fmu, payload_fmu, section)
+    system = _CheckedSystem.check(arm_fmu, payload_fmu, section)
     n, t = hosts.grid(stop_time, step_size)
     if n < hosts.ECOS_MIN_STEPS:
         raise ValueError(f"stop_time / step_size = {n}: `ecos simulate` needs at least {hosts.ECOS_MIN_STEPS} steps")

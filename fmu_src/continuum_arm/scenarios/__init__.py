@@ -13,7 +13,7 @@ re-simulates from them and compares with fmpy's cross-check epsilon band.
 
 Modules:
 
-- `definitions`: `Event`, `Scenario`, random inputs and start poses, `load_scenario` of scenarios/NAME.py.
+- `definitions`: `InputEvent`, `Scenario`, random inputs and start poses, `load_scenario` of scenarios/NAME.py.
 - `runner`: the FMU through fmpy (built when stale, inputs, simulation in a worker process, CSVs).
 - `analysis`: post-processing of results (tips, settling, static equilibrium residuals).
 - `figures`: the tips over time, the arm in 3D at several instants, the GIF.
@@ -25,13 +25,13 @@ Naming: FMI names are 1-based (``p[9]`` is actuator 3 of section 3, the paper's 
 0-based (DESIGN.md).
 """
 from .crosscheck import VariableCheck, check_scenario, check_scenarios, compare, write_references
-from .definitions import (Event, Scenario, held, load_scenario, random_force_events, random_start_pose,
+from .definitions import (InputEvent, Scenario, held, load_scenario, random_force_events, random_start_pose,
                           scenario_names)
-from .runner import FMUSimulationError, input_table, simulate
+from .runner import FMUSimulationError, input_table, run_fmu
 from .runs import main, run, run_scenario, run_with_options
 
 __all__ = [
-    "Event",
+    "InputEvent",
     "FMUSimulationError",
     "Scenario",
     "VariableCheck",
@@ -48,6 +48,6 @@ __all__ = [
     "run_scenario",
     "run_with_options",
     "scenario_names",
-    "simulate",
+    "run_fmu",
     "write_references",
 ]

@@ -9,6 +9,7 @@ from typing import Any
 import numpy as np
 
 from .. import statics
+from ..hosts import held_at
 from ..parameters import ArmParameters
 from .definitions import TIME_EPS, Scenario
 from .runner import fmu_sections
@@ -134,5 +135,5 @@ def compare_with_monolithic(scenario: Scenario, result: np.ndarray, inputs: np.n
 
 def held_inputs(inputs: np.ndarray, names: list[str], t: float) -> np.ndarray:
     """The inputs `names` held at time t (the value after any step at t; absent columns are 0)."""
-    row = inputs[np.flatnonzero(inputs["time"] <= t + TIME_EPS)[-1]]
+    row = held_at(inputs["time"], inputs, t + TIME_EPS)
     return np.array([row[name] if name in inputs.dtype.names else 0.0 for name in names])

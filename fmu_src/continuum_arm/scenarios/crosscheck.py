@@ -12,7 +12,7 @@ import numpy as np
 
 from .definitions import REPO_ROOT, TIME_EPS, load_scenario, scenario_names
 from .runner import (FMUSimulationError, fmu_inputs, ensure_fmu, input_table, read_csv,
-                     simulate, write_csv)
+                     run_fmu, write_csv)
 
 DATA_DIR = REPO_ROOT / "data"            # the FMI cross-check files
 
@@ -44,7 +44,7 @@ def write_references(names: Sequence[str] | None = None, fmu: Path | None = None
         data_dir.mkdir(parents=True, exist_ok=True)
         inputs = input_table(scenario, fmu_inputs(scenario, read_model_description(str(path))))
         start_values = {**scenario.start_values, "rtol": REF_RTOL}
-        result = simulate(scenario, path, inputs=inputs, start_values=start_values, progress=progress)
+        result = run_fmu(scenario, path, inputs=inputs, start_values=start_values, progress=progress)
         missing = [v for v in scenario.reference if v not in result.dtype.names]
         if missing:
             raise ValueError(f"scenario {name!r}: reference variables {missing} are not outputs of {path}")
@@ -137,7 +137,7 @@ def check_scenario(name: str, fmu: Path | None = None, stop_time: float | None =
                                 "" if same else f"the definition in scenarios/{name}.py no longer gives "
                                                 f"{files['in'].name}"))
     start_values = {**scenario.start_values, "rtol": opts["RelTol"]}
-    result = simulate(scenario, path, stop_time=stop, inputs=inputs, start_values=start_values,
+    result = run_fmu(scenario, path, stop_time=stop, inputs=inputs, start_values=start_values,
                       progress=progress)
     checks += compare(result, read_csv(files["ref"]), name, stop_time=stop)
     return checks

@@ -1,4 +1,4 @@
-"""Scenarios as data: `Event`, `Scenario`, the random inputs and start poses of some scenarios, and the
+"""Scenarios as data: `InputEvent`, `Scenario`, the random inputs and start poses of some scenarios, and the
 lookup of the scenario files ``scenarios/NAME.py`` at the repository root."""
 from __future__ import annotations
 
@@ -15,6 +15,7 @@ import numpy as np
 import continuum_arm
 
 from ..parameters import N_ACTUATORS, ArmParameters
+from ..hosts import InputEvent
 from ..payload import PayloadParameters
 
 REPO_ROOT = Path(continuum_arm.__file__).resolve().parents[2]  # fmu_src/continuum_arm/__init__.py
@@ -40,16 +41,6 @@ _INPUT_NAME = re.compile(r"^(tau|p)\[([0-9]+)\]$")
 
 
 @dataclass(frozen=True)
-class Event:
-    """An input step: from `time` (s) on, the FMU input `input` holds `value` (bar for p[k], N for tau[k])."""
-
-    time: float
-    input: str
-    value: float
-    label: str = ""  # shown in the figures, e.g. "l33: 6 bar"
-
-
-@dataclass(frozen=True)
 class Scenario:
     """One experiment, as data. Inputs not named by an event stay 0 (unpressurised, no force).
 
@@ -63,7 +54,7 @@ class Scenario:
     name: str
     description: str                          # one line, with the paper's section
     stop_time: float                          # s
-    events: tuple[Event, ...] = ()
+    events: tuple[InputEvent, ...] = ()
     uniform_sections: int | None = None
     start_values: Mapping[str, float] = field(default_factory=dict)  # FMI parameter name -> value
     reference: tuple[str, ...] = ()           # variables of data/NAME_ref.csv (at most 10)
@@ -178,7 +169,7 @@ def held(scenario: Scenario, hold: float) -> Scenario:
     return dataclasses.replace(
         scenario, name=f"{scenario.name}_held", stop_time=stop,
         description=f"{scenario.description}; each step held {hold:g} s",
-        events=tuple(dataclasses.replace(e, time=new_time[e.time]) for e in scenario.events),
+        events=tuple(e._replace(time=new_time[e.time]) for e in scenario.events),
         start_values={**HELD_TOLERANCES, **scenario.start_values},
         snapshots=tuple(new_time[t] + hold for t in times),
         animate=False,  # the rests are what it shows; a GIF of minutes would take minutes to draw
@@ -186,15 +177,15 @@ def held(scenario: Scenario, hold: float) -> Scenario:
 
 
 def random_force_events(seed: int, n_dof: int, stop_time: float, hold: tuple[float, float],
-                        force: tuple[float, float]) -> tuple[Event, ...]:
+                        force: tuple[float, float]) -> tuple[InputEvent, ...]:
     """Piecewise-constant random actuator forces: every `hold` (min, max) s, uniformly drawn, all
     tau[k] take new values drawn uniformly from `force` (min, max) N. Reproducible from `seed`."""
     rng = np.random.default_rng(seed)
-    events: list[Event] = []
+    events: list[InputEvent] = []
     t = 0.0
     while t < stop_time - TIME_EPS:
         values = rng.uniform(force[0], force[1], size=n_dof)
-        events.extend(Event(round(t, 6), f"tau[{k + 1}]", round(float(v), 3)) for k, v in enumerate(values))
+        events.extend(InputEvent(round(t, 6), f"tau[{k + 1}]", round(float(v), 3)) for k, v in enumerate(values))
         t += float(rng.uniform(hold[0], hold[1]))
     return tuple(events)
 

@@ -249,9 +249,9 @@ def extracted(fmu: Path) -> Path:
     return target
 
 
-def simulate(scenario: Scenario, fmu: Path, stop_time: float | None = None, inputs: np.ndarray | None = None,
-             start_values: Mapping[str, float] | None = None, progress: bool = True,
-             output_interval: float | None = None) -> np.ndarray:
+def run_fmu(scenario: Scenario, fmu: Path, stop_time: float | None = None, inputs: np.ndarray | None = None,
+            start_values: Mapping[str, float] | None = None, progress: bool = True,
+            output_interval: float | None = None) -> np.ndarray:
     """Simulate `scenario` with fmpy on `fmu` and return fmpy's result (structured array, every output)
     every `output_interval` (default: the scenario's).
 

@@ -11,7 +11,7 @@ from typing import Sequence
 from .analysis import analyse, arm_of, compare_with_monolithic
 from .definitions import Scenario, held, load_scenario
 from .figures import animate, plot_coupling, plot_snapshots, plot_tips
-from .runner import fmu_inputs, ensure_fmu, input_table, simulate, write_csv
+from .runner import fmu_inputs, ensure_fmu, input_table, run_fmu, write_csv
 
 
 def run(scenario: Scenario, fmu: Path | None = None, results_dir: Path = Path("results"),
@@ -28,7 +28,7 @@ def run(scenario: Scenario, fmu: Path | None = None, results_dir: Path = Path("r
     stop = scenario.stop_time if stop_time is None else float(stop_time)
     inputs = input_table(scenario, fmu_inputs(scenario, read_model_description(str(fmu))), stop)
     started = wallclock.perf_counter()
-    result = simulate(scenario, fmu, stop_time=stop, inputs=inputs, progress=progress)
+    result = run_fmu(scenario, fmu, stop_time=stop, inputs=inputs, progress=progress)
     wall = wallclock.perf_counter() - started
     written = [write_csv(out / f"{scenario.name}.csv", result)]
     arm, params = arm_of(scenario, fmu)

@@ -216,6 +216,23 @@ def test_a_stale_header_triggers_rederivation(tmp_path, monkeypatch):
     assert tables.header["inputs_hash"] == modal.inputs_hash(ORDER)
 
 
+def test_derived_tables_go_to_the_user_cache_not_the_package(tmp_path, monkeypatch):
+    monkeypatch.delenv(modal.CACHE_ENV, raising=False)
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "xdg"))
+    assert modal.table_path(9) == tmp_path / "xdg" / "continuum-arm" / "modal_order9.npz"
+    monkeypatch.setenv(modal.CACHE_ENV, str(tmp_path / "mine"))
+    assert modal.table_path(9) == tmp_path / "mine" / "modal_order9.npz"
+
+
+def test_the_shipped_table_is_read_without_a_cached_copy(tmp_path, monkeypatch):
+    def refuse(*args, **kwargs):
+        raise AssertionError("derive_tables was called although the package ships a current table")
+
+    monkeypatch.setattr(symbolic, "derive_tables", refuse)
+    assert modal.load_tables(11, cache_dir=tmp_path, progress=False).order == 11
+    assert not list(tmp_path.iterdir())
+
+
 def test_the_shipped_order_11_table_is_current():
     """The table in the package matches symbolic.py; otherwise the first arm would re-derive it there."""
     path = modal.table_path(11, modal.GENERATED_DIR)

@@ -19,7 +19,7 @@ from .parameters import check_order
 
 #: Bumped whenever the layout of the generated tables changes (part of the inputs hash).
 TABLE_FORMAT = 1
-GENERATED_DIR = Path(__file__).with_name("generated")
+GENERATED_DIR = Path(__file__).with_name("generated")  # the tables shipped with the package (read only)
 CACHE_ENV = "CONTINUUM_ARM_CACHE"
 
 
@@ -35,10 +35,17 @@ def inputs_hash(order: int) -> str:
     return hashlib.sha256(f"{TABLE_FORMAT}|{order}|{_GENERATOR_SOURCE}".encode()).hexdigest()[:16]
 
 
+def user_cache_dir() -> Path:
+    """Where derived tables go by default: $CONTINUUM_ARM_CACHE, else continuum-arm/ in the user's cache
+    folder ($XDG_CACHE_HOME, default ~/.cache); never the installed package."""
+    if os.environ.get(CACHE_ENV):
+        return Path(os.environ[CACHE_ENV])
+    return Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "continuum-arm"
+
+
 def table_path(order: int, cache_dir: Path | None = None) -> Path:
-    """Where the table of `order` is cached: `cache_dir`, $CONTINUUM_ARM_CACHE, or the package."""
-    folder = cache_dir or (Path(os.environ[CACHE_ENV]) if os.environ.get(CACHE_ENV) else GENERATED_DIR)
-    return Path(folder) / f"modal_order{order}.npz"
+    """Where the table of `order` derived here is written: `cache_dir`, else `user_cache_dir()`."""
+    return Path(cache_dir or user_cache_dir()) / f"modal_order{order}.npz"
 
 
 @dataclass(frozen=True)
@@ -80,10 +87,11 @@ def _monomials(x: np.ndarray, exponents: np.ndarray) -> np.ndarray:
 
 
 def load_tables(order: int = 11, cache_dir: Path | None = None, progress: bool = True) -> ModalTables:
-    """The tables of `order`, read from the cache; derived with sympy and cached when missing or stale."""
+    """The tables of `order`: the package's (GENERATED_DIR) when it ships them up to date, else the
+    cache's (`table_path`); derived with sympy and cached when missing or stale in both."""
     order = check_order(order)
     path = table_path(order, cache_dir)
-    tables = _read(path, order)
+    tables = _read(GENERATED_DIR / path.name, order) or _read(path, order)
     if tables is None:
         from . import symbolic  # build-time dependency, imported only when a table must be derived
 

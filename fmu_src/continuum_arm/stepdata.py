@@ -1,7 +1,8 @@
 """Recorded step responses: the CSV files that `continuum-arm identify` fits (Sec. 4.3).
 
 The paper gave each actuator a pressure step, filmed the section tips and tuned K_min and D until the
-simulation matched (Sec. 4.3). One such experiment is one CSV file in the layout of ``data/``:
+simulation matched (Sec. 4.3). One such experiment is one CSV file in the layout of the scenarios' cross-check
+files (``continuum_arm/scenarios/references/NAME_in.csv``):
 
 - ``"time"`` (s), non-decreasing; the first row is the start of the experiment.
 - inputs ``p[k]`` (bar) and/or ``tau[k]`` (N), 1-based actuator numbers, and forces at the section tips

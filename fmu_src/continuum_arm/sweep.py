@@ -1,6 +1,6 @@
 """Parameter and input sweeps over a scenario: `continuum-arm sweep`, one table of outcomes.
 
-A sweep runs a scenario (``scenarios/NAME.py``, the paper's experiments of Sec. 4.4, 5.4-5.6) with the
+A sweep runs a scenario (`continuum_arm.scenarios.load_scenario`, the paper's experiments of Sec. 4.4, 5.4-5.6) with the
 library's `simulation.simulate` (not the FMU) for every sample of some varied quantities:
 
 - arm parameters by their FMU names (`tunable`: ``section[1].Kmin``, ``D``, ``A[4]``, ``Kmax`` ...; a

@@ -1,20 +1,25 @@
-"""The FMI cross-check files of data/: writing them from the FMU, and re-simulating and comparing with them
-(fmpy's epsilon band); the command line ``python -m continuum_arm.scenarios``."""
+"""The FMI cross-check files of the scenarios (references/, shipped with the package): re-simulating and
+comparing with them (fmpy's epsilon band), re-creating them from the FMU in a source checkout, and the
+command line ``python -m continuum_arm.scenarios``."""
 from __future__ import annotations
 
 import argparse
 import math
+import sys
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Sequence
 
 import numpy as np
 
-from .definitions import REPO_ROOT, TIME_EPS, load_scenario, scenario_names
+from .definitions import TIME_EPS, load_scenario, scenario_names
 from .runner import (FMUSimulationError, fmu_inputs, ensure_fmu, input_table, read_csv,
                      simulate, write_csv)
 
-DATA_DIR = REPO_ROOT / "data"            # the FMI cross-check files
+DATA_DIR = Path(__file__).with_name("references")  # the FMI cross-check files (package data)
+# A source checkout holds the package under fmu_src/ beside pyproject.toml; the tracked references are
+# re-created there only (an installed package is no place to write to).
+CHECKOUT_MARKERS = ("pyproject.toml", ".git")
 
 REF_RTOL = 1e-6               # relative tolerance of the FMU's solver for the references (its default)
 
@@ -31,14 +36,32 @@ def write_opt(path: Path, start: float, stop: float, step: float, rtol: float) -
     return path
 
 
+def checkout_references() -> Path:
+    """DATA_DIR when the package runs from a source checkout (editable install), where those files are
+    tracked; else a ValueError saying so (an installed package has no tracked references to re-create)."""
+    root = DATA_DIR.resolve().parents[3]  # fmu_src/continuum_arm/scenarios/references
+    if not all((root / marker).exists() for marker in CHECKOUT_MARKERS):
+        raise ValueError(f"the references of the package ({DATA_DIR}) are re-created in a source checkout only "
+                         f"(an editable install of the repository, with {' and '.join(CHECKOUT_MARKERS)} at its "
+                         f"root); give a folder of your own to write them to (--data-dir DIR)")
+    return DATA_DIR
+
+
 def write_references(names: Sequence[str] | None = None, fmu: Path | None = None,
-                     data_dir: Path = DATA_DIR, progress: bool = True) -> list[Path]:
-    """(Re)create data/NAME_in.csv, NAME_ref.csv, NAME_ref.opt (and NAME_start.csv) from the FMU."""
+                     data_dir: Path | None = None, progress: bool = True) -> list[Path]:
+    """(Re)create NAME_in.csv, NAME_ref.csv, NAME_ref.opt (and NAME_start.csv) from the FMU in `data_dir`;
+    default: the tracked files of the source checkout (`checkout_references`), which it says it rewrites."""
     from fmpy import read_model_description
 
+    scenarios = [load_scenario(name) for name in names or scenario_names()]
+    if data_dir is None:
+        data_dir = checkout_references()
+        if progress:
+            print(f"rewriting the tracked references of the checkout in {data_dir} (git diff shows the changes)")
+    data_dir = Path(data_dir)
     written = []
-    for name in names or scenario_names():
-        scenario = load_scenario(name)
+    for scenario in scenarios:
+        name = scenario.name
         path = ensure_fmu(scenario, fmu, progress=progress)
         files = _ref_paths(name, data_dir)
         data_dir.mkdir(parents=True, exist_ok=True)
@@ -110,8 +133,8 @@ def compare(result: np.ndarray, reference: np.ndarray, scenario: str = "",
 
 def check_scenario(name: str, fmu: Path | None = None, stop_time: float | None = None,
                    data_dir: Path = DATA_DIR, progress: bool = True) -> list[VariableCheck]:
-    """Re-simulate scenario NAME from data/NAME_in.csv (settings of NAME_ref.opt) and compare with
-    data/NAME_ref.csv; also checks that the scenario's definition still gives NAME_in.csv."""
+    """Re-simulate scenario NAME from NAME_in.csv (settings of NAME_ref.opt) and compare with
+    NAME_ref.csv of `data_dir`; also checks that the scenario's definition still gives NAME_in.csv."""
     from fmpy import read_model_description
     from fmpy.util import read_ref_opt_file
 
@@ -120,8 +143,8 @@ def check_scenario(name: str, fmu: Path | None = None, stop_time: float | None =
     absent = [str(p) for k, p in files.items() if k != "start" and not p.is_file()]
     if absent:
         return [VariableCheck(name, "(files)", 0, 0, math.nan,
-                              f"missing {', '.join(absent)}; run python -m continuum_arm.scenarios "
-                              f"--write-references {name}")]
+                              f"missing {', '.join(absent)}; in a source checkout, python -m "
+                              f"continuum_arm.scenarios --write-references {name} creates them")]
     path = ensure_fmu(scenario, fmu, progress=progress)
     opts = read_ref_opt_file(str(files["ref_opt"]))
     if not math.isclose(opts["StepSize"], scenario.output_interval, rel_tol=1e-9):
@@ -134,7 +157,7 @@ def check_scenario(name: str, fmu: Path | None = None, stop_time: float | None =
     same = (expected.dtype.names == inputs.dtype.names and expected.shape == inputs.shape
             and all(np.allclose(expected[c], inputs[c], rtol=0.0, atol=1e-12) for c in inputs.dtype.names))
     checks.append(VariableCheck(name, "(inputs)", 0, len(inputs), math.nan,
-                                "" if same else f"the definition in scenarios/{name}.py no longer gives "
+                                "" if same else f"the definition of scenario {name} no longer gives "
                                                 f"{files['in'].name}"))
     start_values = {**scenario.start_values, "rtol": opts["RelTol"]}
     result = simulate(scenario, path, stop_time=stop, inputs=inputs, start_values=start_values,
@@ -152,12 +175,13 @@ def print_checks(checks: Sequence[VariableCheck]) -> None:
         print(f"{c.scenario:<24} {c.variable:<14} {band:>14} {error:>12}  {status}")
 
 
-def check_scenarios(names: list[str] | None = None, fmu: Path | None = None, progress: bool = True) -> bool:
+def check_scenarios(names: list[str] | None = None, fmu: Path | None = None, progress: bool = True,
+                    data_dir: Path = DATA_DIR) -> bool:
     """Check every scenario (or `names`) against its reference; prints a table; True when all pass."""
     checks: list[VariableCheck] = []
     for name in names or scenario_names():
         try:
-            checks += check_scenario(name, fmu=fmu, progress=progress)
+            checks += check_scenario(name, fmu=fmu, data_dir=data_dir, progress=progress)
         except (ValueError, FMUSimulationError) as err:  # reported in the table, the others still run
             checks.append(VariableCheck(name, "(run)", 0, 0, math.nan, str(err).splitlines()[0]))
     print_checks(checks)
@@ -168,15 +192,24 @@ def check_scenarios(names: list[str] | None = None, fmu: Path | None = None, pro
 
 def _cli(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m continuum_arm.scenarios",
-                                     description="Write or check the FMI cross-check files of data/.")
+                                     description="Check the scenarios against their FMI cross-check files "
+                                                 f"({DATA_DIR}), or re-create those files (developers, "
+                                                 "in a source checkout).")
     group = parser.add_mutually_exclusive_group(required=True)
     group.add_argument("--write-references", action="store_true",
-                       help="re-create data/NAME_in.csv, NAME_ref.csv, NAME_ref.opt from the FMU")
-    group.add_argument("--check", action="store_true", help="re-simulate and compare with data/NAME_ref.csv")
+                       help="re-create NAME_in.csv, NAME_ref.csv, NAME_ref.opt from the FMU: the tracked files of the "
+                            "source checkout (refused elsewhere), or in --data-dir")
+    group.add_argument("--check", action="store_true", help="re-simulate and compare with NAME_ref.csv")
     parser.add_argument("names", nargs="*", help=f"scenarios (default: all of {', '.join(scenario_names())})")
     parser.add_argument("--fmu", type=Path, help="FMU to use (default: each scenario's, built when missing)")
+    parser.add_argument("--data-dir", type=Path,
+                        help=f"the cross-check files' folder (default: the package's, {DATA_DIR})")
     args = parser.parse_args(argv)
-    if args.write_references:
-        write_references(args.names or None, fmu=args.fmu)
-        return 0
-    return 0 if check_scenarios(args.names or None, fmu=args.fmu) else 1
+    try:
+        if args.write_references:
+            write_references(args.names or None, fmu=args.fmu, data_dir=args.data_dir)
+            return 0
+        return 0 if check_scenarios(args.names or None, fmu=args.fmu, data_dir=args.data_dir or DATA_DIR) else 1
+    except ValueError as err:
+        print(f"{parser.prog}: error: {err}", file=sys.stderr)
+        return 2

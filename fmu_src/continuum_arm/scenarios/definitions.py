@@ -1,5 +1,6 @@
 """Scenarios as data: `Event`, `Scenario`, the random inputs and start poses of some scenarios, and the
-lookup of the scenario files ``scenarios/NAME.py`` at the repository root."""
+lookup of the scenario definitions: the package's ``catalog/NAME.py`` (shipped with it), or a file of
+one's own given by its path (``my_scenario.py``)."""
 from __future__ import annotations
 
 import dataclasses
@@ -12,14 +13,11 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
-import continuum_arm
-
 from ..parameters import N_ACTUATORS, ArmParameters
 from ..payload import PayloadParameters
 
-REPO_ROOT = Path(continuum_arm.__file__).resolve().parents[2]  # fmu_src/continuum_arm/__init__.py
-SCENARIO_DIR = REPO_ROOT / "scenarios"   # scenarios/NAME.py, each defining SCENARIO
-BUILD_DIR = REPO_ROOT / "build"          # where the scenarios' FMUs are built
+SCENARIO_DIR = Path(__file__).with_name("catalog")  # NAME.py, each defining SCENARIO (package data)
+BUILD_DIR = Path("build")                # where the scenarios' FMUs are built: build/ of the working directory
 PAYLOAD_FMU = BUILD_DIR / "Payload.fmu"  # the payload FMU of the two-FMU scenarios
 
 OUTPUT_INTERVAL = 1.0 / 30.0  # s, Sec. 4.3: the simulation output was recorded at 30 samples per second
@@ -54,7 +52,8 @@ class Scenario:
     """One experiment, as data. Inputs not named by an event stay 0 (unpressurised, no force).
 
     `uniform_sections` None is the paper's prototype (`ArmParameters.prototype()`, FMU
-    build/ContinuumArm.fmu); an integer n is `ArmParameters.uniform(n)` (build/ContinuumArm<n>.fmu).
+    build/ContinuumArm.fmu); an integer n is `ArmParameters.uniform(n)` (build/ContinuumArm<n>.fmu); the
+    FMUs are in build/ of the working directory.
     With a `payload`, the arm is one FMU of a two-FMU system: the payload FMU (build/Payload.fmu) hangs
     from the tip of `payload_section` (1-based, default the last), and OSP libcosim runs both, connected,
     at the `coupling_step`; its events must then lie on that step's grid.
@@ -66,20 +65,20 @@ class Scenario:
     events: tuple[Event, ...] = ()
     uniform_sections: int | None = None
     start_values: Mapping[str, float] = field(default_factory=dict)  # FMI parameter name -> value
-    reference: tuple[str, ...] = ()           # variables of data/NAME_ref.csv (at most 10)
+    reference: tuple[str, ...] = ()           # variables of the cross-check file NAME_ref.csv (at most 10)
     snapshots: tuple[float, ...] = ()         # instants (s) at which the arm is drawn in 3D
     animate: bool = False                     # also write a GIF
     view: tuple[float, float] = (25.0, 30.0)  # (elevation, azimuth) in degrees of the 3D figures
     notes: str = ""                           # choices made where the paper is silent
-    output_interval: float = OUTPUT_INTERVAL  # s, of the results and data/NAME_ref.csv
-    payload: PayloadParameters | None = None  # a mass on a spring-damper at a tip (issue 12)
+    output_interval: float = OUTPUT_INTERVAL  # s, of the results and NAME_ref.csv
+    payload: PayloadParameters | None = None  # a mass on a spring-damper at a tip
     payload_section: int | None = None        # 1-based; None: the last section
     coupling_step: float = COUPLING_STEP      # s, the communication step of the two-FMU system
 
     def __post_init__(self) -> None:
         problems = []
         if not self.name.isidentifier():
-            problems.append(f"name = {self.name!r}: expected a Python identifier (the file scenarios/NAME.py)")
+            problems.append(f"name = {self.name!r}: expected a Python identifier (the file NAME.py)")
         if not (math.isfinite(self.stop_time) and self.stop_time > 0.0):
             problems.append(f"stop_time = {self.stop_time!r}: expected a finite number > 0 (s)")
         n = self.n_dof
@@ -213,15 +212,23 @@ def random_start_pose(seed: int, n_sections: int, sections: Sequence[int], low: 
 
 
 def scenario_names() -> list[str]:
-    """The scenarios in scenarios/, sorted."""
+    """The scenarios of the package's catalog, sorted."""
     return sorted(p.stem for p in SCENARIO_DIR.glob("*.py") if not p.stem.startswith("_"))
 
 
 def load_scenario(name: str) -> Scenario:
-    """The SCENARIO defined by scenarios/NAME.py."""
-    path = SCENARIO_DIR / f"{name}.py"
-    if not name.isidentifier() or not path.is_file():
-        raise ValueError(f"scenario {name!r}: no file {path}; expected one of {', '.join(scenario_names())}")
+    """The SCENARIO defined by the catalog's NAME.py, or by the file `name` when it ends in .py (a
+    scenario of one's own: a module defining a module-level SCENARIO, named as the file)."""
+    if name.endswith(".py"):
+        path = Path(name)
+        if not path.is_file():
+            raise ValueError(f"scenario {name!r}: no such file")
+        name = path.stem
+    else:
+        path = SCENARIO_DIR / f"{name}.py"
+        if not name.isidentifier() or not path.is_file():
+            raise ValueError(f"scenario {name!r}: not in the catalog ({SCENARIO_DIR}); expected one of "
+                             f"{', '.join(scenario_names())}, or the path of a file NAME.py defining SCENARIO")
     spec = importlib.util.spec_from_file_location(f"continuum_arm_scenarios.{name}", path)
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)

@@ -84,7 +84,7 @@ def _print_summary(s: dict) -> None:
 
 def run_scenario(name: str, fmu: Path | None = None, results_dir: Path = Path("results"),
                  stop_time: float | None = None, progress: bool = True) -> Path:
-    """Run scenarios/NAME.py (see `run`); returns the folder it wrote."""
+    """Run the scenario `name` (see `load_scenario`, `run`); returns the folder it wrote."""
     return run(load_scenario(name), fmu=fmu, results_dir=results_dir, stop_time=stop_time, progress=progress)
 
 
@@ -107,7 +107,8 @@ def run_with_options(scenario: Scenario, args: argparse.Namespace) -> Path:
 
 
 def main(scenario: Scenario, argv: Sequence[str] | None = None) -> int:
-    """Command line of a scenario file: ``python scenarios/NAME.py [options]`` (see `add_run_options`)."""
+    """Command line of a scenario file: ``python -m continuum_arm.scenarios.catalog.NAME [options]`` or
+    ``python my_scenario.py [options]`` (see `add_run_options`)."""
     parser = argparse.ArgumentParser(description=f"{scenario.name}: {scenario.description}")
     add_run_options(parser)
     run_with_options(scenario, parser.parse_args(argv))

@@ -3,7 +3,7 @@
 Pressure steps to l33 (p[9], 6 bar at 0 s), l22 (p[5], 5 bar at 3.2 s) and l11 (p[1], 5 bar at 7.55 s),
 held to the end; the FMU rate limits them to 12.5 bar/s (Sec. 5.1). With the joint rotations of pi/3
 these three actuators all lie in the x-z plane, so the arm stays in y = 0. Run:
-``continuum-arm scenario planar_bending`` or ``python scenarios/planar_bending.py``.
+``continuum-arm scenario planar_bending`` or ``python -m continuum_arm.scenarios.catalog.planar_bending``.
 """
 from continuum_arm.scenarios import Event, Scenario, main
 

@@ -231,7 +231,7 @@ def test_planar_bending_writes_csv_figures_and_animation(planar, fmus):
     assert summary["stop_time"] == 12.0 and len(summary["segments"]) == 3
 
 
-def test_a_long_run_is_animated_faster_than_real_time(arms, tmp_path, monkeypatch):
+def test_a_long_run_is_animated_faster_than_real_time_and_its_encoding_shown(arms, tmp_path, monkeypatch, capsys):
     from PIL import Image
 
     monkeypatch.setattr(figures, "GIF_MAX_FRAMES", 20)
@@ -241,9 +241,11 @@ def test_a_long_run_is_animated_faster_than_real_time(arms, tmp_path, monkeypatc
     result = np.zeros(101, dtype=[(n, float) for n in names])
     result["time"] = np.arange(101.0)                    # 100 s, sampled at 1 Hz
     result["q[9]"] = np.linspace(0.0, 0.06, 101)
-    path = figures.animate(scenario, result, arm, tmp_path / "long.gif", progress=False)
+    path = figures.animate(scenario, result, arm, tmp_path / "long.gif", progress=True)
     with Image.open(path) as animation:                  # 75 x real time: a frame every 5 s
         assert animation.n_frames == 21
+    bar = capsys.readouterr().err.split("\r")[-1]       # the encoding's progress bar, as it ended
+    assert f"encoding long.gif ({figures.GIF_DPI} dpi)" in bar and "21/21" in bar, bar
 
 
 def test_planar_bending_stays_in_the_y0_plane(planar):

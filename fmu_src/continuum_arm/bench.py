@@ -1,5 +1,5 @@
-"""Benchmark: `python -m continuum_arm.bench [--quick] [--baseline REV]` (`make bench`) prints the speed
-of this checkout beside that of the baseline commit, measured in the same run, as ratios.
+"""Benchmark: `continuum-arm bench [--quick] [--baseline REV]` (`make bench`) prints the speed of this
+package beside that of the baseline commit, measured in the same run, as ratios.
 
 The baseline (default BASELINE, the prototype path before the compiled pipeline: numba kernel and
 scipy's LSODA with a Python call per evaluation) is taken from git into a temporary folder and measured
@@ -16,36 +16,31 @@ import json
 import os
 import subprocess
 import sys
-import tarfile
 import tempfile
 import time
-from io import BytesIO
 from pathlib import Path
 
 import numpy as np
 
 from . import bench_fmus, bench_measure, brute_force
 from .arm import ContinuumArm
+from .checkout import extract_commit
 from .parameters import ArmParameters
 from .scenarios import definitions
 from .simulation import DEFAULT_ATOL, DEFAULT_RTOL, simulate
 
-BASELINE = "229cf5d"          # main before issue 9: numba kernel, LSODA through scipy
-REPO_ROOT = Path(__file__).resolve().parents[2]
+BASELINE = "229cf5d"          # main before the compiled pipeline: numba kernel, LSODA through scipy
 TIGHT = (1e-9, 1e-12)         # (rtol, atol) of the reference run for the tips' deviation
 
 
 def baseline_figures(rev: str, quick: bool) -> dict | None:
     """bench_measure run on the package of commit `rev` (None, with the reason printed, if it cannot)."""
-    try:
-        archive = subprocess.run(["git", "-C", str(REPO_ROOT), "archive", rev, "fmu_src", "scenarios"],
-                                 capture_output=True, check=True).stdout
-    except (OSError, subprocess.CalledProcessError) as err:
-        print(f"baseline {rev}: not measured, git archive failed ({err})")
-        return None
     with tempfile.TemporaryDirectory(prefix="continuum_arm_baseline_") as tmp:
-        with tarfile.open(fileobj=BytesIO(archive)) as tar:
-            tar.extractall(tmp, filter="data")
+        try:
+            extract_commit(rev, ["fmu_src", "scenarios"], Path(tmp))
+        except ValueError as err:
+            print(f"baseline {rev}: not measured: {err}")
+            return None
         env = dict(os.environ, PYTHONPATH=str(Path(tmp) / "fmu_src"))
         script = Path(bench_measure.__file__)
         run = subprocess.run([sys.executable, str(script)] + (["--quick"] if quick else []), env=env,
@@ -140,11 +135,11 @@ def brute_force_figures() -> None:
           f"{slow * 1e3:.0f} ms: {slow / fast:.0f}x")
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--quick", action="store_true", help="shorter timings, 1 s simulations, N <= 10")
     parser.add_argument("--baseline", default=BASELINE, help=f"the commit to compare with (default {BASELINE})")
-    args = parser.parse_args()
+    args = parser.parse_args(argv)
     new = json.loads(subprocess.run([sys.executable, bench_measure.__file__] + (["--quick"] if args.quick else []),
                                     capture_output=True, text=True, check=True).stdout)
     old = baseline_figures(args.baseline, args.quick)

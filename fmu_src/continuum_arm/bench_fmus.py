@@ -20,21 +20,19 @@ import json
 import os
 import subprocess
 import sys
-import tarfile
 import tempfile
 import time
-from io import BytesIO
 from pathlib import Path
 
 import numpy as np
 
+from .checkout import extract_commit
 from .fmu import standalone
 from .fmu.builder import build_fmu, c_compiler
 from .parameters import ArmParameters
 from .scenarios import definitions
 
 BASELINE = "0e4941f"                        # main before the C slave: the pythonfmu FMU's Python slave
-REPO_ROOT = Path(__file__).resolve().parents[2]
 SCENARIO = "planar_bending"
 STEPS = (0.05, 0.01, 1e-3)                 # s, communication steps in libcosim (whole nanoseconds, with
                                             # the scenario's events at communication points)
@@ -162,15 +160,12 @@ def unpack(fmu: Path, folder: Path) -> Path:
 
 def baseline_fmu(rev: str, output: Path) -> Path | None:
     """The pythonfmu FMU of commit `rev`, built by that commit's package (its extension compiled here)."""
-    try:
-        archive = subprocess.run(["git", "-C", str(REPO_ROOT), "archive", rev, "fmu_src", "setup.py", "pyproject.toml",
-                                  "README.md"], capture_output=True, check=True).stdout
-    except (OSError, subprocess.CalledProcessError) as err:
-        print(f"baseline {rev}: not measured, git archive failed ({err})")
-        return None
     tmp = Path(tempfile.mkdtemp(prefix="continuum_arm_fmu_baseline_"))
-    with tarfile.open(fileobj=BytesIO(archive)) as tar:
-        tar.extractall(tmp, filter="data")
+    try:
+        extract_commit(rev, ["fmu_src", "setup.py", "pyproject.toml", "README.md"], tmp)
+    except ValueError as err:
+        print(f"baseline {rev}: not measured: {err}")
+        return None
     env = dict(os.environ, PYTHONPATH=str(tmp / "fmu_src"))
     steps = ([sys.executable, "setup.py", "-q", "build_ext", "--inplace"],
              [sys.executable, "-c", "import sys; from pathlib import Path; from continuum_arm import ArmParameters; "

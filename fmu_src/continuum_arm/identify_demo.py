@@ -2,7 +2,7 @@
 differ from the prototype's in every section, recorded with 1 mm Gaussian camera noise, fitted from the
 prototype's values (Sec. 4.3 did this by hand, with real recordings).
 
-    python -m continuum_arm.identify_demo [--out results/identify_demo] [--fit Kmin,D,A] [--scheduler ADDR]
+    continuum-arm identify-demo [--out results/identify_demo] [--fit Kmin,D,A] [--scheduler ADDR]
 
 writes one data file per actuator (the paper's protocol: each actuator stepped on its own, here twice,
 to two pressures, 3.5 and 4.5 bar, so that A and K_min can be told apart), runs the fit as ``continuum-arm identify``
@@ -81,14 +81,20 @@ def step_experiment(params: ArmParameters, actuator: int, path: Path, steps: Seq
     return write_step_data(path, np.array(rows_t), np.array(rows_p), t[seen], tips)
 
 
-def main(argv: Sequence[str] | None = None) -> int:
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """The options of the demonstration (``continuum-arm identify-demo``)."""
+    parser.add_argument("--out", type=Path, default=Path("results/identify_demo"),
+                        help="folder of the synthetic recordings step_pK.csv and of FITTED.json with its report "
+                             "(default %(default)s)")
+    parser.add_argument("--fit", default="Kmin,D,A", help="the parameters to estimate, as for continuum-arm "
+                                                          "identify --fit (default %(default)s)")
+    parser.add_argument("--scheduler", help="Dask scheduler address (default: local worker processes)")
+
+
+def run(args: argparse.Namespace) -> int:
+    """Record the hidden arm's steps, fit them, print the estimates against the truth; the exit status."""
     from .identify import CONFIDENCE, run_identify
 
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--out", type=Path, default=Path("results/identify_demo"))
-    parser.add_argument("--fit", default="Kmin,D,A")
-    parser.add_argument("--scheduler", help="Dask scheduler address (default: local worker processes)")
-    args = parser.parse_args(argv)
     hidden = truth()
     arm = ContinuumArm(hidden, progress=False)
     paths = [step_experiment(hidden, k, args.out / f"step_p{k}.csv", seed=k, arm=arm)
@@ -104,6 +110,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"{name:<15} {true:10.5g} {est:10.5g} {est / true - 1.0:+8.2%}  {'yes' if lo <= true <= hi else 'NO'}")
     print(f"largest error {worst:.2%}; {result.n_simulations} simulations in {result.wall_time:.1f} s")
     return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    add_arguments(parser)
+    return run(parser.parse_args(argv))
 
 
 if __name__ == "__main__":

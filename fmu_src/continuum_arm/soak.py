@@ -385,27 +385,36 @@ def parse_set(items) -> dict[str, float]:
     out = {}
     for item in items or ():
         name, sep, value = item.partition("=")
-        if not sep:
-            raise SystemExit(f"--set {item!r}: expected NAME=VALUE")
-        out[name.strip()] = float(value)
+        try:
+            if not sep:
+                raise ValueError
+            out[name.strip()] = float(value)
+        except ValueError:
+            raise ValueError(f"--set {item!r}: expected NAME=VALUE, VALUE a number") from None
     return out
 
 
-def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m continuum_arm.soak", description=__doc__.split("\n\n")[0])
-    ap.add_argument("--hours", type=float, default=1.0, help="simulated time of the soak (h; default 1)")
-    ap.add_argument("--cycles", type=int, default=1000, help="churn cycles (default 1000)")
+def add_arguments(ap: argparse.ArgumentParser) -> None:
+    """The options of the soak (``continuum-arm soak``, ``python -m continuum_arm.soak``)."""
+    ap.add_argument("--hours", type=float, default=1.0, help="simulated time of the soak, h (default %(default)s)")
+    ap.add_argument("--cycles", type=int, default=1000, help="churn cycles (default %(default)s)")
     ap.add_argument("--fmu", type=Path, help="the FMU (default: the prototype's, built into a temporary folder)")
-    ap.add_argument("--warmup", type=int, default=WARMUP, help=f"churn cycles before the RSS baseline ({WARMUP})")
-    ap.add_argument("--sample", type=int, default=SAMPLE, help=f"churn cycles between RSS samples ({SAMPLE})")
+    ap.add_argument("--warmup", type=int, default=WARMUP,
+                    help="churn cycles before the RSS baseline (default %(default)s)")
+    ap.add_argument("--sample", type=int, default=SAMPLE, help="churn cycles between RSS samples (default %(default)s)")
     ap.add_argument("--rss-bound", type=float, default=RSS_BOUND_MB,
-                    help=f"MB of RSS growth allowed after the warm-up, per 1000 cycles ({RSS_BOUND_MB:g})")
-    ap.add_argument("--set", action="append", metavar="NAME=VALUE", help="a start value of the FMU (repeatable)")
-    ap.add_argument("--json", type=Path, help="write the figures there")
+                    help="MB of RSS growth allowed after the warm-up, per 1000 cycles (default %(default)s)")
+    ap.add_argument("--set", action="append", metavar="NAME=VALUE",
+                    help="a start value of the FMU, repeatable (default: none, the FMU's start values)")
+    ap.add_argument("--json", type=Path, help="also write the figures to this JSON file (default: none)")
     ap.add_argument("--no-progress", action="store_true", help="no progress bars")
-    args = ap.parse_args(argv)
+
+
+def run(args: argparse.Namespace) -> int:
+    """The soak and the churn of `add_arguments`'s options; prints the report; the exit status."""
     if args.hours < 0 or args.cycles < 0 or args.sample < 1:
-        ap.error("--hours and --cycles must be >= 0, --sample >= 1")
+        raise ValueError(f"--hours {args.hours:g}, --cycles {args.cycles}, --sample {args.sample}: expected "
+                         "--hours and --cycles >= 0, --sample >= 1")
     start_values = parse_set(args.set)
     figures = Figures()
     with tempfile.TemporaryDirectory(prefix="continuum_arm_soak_") as tmp:
@@ -419,7 +428,7 @@ def main(argv=None) -> int:
         fmu = Fmu(path, Path(tmp) / "unpacked")
         unknown = sorted(set(start_values) - set(fmu.start))
         if unknown:
-            ap.error(f"--set: {', '.join(unknown)}: not a parameter or input of {path}")
+            raise ValueError(f"--set: {', '.join(unknown)}: not a parameter or input of {path}")
         progress = not args.no_progress
         parts = [("soak", lambda: soak(fmu, args.hours, figures, start_values, progress), args.hours > 0),
                  ("churn", lambda: churn(fmu, args.cycles, figures, start_values, progress, args.sample),
@@ -442,10 +451,23 @@ def main(argv=None) -> int:
     return 1 if figures.failures else 0
 
 
-if __name__ == "__main__":
-    code = main()
-    # pythonfmu 0.7.0 can corrupt the heap when a process that ran FMUs finalizes (README, "Known
-    # issues"; tests/conftest.py): leave with the status, without finalization.
+def exit_without_finalizing(code: int) -> None:
+    """Leave the process with `code`, flushing the output but skipping the interpreter's finalization:
+    pythonfmu 0.7.0 can corrupt the heap when a process that ran its FMUs finalizes (README, "Known
+    issues"; tests/conftest.py)."""
     sys.stdout.flush()
     sys.stderr.flush()
     os._exit(code)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m continuum_arm.soak", description=__doc__.split("\n\n")[0])
+    add_arguments(ap)
+    try:
+        return run(ap.parse_args(argv))
+    except ValueError as err:
+        ap.error(str(err))
+
+
+if __name__ == "__main__":
+    exit_without_finalizing(main())

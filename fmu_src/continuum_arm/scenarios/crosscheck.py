@@ -12,14 +12,12 @@ from typing import Sequence
 
 import numpy as np
 
+from ..checkout import require_checkout
 from .definitions import TIME_EPS, load_scenario, scenario_names
 from .runner import (FMUSimulationError, fmu_inputs, ensure_fmu, input_table, read_csv,
                      simulate, write_csv)
 
 DATA_DIR = Path(__file__).with_name("references")  # the FMI cross-check files (package data)
-# A source checkout holds the package under fmu_src/ beside pyproject.toml; the tracked references are
-# re-created there only (an installed package is no place to write to).
-CHECKOUT_MARKERS = ("pyproject.toml", ".git")
 
 REF_RTOL = 1e-6               # relative tolerance of the FMU's solver for the references (its default)
 
@@ -36,26 +34,17 @@ def write_opt(path: Path, start: float, stop: float, step: float, rtol: float) -
     return path
 
 
-def checkout_references() -> Path:
-    """DATA_DIR when the package runs from a source checkout (editable install), where those files are
-    tracked; else a ValueError saying so (an installed package has no tracked references to re-create)."""
-    root = DATA_DIR.resolve().parents[3]  # fmu_src/continuum_arm/scenarios/references
-    if not all((root / marker).exists() for marker in CHECKOUT_MARKERS):
-        raise ValueError(f"the references of the package ({DATA_DIR}) are re-created in a source checkout only "
-                         f"(an editable install of the repository, with {' and '.join(CHECKOUT_MARKERS)} at its "
-                         f"root); give a folder of your own to write them to (--data-dir DIR)")
-    return DATA_DIR
-
-
 def write_references(names: Sequence[str] | None = None, fmu: Path | None = None,
                      data_dir: Path | None = None, progress: bool = True) -> list[Path]:
     """(Re)create NAME_in.csv, NAME_ref.csv, NAME_ref.opt (and NAME_start.csv) from the FMU in `data_dir`;
-    default: the tracked files of the source checkout (`checkout_references`), which it says it rewrites."""
+    default: DATA_DIR, tracked in a source checkout, which it says it rewrites (refused elsewhere: an
+    installed package is no place to write to)."""
     from fmpy import read_model_description
 
     scenarios = [load_scenario(name) for name in names or scenario_names()]
     if data_dir is None:
-        data_dir = checkout_references()
+        require_checkout(f"re-creating the tracked references ({DATA_DIR}; --data-dir DIR writes elsewhere)")
+        data_dir = DATA_DIR
         if progress:
             print(f"rewriting the tracked references of the checkout in {data_dir} (git diff shows the changes)")
     data_dir = Path(data_dir)

@@ -228,7 +228,10 @@ def animate(scenario: Scenario, result: np.ndarray, arm, path: Path, progress: b
             return artists
 
         anim = FuncAnimation(fig, update, frames=len(frames), blit=False)
-        anim.save(str(path), writer=PillowWriter(fps=GIF_FPS), dpi=dpi)
+        with tqdm(total=len(frames), desc=f"encoding {path.name} ({dpi} dpi)", unit="frame",
+                  disable=not progress) as bar:
+            anim.save(str(path), writer=PillowWriter(fps=GIF_FPS), dpi=dpi,
+                      progress_callback=lambda done, total: bar.update(1))
         plt.close(fig)
         if path.stat().st_size <= GIF_MAX_BYTES or dpi <= 30:
             return path

@@ -91,7 +91,8 @@ def run_scenario(name: str, fmu: Path | None = None, results_dir: Path = Path("r
 def add_run_options(parser: argparse.ArgumentParser) -> None:
     """The options of a scenario run, shared by ``continuum-arm scenario`` and the scenario files."""
     parser.add_argument("--fmu", type=Path, help="FMU to use (default: the scenario's, built when missing)")
-    parser.add_argument("--results", type=Path, default=Path("results"), help="output folder (default results/)")
+    parser.add_argument("--results", type=Path, default=Path("results"),
+                        help="output folder; the results go to its subfolder NAME/ (default %(default)s)")
     parser.add_argument("--stop-time", type=float, help="simulate this long, s (default: the scenario's horizon)")
     parser.add_argument("--hold", type=float, help="hold each step this long, s, re-timing the steps so that the "
                                                    "arm comes to rest before the next (results in NAME_held/)")

@@ -395,8 +395,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="NAME=LOW:HIGH or NAME=V1,V2,..., NAME an FMU parameter (section[1].Kmin, or D for all "
                         "sections, A[4], Kmax, ...) or an input with events in the scenario (p[9]); repeat for several")
     samples = p.add_mutually_exclusive_group(required=True)
-    samples.add_argument("--grid", type=int, help="full grid, this many points per LOW:HIGH range")
-    samples.add_argument("--random", type=int, help="this many uniform random samples")
+    samples.add_argument("--grid", type=int, help="full grid, this many points per LOW:HIGH range (one of --grid, "
+                                                  "--random is required: no default)")
+    samples.add_argument("--random", type=int, help="this many uniform random samples (instead of --grid; no "
+                                                    "default)")
     p.add_argument("--seed", type=int, default=0, help="seed of --random (default %(default)s)")
     p.add_argument("--params", metavar="FILE", help="ArmParameters JSON of the arm (default: the scenario's)")
     p.add_argument("--stop-time", type=float, help="s (default: the scenario's)")

@@ -3,6 +3,6 @@ import sys
 
 if __name__ == "__main__":
     # Run through the imported module, so that the scenario files' `Scenario` is the package's class.
-    from continuum_arm.scenarios.crosscheck import _cli
+    from continuum_arm.scenarios.crosscheck import references_cli
 
-    sys.exit(_cli())
+    sys.exit(references_cli())

@@ -179,7 +179,7 @@ def check_scenarios(names: list[str] | None = None, fmu: Path | None = None, pro
     return passed
 
 
-def _cli(argv: Sequence[str] | None = None) -> int:
+def references_cli(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m continuum_arm.scenarios",
                                      description="Check the scenarios against their FMI cross-check files "
                                                  f"({DATA_DIR}), or re-create those files (developers, "

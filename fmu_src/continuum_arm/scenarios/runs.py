@@ -95,7 +95,8 @@ def add_run_options(parser: argparse.ArgumentParser) -> None:
                         help="output folder; the results go to its subfolder NAME/ (default %(default)s)")
     parser.add_argument("--stop-time", type=float, help="simulate this long, s (default: the scenario's horizon)")
     parser.add_argument("--hold", type=float, help="hold each step this long, s, re-timing the steps so that the "
-                                                   "arm comes to rest before the next (results in NAME_held/)")
+                                                   "arm comes to rest before the next (results in NAME_held/; default: "
+                                                   "the scenario's timing)")
 
 
 def run_with_options(scenario: Scenario, args: argparse.Namespace) -> Path:

@@ -358,7 +358,7 @@ def _port_names(n_sections: int, kind: str) -> list[str]:
 
 
 def test_under_held_tip_forces_and_pressures_the_fmu_comes_to_rest_at_the_static_solution(standalone_fmu, make_arm):
-    """Issue 12, item 5: 3 bar on l33 and forces at tips 2 and 3, held from t = 0: after 40 s the FMU's
+    """3 bar on l33 and forces at tips 2 and 3, held from t = 0: after 40 s the FMU's
     tips are within 1e-6 m of those of statics.equilibrium (the slowest bending mode decays at ~0.4 1/s),
     and its orientation outputs are the kinematics' at its final pose."""
     stop = 40.0
@@ -533,7 +533,7 @@ def test_failed_integration_is_discarded(arm_fmu, instances):
 
 
 def test_a_step_past_its_solver_budget_is_discarded_and_a_sane_one_runs(arm_fmu, instances):
-    """Issue 11, bounded work per doStep: past max_steps solver steps the doStep is discarded at once,
+    """Bounded work per doStep: past max_steps solver steps the doStep is discarded at once,
     the log names the budget, the time reached and the likely cause, the state stays at the last good
     communication point, and the next doStep with other inputs runs from there."""
     a = instances(arm_fmu, {"max_steps": 1000.0})

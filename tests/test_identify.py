@@ -24,7 +24,7 @@ from continuum_arm.simulation import simulate
 from continuum_arm.stepdata import StepDataError, read_step_data, write_step_data
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
-TRUTH_TOLERANCE = 0.05  # the issue: every estimate within 5 % of the truth
+TRUTH_TOLERANCE = 0.05  # the target: every estimate within 5 % of the truth
 
 
 pytestmark = pytest.mark.usefixtures("local_workers")   # conftest: stops this module's local workers

@@ -1,4 +1,4 @@
-"""The payload of issue 12: the model (continuum_arm.payload) and its FMUs, both over the payload's C slave
+"""The payload (a mass on a spring-damper at the arm's tip): the model (continuum_arm.payload) and its FMUs, both over the payload's C slave
 (native/payload_slave.c): the pythonfmu FMU of `build-payload`, the standalone FMU of `build-payload --standalone`.
 
 The model's exact step is checked against a tight numerical solution of its own acceleration, and
@@ -50,7 +50,7 @@ def _energy(params: PayloadParameters, x_tip, x_m, v_m) -> float:
 
 # ------------------------------------------------------------------------------------------ the model
 
-def test_defaults_are_the_issue_payload():
+def test_defaults_are_the_50_g_payload():
     p = PayloadParameters()
     assert (p.m, p.k, p.c, p.rest_length, p.gravity) == (0.05, 100.0, 0.9, 0.05, (0.0, 0.0, -9.81))
     assert math.sqrt(p.k / p.m) == pytest.approx(44.72, abs=0.01)

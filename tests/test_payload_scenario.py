@@ -1,4 +1,4 @@
-"""Issue 12, item 4: the arm lifting a payload, as two FMUs connected by libcosim and as one ODE.
+"""The arm lifting a payload, as two FMUs connected by libcosim and as one ODE.
 
 Oracles: the energy balance and the static equilibrium for the monolithic ODE (`coupled`); for the
 co-simulation, the monolithic run with the first-order bound on the deviation that the Jacobi exchange

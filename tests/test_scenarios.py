@@ -137,7 +137,7 @@ def test_every_scenario_is_defined_as_the_paper_says():
     assert steps["planar_bending"] == [(0.0, "p[9]", 6.0), (3.2, "p[5]", 5.0), (7.55, "p[1]", 5.0)]
     assert steps["spatial_two_sections"] == [(0.0, "p[6]", 5.0), (3.3, "p[9]", 3.0)]
     assert steps["spatial_three_sections"] == [(0.0, "p[9]", 5.0), (2.55, "p[6]", 3.0), (5.05, "p[1]", 3.0)]
-    # issue 12: the planar steps with a 50 g payload at tip 3, the times on the 2^-9 s coupling grid
+    # payload: the planar steps with a 50 g payload at tip 3, the times on the 2^-9 s coupling grid
     payload = definitions.load_scenario("payload")
     assert [(e.input, e.value) for e in payload.events] == [(i, v) for _, i, v in steps["planar_bending"]]
     assert [e.time for e in payload.events] == [0.0, 3.25, 7.5]

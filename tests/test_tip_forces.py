@@ -1,5 +1,5 @@
 """Tests of the tip ports of the library: tip Jacobians, velocities and frames, the generalized force of
-forces at the section tips (virtual work) in the dynamics and the statics (issue 12, item 1).
+forces at the section tips (virtual work) in the dynamics and the statics.
 
 Oracles: complex-step Jacobians of the vectorised kinematics (`brute_force.tip_jacobians`), the slice
 poses of Eq. 2 chained with Eq. 57, virtual work by finite differences of the tip positions, the total
@@ -50,7 +50,7 @@ def test_tip_velocities_are_the_jacobians_times_dq(case):
 
 
 def test_tip_frames_are_the_slice_frames_at_xi_1_after_their_joint(case):
-    """R_i = Theta_i(1) R^J_i (DESIGN.md), from the vectorised Eq. 2 and the joint transforms of Eq. 57."""
+    """R_i = Theta_i(1) R^J_i (the frame after the joint), from the vectorised Eq. 2 and the joint transforms of Eq. 57."""
     arm, q, _, _ = case
     R = arm.tip_frames(q)
     for i, TJ in enumerate(kinematics.joint_transforms(arm.params)):

@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 SIZES = (1, 3, 5, 10, 20, 40)       # uniform arms timed besides the prototype
-TEN_SECTIONS_TIME = 3.0             # s of the passive 10-section arm (issue 9's measurement)
+TEN_SECTIONS_TIME = 3.0             # s of the passive 10-section arm
 OUTPUT_INTERVAL = 1.0 / 30.0        # s, the FMU's communication step (Sec. 4.1: 30 Hz)
 
 

@@ -13,11 +13,11 @@ parameters) and every K_min and D is within `TOLERANCE` of the truth and inside 
                                           [--scheduler ADDR] [--figure PATH] [--out results/identify_hard]
 
 prints one row per case (truth, steps, s^2, worst error, simulations, wall time, verdict) and exits 1
-when a case fails. Case 0 is the experiment that the whole-recording fit gets wrong (`ISSUE_CASE`);
+when a case fails. Case 0 is the experiment that the whole-recording fit gets wrong (`LOCAL_MINIMUM_CASE`);
 the others are drawn from a seeded generator (`hard_cases`). ``--strategy`` picks `identify`'s options
 (`STRATEGIES`: the whole recordings at once, the continuation alone, or with jumps: the default);
 ``--local-cluster`` runs the simulations on a Dask `LocalCluster` of worker processes (one thread
-each); ``--figure`` writes `ISSUE_CASE` fitted the whole way and the default way (`figure`).
+each); ``--figure`` writes `LOCAL_MINIMUM_CASE` fitted the whole way and the default way (`figure`).
 `tests/test_identify.py` runs `small_case`.
 """
 from __future__ import annotations
@@ -36,7 +36,7 @@ from . import tunable
 from .arm import ContinuumArm
 from .parameters import N_ACTUATORS, PROTOTYPE_D, PROTOTYPE_KMIN, ArmParameters
 
-__all__ = ["HardCase", "ISSUE_CASE", "STRATEGIES", "TOLERANCE", "check_case", "hard_cases", "record", "run_case",
+__all__ = ["HardCase", "LOCAL_MINIMUM_CASE", "STRATEGIES", "TOLERANCE", "check_case", "hard_cases", "record", "run_case",
            "small_case"]
 
 TOLERANCE = 0.05            # every K_min and D within 5 % of the truth
@@ -76,7 +76,7 @@ class HardCase:
 
 # The experiment the whole-recording fit gets wrong: 5 bar on p1, p5 and p9 (one actuator of each
 # section), 4 s each, on the arm of identify_demo's K_min and D.
-ISSUE_CASE = HardCase("issue", (2600.0, 2000.0, 2400.0), (95.0, 105.0, 75.0), (1, 5, 9), (5.0,) * 3, (4.0,) * 3)
+LOCAL_MINIMUM_CASE = HardCase("local_minimum", (2600.0, 2000.0, 2400.0), (95.0, 105.0, 75.0), (1, 5, 9), (5.0,) * 3, (4.0,) * 3)
 
 
 def small_case() -> HardCase:
@@ -86,11 +86,11 @@ def small_case() -> HardCase:
 
 
 def hard_cases(n: int, seed: int = 0) -> list[HardCase]:
-    """ISSUE_CASE and n - 1 cases drawn with `seed`: every K_min and D a factor FACTOR_RANGE of the
+    """LOCAL_MINIMUM_CASE and n - 1 cases drawn with `seed`: every K_min and D a factor FACTOR_RANGE of the
     prototype's, one actuator of each section stepped to BAR_RANGE bar, recorded DURATION_RANGE s
     (rounded to 0.1 bar and 0.1 s)."""
     rng = np.random.default_rng(seed)
-    out = [ISSUE_CASE][:n]
+    out = [LOCAL_MINIMUM_CASE][:n]
     n_sections = len(PROTOTYPE_KMIN)
     for k in range(1, n):
         kmin = tuple(float(round(v * f, -1)) for v, f in zip(PROTOTYPE_KMIN, rng.uniform(*FACTOR_RANGE, n_sections)))
@@ -216,7 +216,7 @@ def _log(line: str) -> None:
 
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--cases", type=int, default=6, help="number of cases (default 6: the issue's and 5 drawn)")
+    parser.add_argument("--cases", type=int, default=6, help="number of cases (default %(default)s: the local-minimum case and 5 drawn)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the drawn cases (default 0)")
     parser.add_argument("--strategy", choices=sorted(STRATEGIES), default="jumps",
                         help="whole: the whole recordings at once; windows: the continuation on growing windows; "
@@ -226,14 +226,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     engine.add_argument("--local-cluster", action="store_true",
                         help=f"a Dask LocalCluster of {CLUSTER_WORKERS} worker processes, one thread each")
     parser.add_argument("--workers", type=int, help="local worker processes (default: one per CPU)")
-    parser.add_argument("--figure", type=Path, help="write the issue's case fitted both ways to this PNG and stop")
+    parser.add_argument("--figure", type=Path, help="write the local-minimum case fitted both ways to this PNG and stop")
     parser.add_argument("--verbose", action="store_true", help="one line per window fitted")
     parser.add_argument("--only", help="run only this case (e.g. drawn2)")
     parser.add_argument("--out", type=Path, default=Path("results/identify_hard"))
     args = parser.parse_args(argv)
     with _engine(args) as client:
         if args.figure:
-            print(f"wrote {figure(ISSUE_CASE, args.out / 'figure', args.figure, client)}")
+            print(f"wrote {figure(LOCAL_MINIMUM_CASE, args.out / 'figure', args.figure, client)}")
             return 0
         print(f"fit {FIT} from the prototype's values (strategy {args.strategy}); pass: identifiable, every estimate within "
               f"{TOLERANCE:.0%} of the truth and inside its 95 % interval")

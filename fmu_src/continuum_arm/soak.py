@@ -1,11 +1,11 @@
-"""Soak and churn of the FMU in one process (issue 11): `make soak`, or
+"""Soak and churn of the FMU in one process: `make soak`, or
 
-    python -m continuum_arm.soak [--hours H] [--cycles N] [--fmu PATH] [--json PATH]
+    continuum-arm soak [--hours H] [--cycles N] [--fmu PATH] [--json PATH]
 
 Too long for the test suite (tests/test_soak.py runs it tiny). Two parts, both through fmpy's
 `FMU2Slave` in this process, on the prototype's FMU (built into a temporary folder unless --fmu):
 
-(a) Soak: the steps of `planar_bending` (scenarios/planar_bending.py, Sec. 5.4: p[9] = 6 bar from 0 s,
+(a) Soak: the steps of the scenario `planar_bending` (Sec. 5.4: p[9] = 6 bar from 0 s,
     p[5] = 5 bar from 3.2 s, p[1] = 5 bar from 7.55 s, to 12 s), then every pressure back to 0 for
     REST s, the cycle repeated for H hours of simulated time (default 1 h: 240 cycles of 15 s) on one
     instance at h = 1/30 s. An event between two communication points acts from the next one (p[1] at

@@ -155,7 +155,7 @@ class FMUSimulationError(RuntimeError):
 #   had imported continuum_arm, a later garbage collection crashed (SIGSEGV in visit_decref, in
 #   about half the runs, pythonfmu 0.7.0 / fmpy 0.3.32); not seen in a process without the package;
 # - the worker leaves with os._exit after writing its result, skipping the interpreter finalisation
-#   that pythonfmu FMUs are known to crash in (research/fmi_notes.md, section 0.6).
+#   that pythonfmu 0.7.0 FMUs are known to crash in (tests/conftest.py, where the suite does the same).
 # It reports every finished step on stdout ("t <time>") for the progress bar.
 _WORKER = r"""
 import json, os, sys

@@ -1,6 +1,6 @@
 # Two commands a new user needs: `make demo` (the main job) and `make test` (the suite).
 # Each creates .venv on first use and installs the package with what it needs. `make soak`: an hour of
-# simulated time and 1000 instantiate/free cycles of the FMU in one process (continuum_arm/soak.py).
+# simulated time and 1000 instantiate/free cycles of the FMU in one process (`continuum-arm soak`).
 PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
@@ -38,11 +38,11 @@ test: $(STAMP)
 	$(BIN)/python -m pytest
 
 soak: $(STAMP)
-	$(BIN)/python -m continuum_arm.soak
+	$(BIN)/continuum-arm soak
 
 bench: $(STAMP)
 	$(BIN)/python -m pip install --quiet -e '.[bench]'
-	$(BIN)/python -m continuum_arm.bench
+	$(BIN)/continuum-arm bench
 
 clean:
 	rm -rf $(VENV) build/*.fmu results

@@ -1,4 +1,4 @@
-"""The passive 10-section arm (scenarios/ten_sections.py) through its FMU with fmpy until it is at rest.
+"""The passive 10-section arm (the scenario ten_sections) through its FMU with fmpy until it is at rest.
 
 Its swing decays at only ~0.027 1/s in energy, so this takes REST_HORIZON s of simulated time and
 about 4 minutes of wall time. conftest.py starts it in a background process when the suite starts

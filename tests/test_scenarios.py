@@ -1,9 +1,9 @@
-"""The paper's experiments through the FMU with fmpy (continuum_arm.scenarios, scenarios/*.py).
+"""The paper's experiments through the FMU with fmpy (continuum_arm.scenarios and its catalog).
 
 Integration tier: the FMUs are built into a temporary folder and driven by fmpy exactly as
 `continuum-arm scenario NAME` does. planar_bending runs in full (12 s, through `run_scenario`, with its
 figures and GIF); the other scenarios run shortened and are compared with the head of their
-data/NAME_ref.csv in fmpy's cross-check band. The physics asserted: the planar motion stays in y = 0;
+cross-check file NAME_ref.csv in fmpy's cross-check band. The physics asserted: the planar motion stays in y = 0;
 every step settles (2 % band) around the static equilibrium of its inputs, solved independently with
 the library's statics; with each step held to rest (`definitions.held`) the pose at its end is that
 equilibrium, G(q) + K(q) q = tau within 1e-4 N; the FMU's tips equal the library's kinematics of its q;
@@ -90,7 +90,7 @@ def row_at(result: np.ndarray, t: float) -> int:
 
 
 # Largest |result - reference| (m) allowed besides fmpy's band, which accepts a 4 cm offset. The references
-# (data/, LSODA) and the FMU (CVODE) both integrate at rtol 1e-6, atol 1e-9, each within ~5e-6 m of the
+# (references/, LSODA) and the FMU (CVODE) both integrate at rtol 1e-6, atol 1e-9, each within ~5e-6 m of the
 # exact tips (`make bench`: 1e-7 m against rtol 1e-9 on planar_bending), so 1e-5 m for the 3-section
 # arm (measured <= 4.9e-6 m). The 10-section arm falls over from an unstable upright pose: any difference
 # grows about tenfold every 1.5 s (7.2e-5 m at 1.5 s, 7.5e-4 m at 3 s, measured), so 3e-4 m at SHORT = 1.5 s.
@@ -105,7 +105,7 @@ def assert_matches_reference(result: np.ndarray, name: str, stop_time: float | N
     assert not failed, f"{name}: outside fmpy's cross-check band: {failed}"
     bound = REFERENCE_BOUND.get(name, REFERENCE_BOUND_3_SECTIONS)
     far = [(c.variable, c.max_error) for c in checks if not c.max_error <= bound]
-    assert not far, f"{name}: further than {bound:g} m from data/{name}_ref.csv: {far}"
+    assert not far, f"{name}: further than {bound:g} m from references/{name}_ref.csv: {far}"
 
 
 def assert_static_equilibrium(arm, result: np.ndarray, k: int, tau=None, q_tol=1e-6, tip_tol=1e-5):

@@ -1,4 +1,5 @@
-"""`python -m continuum_arm.soak` (`make soak`) run tiny, so that its code path is tested in the suite.
+"""`python -m continuum_arm.soak` and `continuum-arm soak` (`make soak`) run tiny, so that their code path
+is tested in the suite.
 
 The full run (an hour of simulated time, 1000 churn cycles: about 2.5 min) is `make soak`; its figures
 are in the README. Here: 60 s simulated (4 cycles of planar_bending and its rest) and 20 churn cycles,
@@ -23,9 +24,13 @@ def fmu(arm_fmu):
     return arm_fmu
 
 
-def _soak(fmu, tmp_path, *args: str) -> tuple[subprocess.CompletedProcess, dict]:
+MODULE = ("continuum_arm.soak",)       # python -m continuum_arm.soak
+COMMAND = ("continuum_arm.cli", "soak")  # continuum-arm soak
+
+
+def _soak(fmu, tmp_path, *args: str, entry=MODULE) -> tuple[subprocess.CompletedProcess, dict]:
     out = tmp_path / "figures.json"
-    proc = subprocess.run([sys.executable, "-m", "continuum_arm.soak", "--fmu", str(fmu), "--json", str(out),
+    proc = subprocess.run([sys.executable, "-m", *entry, "--fmu", str(fmu), "--json", str(out),
                            "--no-progress", *args], cwd=tmp_path, capture_output=True, text=True, timeout=TIMEOUT)
     return proc, json.loads(out.read_text()) if out.is_file() else {}
 
@@ -49,7 +54,7 @@ def test_a_tiny_soak_and_churn_pass_and_report_their_figures(fmu, tmp_path):
 
 
 def test_a_discarded_step_fails_the_soak_with_the_fmus_message(fmu, tmp_path):
-    proc, f = _soak(fmu, tmp_path, "--hours", "0.01", "--cycles", "5", "--set", "max_steps=1")
+    proc, f = _soak(fmu, tmp_path, "--hours", "0.01", "--cycles", "5", "--set", "max_steps=1", entry=COMMAND)
     assert proc.returncode == 1, proc.stdout + proc.stderr[-4000:]
     assert len(f["failures"]) == 1 and f["churn_cycles"] == 0, f  # the churn does not run after a failure
     assert "FAILED: soak: doStep(t = 0.0000 s) did not return fmi2OK" in proc.stdout, proc.stdout
@@ -57,7 +62,7 @@ def test_a_discarded_step_fails_the_soak_with_the_fmus_message(fmu, tmp_path):
 
 
 def test_unknown_start_values_are_refused(fmu, tmp_path):
-    proc, _ = _soak(fmu, tmp_path, "--hours", "0", "--cycles", "0", "--set", "nonsense=1")
+    proc, _ = _soak(fmu, tmp_path, "--hours", "0", "--cycles", "0", "--set", "nonsense=1", entry=COMMAND)
     assert proc.returncode == 2 and "nonsense: not a parameter or input" in proc.stderr, proc.stderr
 
 

@@ -237,7 +237,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             return 0
         print(f"fit {FIT} from the prototype's values (strategy {args.strategy}); pass: identifiable, every estimate within "
               f"{TOLERANCE:.0%} of the truth and inside its 95 % interval")
-        print(f"{'case':<7} {'truth and steps':<62} {'s^2':>6} {'worst':>7} {'sims':>5} {'time':>7}  verdict")
+        print(f"{'case':<13} {'truth and steps':<62} {'s^2':>6} {'worst':>7} {'sims':>5} {'time':>7}  verdict")
         failed = 0
         cases = [c for c in hard_cases(args.cases, args.seed) if args.only in (None, c.name)]
         for case in cases:
@@ -245,7 +245,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                                  max_workers=args.workers, log=_log if args.verbose else None)
             problems = check_case(case, result)
             failed += bool(problems)
-            print(f"{case.name:<7} {case.describe():<62} {result.residual_variance:6.3g} "
+            print(f"{case.name:<13} {case.describe():<62} {result.residual_variance:6.3g} "
                   f"{worst_error(case, result):7.2%} {result.n_simulations:5d} {result.wall_time:6.1f}s  "
                   f"{'pass' if not problems else 'FAIL: ' + problems[0]}", flush=True)
         print(f"{len(cases) - failed} of {len(cases)} cases pass")

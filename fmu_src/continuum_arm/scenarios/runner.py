@@ -361,7 +361,7 @@ def simulate_system(scenario: Scenario, fmu: Path, stop: float, inputs: np.ndarr
     payload = ensure_payload_fmu(scenario, progress=progress)
     with tempfile.TemporaryDirectory(prefix="continuum_arm_system_") as tmp:
         events = [e for e in input_events(inputs) if e[0] < stop - TIME_EPS]   # the run's own, on its grid
-        job = {"arm": str(Path(fmu).resolve()), "payload": str(payload), "events": events,
+        job = {"arm": str(Path(fmu).resolve()), "payload": str(Path(payload).resolve()), "events": events,
                "stop_time": stop, "step_size": scenario.coupling_step, "section": scenario.coupled_section,
                "start_values": start_values, "fields": SYSTEM_FIELDS,
                "result": str(Path(tmp) / "result.npz"), "error": str(Path(tmp) / "error.txt")}

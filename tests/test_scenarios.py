@@ -1,9 +1,9 @@
-"""The paper's experiments through the FMU with fmpy (continuum_arm.scenarios, scenarios/*.py).
+"""The paper's experiments through the FMU with fmpy (continuum_arm.scenarios and its catalog).
 
 Integration tier: the FMUs are built into a temporary folder and driven by fmpy exactly as
 `continuum-arm scenario NAME` does. planar_bending runs in full (12 s, through `run_scenario`, with its
 figures and GIF); the other scenarios run shortened and are compared with the head of their
-data/NAME_ref.csv in fmpy's cross-check band. The physics asserted: the planar motion stays in y = 0;
+cross-check file NAME_ref.csv in fmpy's cross-check band. The physics asserted: the planar motion stays in y = 0;
 every step settles (2 % band) around the static equilibrium of its inputs, solved independently with
 the library's statics; with each step held to rest (`definitions.held`) the pose at its end is that
 equilibrium, G(q) + K(q) q = tau within 1e-4 N; the FMU's tips equal the library's kinematics of its q;
@@ -90,7 +90,7 @@ def row_at(result: np.ndarray, t: float) -> int:
 
 
 # Largest |result - reference| (m) allowed besides fmpy's band, which accepts a 4 cm offset. The references
-# (data/, LSODA) and the FMU (CVODE) both integrate at rtol 1e-6, atol 1e-9, each within ~5e-6 m of the
+# (references/, LSODA) and the FMU (CVODE) both integrate at rtol 1e-6, atol 1e-9, each within ~5e-6 m of the
 # exact tips (`make bench`: 1e-7 m against rtol 1e-9 on planar_bending), so 1e-5 m for the 3-section
 # arm (measured <= 4.9e-6 m). The 10-section arm falls over from an unstable upright pose: any difference
 # grows about tenfold every 1.5 s (7.2e-5 m at 1.5 s, 7.5e-4 m at 3 s, measured), so 3e-4 m at SHORT = 1.5 s.
@@ -105,7 +105,7 @@ def assert_matches_reference(result: np.ndarray, name: str, stop_time: float | N
     assert not failed, f"{name}: outside fmpy's cross-check band: {failed}"
     bound = REFERENCE_BOUND.get(name, REFERENCE_BOUND_3_SECTIONS)
     far = [(c.variable, c.max_error) for c in checks if not c.max_error <= bound]
-    assert not far, f"{name}: further than {bound:g} m from data/{name}_ref.csv: {far}"
+    assert not far, f"{name}: further than {bound:g} m from references/{name}_ref.csv: {far}"
 
 
 def assert_static_equilibrium(arm, result: np.ndarray, k: int, tau=None, q_tol=1e-6, tip_tol=1e-5):
@@ -137,7 +137,7 @@ def test_every_scenario_is_defined_as_the_paper_says():
     assert steps["planar_bending"] == [(0.0, "p[9]", 6.0), (3.2, "p[5]", 5.0), (7.55, "p[1]", 5.0)]
     assert steps["spatial_two_sections"] == [(0.0, "p[6]", 5.0), (3.3, "p[9]", 3.0)]
     assert steps["spatial_three_sections"] == [(0.0, "p[9]", 5.0), (2.55, "p[6]", 3.0), (5.05, "p[1]", 3.0)]
-    # issue 12: the planar steps with a 50 g payload at tip 3, the times on the 2^-9 s coupling grid
+    # payload: the planar steps with a 50 g payload at tip 3, the times on the 2^-9 s coupling grid
     payload = definitions.load_scenario("payload")
     assert [(e.input, e.value) for e in payload.events] == [(i, v) for _, i, v in steps["planar_bending"]]
     assert [e.time for e in payload.events] == [0.0, 3.25, 7.5]
@@ -231,7 +231,7 @@ def test_planar_bending_writes_csv_figures_and_animation(planar, fmus):
     assert summary["stop_time"] == 12.0 and len(summary["segments"]) == 3
 
 
-def test_a_long_run_is_animated_faster_than_real_time(arms, tmp_path, monkeypatch):
+def test_a_long_run_is_animated_faster_than_real_time_and_its_encoding_shown(arms, tmp_path, monkeypatch, capsys):
     from PIL import Image
 
     monkeypatch.setattr(figures, "GIF_MAX_FRAMES", 20)
@@ -241,9 +241,11 @@ def test_a_long_run_is_animated_faster_than_real_time(arms, tmp_path, monkeypatc
     result = np.zeros(101, dtype=[(n, float) for n in names])
     result["time"] = np.arange(101.0)                    # 100 s, sampled at 1 Hz
     result["q[9]"] = np.linspace(0.0, 0.06, 101)
-    path = figures.animate(scenario, result, arm, tmp_path / "long.gif", progress=False)
+    path = figures.animate(scenario, result, arm, tmp_path / "long.gif", progress=True)
     with Image.open(path) as animation:                  # 75 x real time: a frame every 5 s
         assert animation.n_frames == 21
+    bar = capsys.readouterr().err.split("\r")[-1]       # the encoding's progress bar, as it ended
+    assert f"encoding long.gif ({figures.GIF_DPI} dpi)" in bar and "21/21" in bar, bar
 
 
 def test_planar_bending_stays_in_the_y0_plane(planar):

@@ -84,17 +84,19 @@ def _print_summary(s: dict) -> None:
 
 def run_scenario(name: str, fmu: Path | None = None, results_dir: Path = Path("results"),
                  stop_time: float | None = None, progress: bool = True) -> Path:
-    """Run scenarios/NAME.py (see `run`); returns the folder it wrote."""
+    """Run the scenario `name` (see `load_scenario`, `run`); returns the folder it wrote."""
     return run(load_scenario(name), fmu=fmu, results_dir=results_dir, stop_time=stop_time, progress=progress)
 
 
 def add_run_options(parser: argparse.ArgumentParser) -> None:
     """The options of a scenario run, shared by ``continuum-arm scenario`` and the scenario files."""
     parser.add_argument("--fmu", type=Path, help="FMU to use (default: the scenario's, built when missing)")
-    parser.add_argument("--results", type=Path, default=Path("results"), help="output folder (default results/)")
+    parser.add_argument("--results", type=Path, default=Path("results"),
+                        help="output folder; the results go to its subfolder NAME/ (default %(default)s)")
     parser.add_argument("--stop-time", type=float, help="simulate this long, s (default: the scenario's horizon)")
     parser.add_argument("--hold", type=float, help="hold each step this long, s, re-timing the steps so that the "
-                                                   "arm comes to rest before the next (results in NAME_held/)")
+                                                   "arm comes to rest before the next (results in NAME_held/; default: "
+                                                   "the scenario's timing)")
 
 
 def run_with_options(scenario: Scenario, args: argparse.Namespace) -> Path:
@@ -107,7 +109,8 @@ def run_with_options(scenario: Scenario, args: argparse.Namespace) -> Path:
 
 
 def main(scenario: Scenario, argv: Sequence[str] | None = None) -> int:
-    """Command line of a scenario file: ``python scenarios/NAME.py [options]`` (see `add_run_options`)."""
+    """Command line of a scenario file: ``python -m continuum_arm.scenarios.catalog.NAME [options]`` or
+    ``python my_scenario.py [options]`` (see `add_run_options`)."""
     parser = argparse.ArgumentParser(description=f"{scenario.name}: {scenario.description}")
     add_run_options(parser)
     run_with_options(scenario, parser.parse_args(argv))

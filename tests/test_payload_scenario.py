@@ -3,7 +3,7 @@
 Oracles: the energy balance and the static equilibrium for the monolithic ODE (`coupled`); for the
 co-simulation, the monolithic run with the first-order bound on the deviation that the Jacobi exchange
 allows (`coupled.coupling_error_bound`), at three coupling steps; and the cross-check files of
-the scenarios, references/payload_*.
+the scenarios, data/payload_*.
 """
 from __future__ import annotations
 

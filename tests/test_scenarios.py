@@ -90,7 +90,7 @@ def row_at(result: np.ndarray, t: float) -> int:
 
 
 # Largest |result - reference| (m) allowed besides fmpy's band, which accepts a 4 cm offset. The references
-# (references/, LSODA) and the FMU (CVODE) both integrate at rtol 1e-6, atol 1e-9, each within ~5e-6 m of the
+# (data/, LSODA) and the FMU (CVODE) both integrate at rtol 1e-6, atol 1e-9, each within ~5e-6 m of the
 # exact tips (`make bench`: 1e-7 m against rtol 1e-9 on planar_bending), so 1e-5 m for the 3-section
 # arm (measured <= 4.9e-6 m). The 10-section arm falls over from an unstable upright pose: any difference
 # grows about tenfold every 1.5 s (7.2e-5 m at 1.5 s, 7.5e-4 m at 3 s, measured), so 3e-4 m at SHORT = 1.5 s.
@@ -105,7 +105,7 @@ def assert_matches_reference(result: np.ndarray, name: str, stop_time: float | N
     assert not failed, f"{name}: outside fmpy's cross-check band: {failed}"
     bound = REFERENCE_BOUND.get(name, REFERENCE_BOUND_3_SECTIONS)
     far = [(c.variable, c.max_error) for c in checks if not c.max_error <= bound]
-    assert not far, f"{name}: further than {bound:g} m from references/{name}_ref.csv: {far}"
+    assert not far, f"{name}: further than {bound:g} m from data/{name}_ref.csv: {far}"
 
 
 def assert_static_equilibrium(arm, result: np.ndarray, k: int, tau=None, q_tol=1e-6, tip_tol=1e-5):

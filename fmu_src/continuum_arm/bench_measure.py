@@ -62,7 +62,7 @@ def kernel_figures(min_time: float, sizes) -> dict:
         row = {"n_dof": n,
                "rhs": per_call(alternate(lambda q: arm.forward_dynamics(q, dq, tau)), min_time),
                "jacobian": per_call(alternate(lambda q: arm.state_jacobian(q, dq, tau)), min_time)}
-        model = getattr(arm, "_model", None)   # the compiled kernel, as the solver calls it
+        model = getattr(arm, "kernel", None)   # the compiled kernel, as the solver calls it
         if model is not None:
             ddq, Jq, Jdq = np.empty(n), np.empty((n, n)), np.empty((n, n))
             dq_ptr, tau_ptr, ddq_ptr = (x.ctypes.data for x in (dq, tau, ddq))

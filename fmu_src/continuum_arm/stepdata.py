@@ -2,7 +2,7 @@
 
 The paper gave each actuator a pressure step, filmed the section tips and tuned K_min and D until the
 simulation matched (Sec. 4.3). One such experiment is one CSV file in the layout of the scenarios' cross-check
-files (``continuum_arm/scenarios/references/NAME_in.csv``):
+files (``data/NAME_in.csv``, installed as continuum_arm.scenarios.references):
 
 - ``"time"`` (s), non-decreasing; the first row is the start of the experiment.
 - inputs ``p[k]`` (bar) and/or ``tau[k]`` (N), 1-based actuator numbers, and forces at the section tips

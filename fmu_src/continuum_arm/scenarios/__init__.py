@@ -5,21 +5,23 @@ to the library's `simulate`. The library's kinematics and statics are used only 
 results: the backbone of the arm is drawn from the FMU's q outputs (`ContinuumArm.slice_pose`) and the
 static equilibrium G(q) + K(q) q = tau is checked at the end of every input step.
 
-A scenario is data (`Scenario`, one small file per scenario in the package's ``catalog/NAME.py``,
-defining ``SCENARIO``; a file of one's own is given by its path). `run_scenario(name)` simulates it and
-writes ``results/NAME/`` (result CSV, figures, summary) in the working directory, its FMUs in ``build/``
-there; `check_scenarios(names)` re-simulates from the FMI cross-check files shipped in ``references/``
-and compares with fmpy's cross-check epsilon band; `write_references(names)` re-creates those files, in a
-source checkout only (``python -m continuum_arm.scenarios --write-references [NAME ...]``).
+A scenario is data (`Scenario`, one small file per scenario, ``scenarios/NAME.py`` of the repository,
+installed as the package ``continuum_arm.scenarios.catalog``, defining ``SCENARIO``; a file of one's own
+is given by its path). `run_scenario(name)` simulates it and writes ``results/NAME/`` (result CSV,
+figures, summary) in the working directory, its FMUs in ``build/`` there; `check_scenarios(names)`
+re-simulates from the FMI cross-check files of ``data/`` (installed as
+``continuum_arm.scenarios.references``) and compares with fmpy's cross-check epsilon band;
+`write_references(names)` re-creates those files, in a source checkout only (``python -m
+continuum_arm.scenarios --write-references [NAME ...]``).
 
 Modules:
 
-- `definitions`: `InputEvent`, `Scenario`, random inputs and start poses, `load_scenario` of catalog/NAME.py.
+- `definitions`: `InputEvent`, `Scenario`, random inputs and start poses, `load_scenario` of scenarios/NAME.py.
 - `runner`: the FMU through fmpy (built when stale, inputs, simulation in a worker process, CSVs).
 - `analysis`: post-processing of results (tips, settling, static equilibrium residuals).
 - `figures`: the tips over time, the arm in 3D at several instants, the GIF.
 - `runs`: `run`, `run_scenario` and the command line of a scenario file (`main`).
-- `crosscheck`: the cross-check files of references/ (`write_references`, `check_scenarios`) and
+- `crosscheck`: the cross-check files of data/ (`write_references`, `check_scenarios`) and
   ``python -m continuum_arm.scenarios``.
 
 Naming: FMI names are 1-based (``p[9]`` is actuator 3 of section 3, the paper's l33); Python indices are

@@ -1,4 +1,4 @@
-"""The FMI cross-check files of the scenarios (references/, shipped with the package): re-simulating and
+"""The FMI cross-check files of the scenarios (data/ of the repository, installed with the package): re-simulating and
 comparing with them (fmpy's epsilon band), re-creating them from the FMU in a source checkout, and the
 command line ``python -m continuum_arm.scenarios``."""
 from __future__ import annotations
@@ -13,11 +13,12 @@ from typing import Sequence
 import numpy as np
 
 from ..checkout import require_checkout
+from . import references
 from .definitions import TIME_EPS, load_scenario, scenario_names
 from .runner import (FMUSimulationError, fmu_inputs, ensure_fmu, input_table, read_csv,
                      run_fmu, write_csv)
 
-DATA_DIR = Path(__file__).with_name("references")  # the FMI cross-check files (package data)
+DATA_DIR = Path(references.__file__).parent   # the FMI cross-check files (data/ of the repository)
 
 REF_RTOL = 1e-6               # relative tolerance of the FMU's solver for the references (its default)
 

@@ -1,6 +1,6 @@
 """Scenarios as data: `InputEvent`, `Scenario`, the random inputs and start poses of some scenarios, and the
-lookup of the scenario definitions: the package's ``catalog/NAME.py`` (shipped with it), or a file of
-one's own given by its path (``my_scenario.py``)."""
+lookup of the scenario definitions: ``scenarios/NAME.py`` of the repository (installed with the package
+as ``continuum_arm.scenarios.catalog``), or a file of one's own given by its path (``my_scenario.py``)."""
 from __future__ import annotations
 
 import dataclasses
@@ -15,9 +15,10 @@ import numpy as np
 
 from ..parameters import N_ACTUATORS, ArmParameters
 from ..hosts import InputEvent
+from . import catalog
 from ..payload import PayloadParameters
 
-SCENARIO_DIR = Path(__file__).with_name("catalog")  # NAME.py, each defining SCENARIO (package data)
+SCENARIO_DIR = Path(catalog.__file__).parent   # NAME.py, each defining SCENARIO (scenarios/ of the repository)
 BUILD_DIR = Path("build")                # where the scenarios' FMUs are built: build/ of the working directory
 PAYLOAD_FMU = BUILD_DIR / "Payload.fmu"  # the payload FMU of the two-FMU scenarios
 

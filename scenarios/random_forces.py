@@ -1,7 +1,7 @@
 """Sec. 4.4, Fig. 6a: the prototype from the straight (singular) pose under random actuator forces.
 
 Every 0.5-1 s (uniformly drawn) all nine actuator forces tau[k] take new values drawn uniformly in
-0-200 N, held until the next change (seeded, so the run is reproducible; references/random_forces_in.csv
+0-200 N, held until the next change (seeded, so the run is reproducible; data/random_forces_in.csv
 keeps the drawn table). The elastic force K(l) l of an actuator at rest has a peak of about 70 N just
 above l = 0 (the tanh limit law, Sec. 4.3) that a force must pass to extend it, so forces below it
 leave their actuator near l = 0, the others extend it and bend the section towards the shorter side:

@@ -32,7 +32,7 @@ from scipy.optimize import lsq_linear, minimize
 from . import statics
 from .actuation import BAR, elastic_force, elastic_stiffness
 from .arm import ContinuumArm
-from .fmu.guards import P_MAX_DEFAULT
+from .fmu.variables import P_MAX_DEFAULT
 from .simulation import ArmSimulator
 
 __all__ = ["Reach", "Rest", "pressures_for", "rest_from_straight"]

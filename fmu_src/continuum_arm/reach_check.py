@@ -17,7 +17,7 @@ from tqdm import tqdm
 
 from . import control
 from .arm import ContinuumArm
-from .fmu.guards import P_MAX_DEFAULT
+from .fmu.variables import P_MAX_DEFAULT
 from .parameters import ArmParameters
 from .simulation import simulate
 

@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 
 from . import batch
-from .fmu.guards import P_MAX_DEFAULT
+from .fmu.variables import P_MAX_DEFAULT
 from .parameters import ArmParameters
 from .stepdata import AXES
 

@@ -5,22 +5,28 @@ Inverse statics. At rest (Eq. 58 with dq = ddq = 0) each pressure is explicit in
 A_k p_k BAR = [G(q) + K(q) q]_k, one actuator per pressure (Sec. 5.1). So the unknowns are the pose q,
 the pressures follow, and the problem is a smooth one on q (SLSQP):
 
-    minimise sum_k p_k(q)  subject to  tip_i(q) = target_i,  0 <= p_k(q) <= p_max,  q in a stable branch,
+    minimise sum_k p_k(q)  subject to  tip_i(q) = target_i,  p_k(q) in its window,  q in a branch,
 
 with a first stage that brings the tips as near the targets as the constraints allow (an unreachable
 target gets the nearest reachable point, and its distance). No inner equilibrium solve is needed, and the
 equality constraints are the tips' kinematics, whose Jacobians are exact (Eq. 28-29).
 
-The stable branches. With lmin = 0 the tanh law of Sec. 4.3 has a fold: K(l) l rises to ~70 N at
-l ~ 0.3 mm and falls to ~5 N at l ~ 2 mm before it rises again as Kmin l. Lengths where the actuator's
-tangent stiffness d(K l)/dl is below BRANCH_STIFFNESS * Kmin are excluded; what remains is a few intervals
-per actuator (a "lower" one hugging lmin and an "upper" one), and every actuator keeps to the interval of
-its start. Starts are drawn from the product of intervals (`SEEDS` random poses, batched kinematics), the
-nearest to the targets polished; the least total pressure among them is returned.
+The branches, and what the arm reaches from straight. With lmin = 0 the tanh law of Sec. 4.3 has a
+fold: K(l) l rises to ~70 N at l ~ 0.3 mm and falls to ~7 N at l ~ 1.5 mm before it rises again as
+Kmin l. Each actuator has a "lower" branch hugging lmin and an "upper" one, and one pressure set can hold
+the arm at rest in several poses. Which one the arm reaches depends on its history; from the straight pose
+(the FMU's default start) with the pressures ramped up by the rate limiter, an actuator stays on its
+lower branch until its force passes the fold's peak and then snaps onto the upper one. So each branch
+carries a window of pressure (`_branches`): the lower branch below the peak pressure (force / A BAR) by
+BELOW_FOLD, the upper beyond it by ABOVE_FOLD, and the search keeps every actuator's pose and pressure
+in its branch: starts are drawn as random pressure sets within the windows of random branches, each
+held by the elastic law alone (`SEEDS`, batched kinematics), the nearest to the targets on distinct
+branches polished, unstable rest poses discarded.
 
-Several rest poses can share one pressure set on this law, so which one an arm reaches depends on its
-history. `rest_from_straight` simulates the arm from the straight pose (the FMU's default start) with the
-pressures held, through the rate limiter, to rest: the check that the returned pose is the one reached.
+The windows are a rule of thumb: gravity and the dynamics of the snaps move the forces by tens of N. So
+`pressures_for` simulates its candidates from straight (`rest_from_straight`, the FMU's model) and
+returns what the arm does there; where it comes to rest elsewhere, the pressures are corrected on the
+branches it reached (`_track`: Levenberg-Marquardt through the linearized statics) and simulated again.
 """
 from __future__ import annotations
 
@@ -38,23 +44,27 @@ from .simulation import ArmSimulator
 __all__ = ["Reach", "Rest", "pressures_for", "rest_from_straight"]
 
 BRANCH_STIFFNESS = 0.5     # of Kmin: the least elastic tangent stiffness of a length a solution may use
-BRANCH_GRID = 20001        # points of the length grid on which the stable intervals are found
-FOLD_MARGIN = 0.1          # K(l) l this fraction below a fold's peak force before it, above it beyond
+BRANCH_GRID = 20001        # points of the length grid on which the branches are found
+BELOW_FOLD = 0.5           # before a fold, K(l) l and A p BAR at most its peak force / (1 + this)
+ABOVE_FOLD = 0.1           # beyond a fold, A p BAR at least its peak force * (1 + this)
 LENGTH_MARGIN = 3e-3       # m, beyond lmax that the grid covers (6/mu for the prototype's mu: 3e3 N on the stop)
-LOW_MARGIN = 1e-4          # m, below lmin that it covers (100 N against the stop: pressures are >= 0)
-SEEDS = 20000              # random poses whose tips rank the starts
-STARTS = 6                 # starts polished by SLSQP
+LOW_MARGIN = 1e-5          # m, below lmin that it covers (5 N against the stop: pressures are >= 0)
+SEEDS = 20000              # random pressure sets whose tips rank the starts
+STARTS = 8                 # starts polished by the optimisers
 TIP_TOL = 1e-7             # m, a target is reached when its tip is this near
-SLSQP_ITER = 200           # SLSQP iterations per stage
-VERIFIED = 3               # candidates, least pressure first, simulated from straight until one is reached
+SLSQP_ITER = 200           # iterations per stage
+WINDOW_TOL = 1e-3          # bar, the most a candidate's pressure may lie outside its window
+VERIFIED = 3               # stable candidates, nearest and least pressure first, simulated from straight
+REBRANCH = 3               # simulations per candidate, each after tracking the target from the last rest pose
+POSE_TOL = 1e-9            # m, a simulated rest pose this near the candidate's: tracking has nothing to correct
+LM_START = 1e-6            # (m/bar)^2, the first damping of `_track`
+LM_FACTOR = 4.0            # its change after a step that failed (x) or succeeded (/)
+LM_ITER = 30               # its steps
+LM_TRIES = 8               # damping increases per step
 SETTLE_STEP = 2.0          # s, simulated between the checks of `rest_from_straight`
 SETTLE_MAX = 40.0          # s, the longest `rest_from_straight` simulates
 SETTLE_TOL = 1e-6          # m (and m/s): settled when the state is this near the equilibrium (and at rest)
-LM_START = 1e-10           # (m/bar)^2, the first damping of `_settle_onto`
-LM_FACTOR = 4.0            # its change after a step that failed (x) or succeeded (/)
-LM_ITER = 30               # its steps
-LM_TRIES = 6               # damping increases per step
-MM = 1e3                   # the optimiser works in mm (tips) and bar (pressures): residuals of order 1
+MM = 1e3                   # the optimisers work in mm (tips) and bar (pressures): residuals of order 1
 
 
 @dataclass(frozen=True)
@@ -70,13 +80,16 @@ class Reach:
     reachable: bool
 
 
-def _branches(arm: ContinuumArm, p_max: float) -> list[list[tuple[float, float]]]:
-    """Per actuator, the intervals of length a solution may use (module docstring): where the elastic
-    tangent stiffness d(K l)/dl is at least BRANCH_STIFFNESS * Kmin and, beyond a fold of the law, where
-    K(l) l exceeds the fold's peak force by FOLD_MARGIN (Sec. 4.3); none where K(l) l is beyond what
-    p_max holds."""
+def _branches(arm: ContinuumArm, p_max: float) -> list[list[tuple[float, float, float, float]]]:
+    """Per actuator, the branches a solution may use (module docstring), each (l_lo, l_hi, p_lo, p_hi):
+    an interval of length where the elastic tangent stiffness d(K l)/dl is at least BRANCH_STIFFNESS *
+    Kmin, ending where K(l) l is BELOW_FOLD short of the peak force of a fold after it (Sec. 4.3), and
+    none where K(l) l is beyond what p_max holds; and the window of pressure that keeps an actuator on it
+    when the pressures ramp up from straight: below the fold's peak pressure (its force / A BAR) by
+    BELOW_FOLD for an interval before a fold, above it by ABOVE_FOLD beyond one."""
     Kmin, Kmax, mu, lmin, lmax = arm._stiffness_law
-    most = arm.params.per_actuator("area") * BAR * p_max
+    area = arm.params.per_actuator("area") * BAR
+    most = area * p_max
     out = []
     for k in range(arm.n_dof):
         l = np.linspace(lmin[k] - LOW_MARGIN, lmax[k] + LENGTH_MARGIN, BRANCH_GRID)
@@ -85,12 +98,20 @@ def _branches(arm: ContinuumArm, p_max: float) -> list[list[tuple[float, float]]
         edges = np.flatnonzero(np.diff(np.r_[False, ok, False].astype(int)))
         intervals = [[a, b - 1] for a, b in zip(edges[::2], edges[1::2])]
         force = elastic_force(l, *law)
-        for before, after in zip(intervals, intervals[1:]):   # a fold between them: over its peak force
+        windows = [[0.0, p_max] for _ in intervals]
+        for j, before in enumerate(intervals[:-1]):   # a fold after it: short of its peak force
             peak = force[before[0]:before[1] + 1].max()
-            before[1] = before[0] + int(np.flatnonzero(force[before[0]:before[1] + 1] <= peak / (1.0 + FOLD_MARGIN))[-1])
-            after[0] = max(after[0], int(np.argmax((force >= (1.0 + FOLD_MARGIN) * peak) & (l > l[after[0]]))))
-        out.append([(float(l[a]), float(l[b])) for a, b in intervals if a < b])
+            before[1] = before[0] + int(np.flatnonzero(force[before[0]:before[1] + 1] <= peak / (1.0 + BELOW_FOLD))[-1])
+            windows[j][1] = min(windows[j][1], peak / area[k] / (1.0 + BELOW_FOLD))
+            windows[j + 1][0] = max(windows[j + 1][0], peak / area[k] * (1.0 + ABOVE_FOLD))
+        out.append([(float(l[a]), float(l[b]), *w) for (a, b), w in zip(intervals, windows) if a < b and w[0] < w[1]])
     return out
+
+
+def branch_of(q, branches) -> list[tuple[float, float, float, float]]:
+    """The branch of each actuator holding q_k (the nearest one if none does)."""
+    return [min(intervals, key=lambda b: 0.0 if b[0] <= x <= b[1] else min(abs(x - b[0]), abs(x - b[1])))
+            for x, intervals in zip(q, branches)]
 
 
 def _targets(arm: ContinuumArm, targets) -> dict[int, np.ndarray]:
@@ -108,17 +129,26 @@ def _targets(arm: ContinuumArm, targets) -> dict[int, np.ndarray]:
 
 
 class _Problem:
-    """p(q), the tips and their Jacobians for SLSQP, in bar and mm."""
+    """p(q), the tips and their Jacobians for the optimisers, in bar and mm, on the branches `held` (one
+    (l_lo, l_hi, p_lo, p_hi) per actuator, `branch_of`). The optimisers see u = q / unit, unit the
+    length per bar of each actuator's elastic law in the middle of its interval: about 1e4 times shorter
+    on the stiff lower branches than on the upper ones, so every u_k moves a pressure alike."""
 
     def __init__(self, arm: ContinuumArm, targets: dict[int, np.ndarray], p_max: float):
         self.arm, self.targets, self.p_max = arm, targets, p_max
-        self.scale = 1.0 / (arm.params.per_actuator("area") * BAR)   # bar per N
+        self.area = arm.params.per_actuator("area") * BAR   # N per bar
+
+    def hold(self, held: np.ndarray) -> None:
+        """Keep to the branches `held` (n_dof, 4)."""
+        self.bounds = held[:, :2]
+        self.p_lo, self.p_hi = held[:, 2], held[:, 3]
+        self.unit = self.area / elastic_stiffness(self.bounds.mean(axis=1), *self.arm._stiffness_law)
 
     def pressures(self, q):
-        return statics.residual(self.arm, q) * self.scale
+        return statics.residual(self.arm, q) / self.area
 
     def pressures_jac(self, q):
-        return statics.tangent_stiffness(self.arm, q) * self.scale[:, None]
+        return statics.tangent_stiffness(self.arm, q) / self.area[:, None]
 
     def gaps(self, q):
         """tip_i - target_i for the target sections (mm), stacked."""
@@ -128,69 +158,68 @@ class _Problem:
     def gaps_jac(self, q):
         return MM * np.vstack([self.arm.tip_jacobian(q, i - 1) for i in self.targets])
 
-    def constraints(self) -> list[dict]:
-        return [{"type": "ineq", "fun": self.pressures, "jac": self.pressures_jac},
-                {"type": "ineq", "fun": lambda q: self.p_max - self.pressures(q), "jac": lambda q: -self.pressures_jac(q)},
-                {"type": "eq", "fun": self.gaps, "jac": self.gaps_jac}]
-
-    def nearest(self, q0, bounds):
-        """Stage 1: the pose within `bounds` whose tips are nearest the targets (the pressures are left to
-        stage 2; the bounds keep them near [0, p_max])."""
+    def nearest(self, q0):
+        """Stage 1: the pose within the branches whose tips are nearest the targets, each pressure's
+        excursion out of its window (bar) weighed as a gap (mm)."""
         def f(q):
-            g = self.gaps(q)
-            return 0.5 * g @ g, self.gaps_jac(q).T @ g
-        return minimize(f, q0, jac=True, method="L-BFGS-B", bounds=bounds,
-                        options={"maxiter": SLSQP_ITER, "ftol": 1e-20, "gtol": 1e-12}).x
+            g, p = self.gaps(q), self.pressures(q)
+            out = np.minimum(p - self.p_lo, 0.0) + np.maximum(p - self.p_hi, 0.0)
+            return 0.5 * (g @ g + out @ out), self.gaps_jac(q).T @ g + self.pressures_jac(q).T @ out
+        return self._minimize(f, q0, "L-BFGS-B", (), {"maxiter": SLSQP_ITER, "ftol": 1e-20, "gtol": 1e-12})
 
-    def nearest_pressures(self, q0, bounds, goal, p_ref):
-        """The pose holding the tips at `goal` whose pressures are nearest p_ref."""
-        def f(q):
-            d = self.pressures(q) - p_ref
-            return 0.5 * d @ d, self.pressures_jac(q).T @ d
-        return self._with_goal(f, q0, bounds, goal)
-
-    def least_pressure(self, q0, bounds, goal):
-        """Stage 2: the least total pressure with the tips at `goal` (the targets, or the nearest points)."""
-        return self._with_goal(lambda q: (self.pressures(q).sum(), self.pressures_jac(q).sum(axis=0)),
-                               q0, bounds, goal)
-
-    def _with_goal(self, f, q0, bounds, goal):
+    def least_pressure(self, q0, goal):
+        """Stage 2: the least total pressure with the tips at `goal` (the targets, or the nearest points),
+        each pressure within its window."""
         saved, self.targets = self.targets, goal
         try:
-            return minimize(f, np.clip(q0, *np.array(bounds).T), jac=True, method="SLSQP", bounds=bounds,
-                            constraints=self.constraints(), options={"maxiter": SLSQP_ITER, "ftol": 1e-10}).x
+            constraints = [{"type": "ineq", "fun": lambda q: self.pressures(q) - self.p_lo, "jac": self.pressures_jac},
+                           {"type": "ineq", "fun": lambda q: self.p_hi - self.pressures(q),
+                            "jac": lambda q: -self.pressures_jac(q)},
+                           {"type": "eq", "fun": self.gaps, "jac": self.gaps_jac}]
+            return self._minimize(lambda q: (self.pressures(q).sum(), self.pressures_jac(q).sum(axis=0)), q0,
+                                  "SLSQP", constraints, {"maxiter": SLSQP_ITER, "ftol": 1e-10})
         finally:
             self.targets = saved
 
+    def _minimize(self, f, q0, method, constraints, options):
+        """scipy's minimize of f(q) (value, gradient) over u = q / unit within the branches; the pose."""
+        unit = self.unit
+
+        def f_u(u):
+            value, grad = f(u * unit)
+            return value, grad * unit
+        scaled = [{"type": c["type"], "fun": (lambda fun: lambda u: fun(u * unit))(c["fun"]),
+                   "jac": (lambda jac: lambda u: jac(u * unit) * unit)(c["jac"])} for c in constraints]
+        u0 = np.clip(q0, *self.bounds.T) / unit
+        return minimize(f_u, u0, jac=True, method=method, bounds=self.bounds / unit[:, None],
+                        constraints=scaled, options=options).x * unit
+
 
 def _seeds(arm: ContinuumArm, problem: _Problem, branches, rng) -> list[np.ndarray]:
-    """The STARTS random poses (one branch per actuator, pressures within [0, p_max]) whose tips are nearest
-    the targets."""
+    """STARTS poses whose tips are nearest the targets, each on other branches than the others up to the
+    last target's section, among SEEDS random pressure sets held by the elastic law alone (gravity left to
+    the polish): each pressure drawn within the window of a random branch of its actuator, its length
+    where that branch's K(l) l equals A p BAR."""
+    Kmin, Kmax, mu, lmin, lmax = arm._stiffness_law
     q = np.empty((SEEDS, arm.n_dof))
+    pattern = rng.integers(2 ** 30, size=(SEEDS, arm.n_dof)) % [len(intervals) for intervals in branches]
     for k, intervals in enumerate(branches):
-        pick = rng.integers(len(intervals), size=SEEDS)
-        lo, hi = np.array(intervals).T
-        q[:, k] = rng.uniform(lo[pick], hi[pick])
+        for j, (lo, hi, p_lo, p_hi) in enumerate(intervals):
+            l = np.linspace(lo, hi, BRANCH_GRID // 10)
+            force = elastic_force(l, Kmin[k], Kmax, mu, lmin[k], lmax[k])
+            on = pattern[:, k] == j
+            q[on, k] = np.interp(rng.uniform(p_lo, p_hi, size=on.sum()) * problem.area[k], force, l)
     tips = arm.tip_positions(q)
     d = sum(np.linalg.norm(tips[:, i - 1] - x, axis=1) for i, x in problem.targets.items())
-    starts = []
+    starts, seen = [], set()
     for k in np.argsort(d):
-        p = problem.pressures(q[k])
-        if np.all((p >= 0.0) & (p <= problem.p_max)):
+        key = tuple(pattern[k, :3 * max(problem.targets)])
+        if key not in seen:
             starts.append(q[k])
+            seen.add(key)
             if len(starts) == STARTS:
                 break
     return starts
-
-
-def _bounds_of(q, branches, margin: float = 0.0) -> list[tuple[float, float]]:
-    """The interval of each actuator holding q_k (the nearest one if none does), `margin` inside its
-    ends where it has room."""
-    out = []
-    for x, intervals in zip(q, branches):
-        lo, hi = min(intervals, key=lambda iv: 0.0 if iv[0] <= x <= iv[1] else min(abs(x - iv[0]), abs(x - iv[1])))
-        out.append((lo + margin, hi - margin) if hi - lo > 4 * margin else (lo, hi))
-    return out
 
 
 @dataclass(frozen=True)
@@ -223,70 +252,96 @@ def rest_from_straight(arm: ContinuumArm, p, rtol: float = 1e-8, atol: float = 1
 
 def pressures_for(arm: ContinuumArm, targets, p_max: float | None = None, q0=None, seed: int = 0) -> Reach:
     """Pressures (bar, in [0, p_max], default the FMU's p_max) that hold the section tips at `targets`
-    ({section (1-based): (x, y, z) m, task frame}) at rest, from the straight pose; the least total
+    ({section (1-based): (x, y, z) m, task frame}) at rest, reached from the straight pose; the least total
     pressure where several do; the nearest reachable tips, and their distances, where a target is out of
     reach (module docstring). q0: a rest pose to start the search from as well (default: only the random
-    starts, drawn from `seed`)."""
+    starts, drawn from `seed`).
+
+    The pose returned is always the one `rest_from_straight` reaches under the pressures returned: the
+    stable candidates of the statics, nearest and then least pressure first, are simulated from straight
+    (VERIFIED of them, one where the target is out of reach) until one comes to rest on its target;
+    where the arm comes to rest elsewhere, the pressures are corrected from that rest pose on the
+    branches it reached (`_track`) and simulated again (REBRANCH simulations per candidate)."""
     goals = _targets(arm, targets)
     p_max = P_MAX_DEFAULT if p_max is None else float(p_max)
     if not (np.isfinite(p_max) and p_max > 0):
         raise ValueError(f"p_max = {p_max!r}: expected a finite pressure > 0 (bar)")
     branches = _branches(arm, p_max)
-    last = max(goals)   # the sections beyond the last target carry no target: their actuators relaxed
-    branches = branches[:3 * last] + [intervals[:1] for intervals in branches[3 * last:]]
     problem = _Problem(arm, goals, p_max)
     starts = _seeds(arm, problem, branches, np.random.default_rng(seed))
     if q0 is not None:
         starts.insert(0, arm._vector(q0, "q0"))
-    candidates = []
-    for start in starts:
-        bounds = _bounds_of(start, branches)
-        q = problem.nearest(np.clip(start, *np.array(bounds).T), bounds)
-        tips = arm.tip_positions(q)
-        reached = all(np.linalg.norm(tips[i - 1] - x) <= TIP_TOL for i, x in goals.items())
-        q = problem.least_pressure(q, bounds, goals if reached else {i: tips[i - 1] for i in goals})
-        candidates.append(_reach(arm, problem, q, goals))
-    candidates.sort(key=_rank)
+    candidates = sorted((c for c in (_solve(problem, start, branches) for start in starts)
+                         if c is not None and _stable(arm, c.q)), key=_rank)
     best = None
-    for candidate in candidates[:VERIFIED]:
-        result = _settle_onto(arm, problem, candidate.p, goals if candidate.reachable else
-                              {i: candidate.tips[i - 1] for i in goals})
-        result = _reach(arm, problem, result.q, goals, result.p)
-        if best is None or _rank(result) < _rank(best):
-            best = result
+    for candidate in candidates[:VERIFIED if candidates and candidates[0].reachable else 1]:
+        goal = goals if candidate.reachable else {i: candidate.tips[i - 1] for i in goals}   # or its nearest tips
+        for _ in range(REBRANCH):
+            rest = rest_from_straight(arm, candidate.p)
+            reached = _reach(arm, problem, rest.q, goals, candidate.p)
+            if best is None or _rank(reached) < _rank(best):
+                best = reached
+            if reached.reachable or not rest.settled or np.abs(rest.q - candidate.q).max() <= POSE_TOL:
+                break
+            candidate = _track(arm, problem, candidate.p, rest.q, goal, branches)
         if best.reachable:
             break
+    if best is None:   # no candidate: what the arm does from straight with the pressures off
+        best = _reach(arm, problem, rest_from_straight(arm, np.zeros(arm.n_dof)).q, goals, np.zeros(arm.n_dof))
     return best
 
 
-def _settle_onto(arm, problem: _Problem, p, goals) -> Reach:
-    """Levenberg-Marquardt on the pressures: the tips of the rest pose reached from straight
-    (`rest_from_straight`) brought to `goals`, with d tip/dp = J K_t^-1 A from the linearized statics
-    at that pose (exact within its branch; a step that jumps to another rest pose is rejected)."""
-    area = arm.params.per_actuator("area") * BAR
+def _solve(problem: _Problem, start, branches) -> Reach | None:
+    """The statics on the branches holding `start`: the nearest tips (stage 1), then the least total
+    pressure holding them (stage 2); None where stage 2 ends with a pressure out of its window."""
+    problem.hold(np.array(branch_of(start, branches)))
+    q = problem.nearest(start)
+    tips = problem.arm.tip_positions(q)
+    reached = all(np.linalg.norm(tips[i - 1] - x) <= TIP_TOL for i, x in problem.targets.items())
+    q = problem.least_pressure(q, problem.targets if reached else {i: tips[i - 1] for i in problem.targets})
+    p = problem.pressures(q)
+    if np.any(p < problem.p_lo - WINDOW_TOL) or np.any(p > problem.p_hi + WINDOW_TOL):
+        return None
+    return _reach(problem.arm, problem, q, problem.targets)
+
+
+def _track(arm: ContinuumArm, problem: _Problem, p, q, goals, branches) -> Reach:
+    """Levenberg-Marquardt on the pressures from (p, q), q the rest pose the arm reached from straight
+    under p: the tips of the rest pose Newton follows from q (`statics.equilibrium`) brought to `goals`,
+    with d tip/dp = J K_t^-1 A BAR (the linearized statics); the pressures kept in their windows (or no
+    farther out), and a step that leaves q's branches rejected, so the pose stays on those the arm reached."""
+    held = np.array(branch_of(q, branches))
+    lo, hi = np.minimum(held[:, 2], p), np.maximum(held[:, 3], p)
     lam = LM_START
 
-    def evaluate(p):
-        rest = rest_from_straight(arm, p, rtol=1e-7, atol=1e-10)
-        return rest, np.concatenate([rest.tips[i - 1] - x for i, x in goals.items()])
+    def gaps(q):
+        return np.concatenate([arm.tip_positions(q)[i - 1] - x for i, x in goals.items()])
 
-    rest, r = evaluate(p)
+    r = gaps(q)
     for _ in range(LM_ITER):
         if all(np.linalg.norm(r[3 * j:3 * j + 3]) <= TIP_TOL for j in range(len(goals))):
             break
-        J = np.vstack([arm.tip_jacobian(rest.q, i - 1) for i in goals])
-        S = J @ np.linalg.solve(statics.tangent_stiffness(arm, rest.q), np.diag(area))   # m per bar
+        J = np.vstack([arm.tip_jacobian(q, i - 1) for i in goals])
+        S = J @ np.linalg.solve(statics.tangent_stiffness(arm, q), np.diag(problem.area))   # m per bar
         for _ in range(LM_TRIES):
             A = np.vstack([S, np.sqrt(lam) * np.eye(arm.n_dof)])
-            step = lsq_linear(A, np.r_[-r, np.zeros(arm.n_dof)], bounds=(-p, problem.p_max - p)).x
-            trial, r_trial = evaluate(p + step)
-            if r_trial @ r_trial < r @ r:
-                p, rest, r, lam = p + step, trial, r_trial, lam / LM_FACTOR
-                break
+            step = lsq_linear(A, np.r_[-r, np.zeros(arm.n_dof)], bounds=(lo - p, hi - p)).x
+            rest = statics.equilibrium(arm, p=p + step, q0=q)
+            if rest.converged and np.all((held[:, 0] <= rest.q) & (rest.q <= held[:, 1])):
+                r_trial = gaps(rest.q)
+                if r_trial @ r_trial < r @ r:
+                    p, q, r, lam = p + step, rest.q, r_trial, lam / LM_FACTOR
+                    break
             lam *= LM_FACTOR
         else:
             break
-    return Reach(p=p, q=rest.q, tips=rest.tips, distance={}, reachable=False)
+    return Reach(p=p, q=q, tips=arm.tip_positions(q), distance={}, reachable=False)
+
+
+def _stable(arm: ContinuumArm, q) -> bool:
+    """Whether q is a stable rest pose: the static stiffness (`statics.tangent_stiffness`) positive definite."""
+    K = statics.tangent_stiffness(arm, q)
+    return bool(np.linalg.eigvalsh(0.5 * (K + K.T)).min() > 0.0)
 
 
 def _reach(arm, problem, q, goals, p=None) -> Reach:

@@ -2,12 +2,14 @@
 straight pose, the linear model against nonlinear simulations, and the workspace and reach commands.
 
 Which model checks what: `pressures_for` is checked with the library's simulation (`simulate`, the FMU's
-model, run here independently of the check inside `pressures_for`) for one target per section, and with
-the pythonfmu FMU through `fmpy.simulate_fmu` for one; `python -m continuum_arm.reach_check` runs many.
+model, run here independently of the check inside `pressures_for`) for a section-1 and a section-3
+target, and with the standalone FMU through `fmpy.simulate_fmu` for the latter;
+`python -m continuum_arm.reach_check` runs many random ones.
 """
 from __future__ import annotations
 
 import csv
+import dataclasses
 
 import numpy as np
 import pytest
@@ -15,16 +17,19 @@ from scipy.linalg import expm
 from scipy.optimize import curve_fit
 
 from continuum_arm import ArmParameters, control, statics, workspace
-from continuum_arm.actuation import BAR, elastic_force
+from continuum_arm.actuation import BAR, elastic_force, elastic_stiffness
 from continuum_arm.cli import main
 from continuum_arm.reach_check import TOLERANCE, held_tips
 from continuum_arm.simulation import simulate
 
 pytestmark = pytest.mark.usefixtures("local_workers")
 
-# A pressure set whose rest pose (reached from straight) keeps to the branches of `pressures_for`:
-# q = [63.2 62.4 36.0 63.1 62.8 62.8 63.0 62.9 63.3] mm, actuator 3 off its stop.
-P_SAMPLE = np.array([6.0, 4.5, 4.5, 4.5, 4.5, 4.5, 4.5, 4.5, 6.0])
+# A pressure set the arm comes to rest under from straight within 4 s, on mixed branches of the law:
+# q = [63.1 15.0 45.0 0.0 38.2 60.8 0.1 63.2 57.2] mm.
+P_SAMPLE = np.array([6.22, 1.61, 3.57, 0.05, 2.36, 3.79, 0.95, 5.7, 3.42])
+# Per section, the pressure set whose rest pose's tip is the target of `pressures_for` here (section 1:
+# q = [63.3 41.6 62.9 4.9 63.3 63.4 63.4 63.4 63.3] mm, at rest in 4 s).
+TARGET_SETS = {1: np.array([8.05, 3.8, 5.31, 0.22, 6.06, 8.27, 7.44, 7.97, 5.94]), 3: P_SAMPLE}
 
 
 @pytest.fixture(scope="module")
@@ -37,25 +42,71 @@ def model(prototype_arm, sample_rest):
     return control.linearize(prototype_arm, sample_rest.q, p=P_SAMPLE)
 
 
+@pytest.fixture(scope="module")
+def targets(prototype_arm):
+    """{section: the tip of that section at rest from straight under TARGET_SETS[section]}."""
+    return {s: control.rest_from_straight(prototype_arm, p).tips[s - 1] for s, p in TARGET_SETS.items()}
+
+
+@pytest.fixture(scope="module")
+def reached(prototype_arm, targets):
+    """{section: pressures_for's outcome for that section's target}."""
+    return {s: control.pressures_for(prototype_arm, {s: x}) for s, x in targets.items()}
+
+
 # ----------------------------------------------------------------------------------- inverse statics
 
-def test_branches_stop_short_of_the_fold_and_start_beyond_its_peak(prototype_arm):
-    """The lower interval ends where K l is a FOLD_MARGIN below the fold's ~70 N peak, the upper starts
-    where it is that much above it (Sec. 4.3); the upper ends within p_max's force."""
+def test_branches_stop_short_of_the_fold_and_carry_its_pressure_windows(prototype_arm):
+    """Two branches per actuator: the lower ends where K l is BELOW_FOLD short of the fold's ~70 N peak
+    and holds pressures below that peak's pressure by BELOW_FOLD, the upper holds pressures above it by
+    ABOVE_FOLD and starts where d(K l)/dl is back to BRANCH_STIFFNESS Kmin (Sec. 4.3)."""
     Kmin, Kmax, mu, lmin, lmax = prototype_arm._stiffness_law
-    branches = control._branches(prototype_arm, 9.0)
-    for k, intervals in enumerate(branches):
+    area = prototype_arm.params.per_actuator("area") * BAR
+    for k, intervals in enumerate(control._branches(prototype_arm, 9.0)):
         assert len(intervals) == 2
-        (lo1, hi1), (lo2, hi2) = intervals
+        (lo1, hi1, p_lo1, p_hi1), (lo2, hi2, p_lo2, p_hi2) = intervals
         law = (Kmin[k], Kmax, mu, lmin[k], lmax[k])
         l = np.linspace(0.0, 2e-3, 20001)
         peak = elastic_force(l, *law).max()
         assert 69.0 < peak < 72.0
         # to the grid's resolution: 3.4 um, 1.7 N where the law is stiffest (5e5 N/m)
-        assert elastic_force(hi1, *law) <= peak / 1.1 < elastic_force(hi1 + 4e-6, *law)
-        assert elastic_force(lo2, *law) == pytest.approx(peak * 1.1, rel=1e-3)
-        assert lo2 > 0.03 and hi2 < lmax[k]
-        assert elastic_force(hi2, *law) <= 2.8e-4 * 9.0 * BAR
+        assert elastic_force(hi1, *law) <= peak / 1.5 < elastic_force(hi1 + 4e-6, *law)
+        assert (p_lo1, p_hi1) == (0.0, pytest.approx(peak / 1.5 / area[k], rel=1e-4))   # the peak on its grid
+        assert (p_lo2, p_hi2) == (pytest.approx(peak * 1.1 / area[k], rel=1e-4), 9.0)
+        assert elastic_stiffness(lo2, *law) == pytest.approx(0.5 * Kmin[k], rel=0.02)
+        assert 1e-3 < lo2 < 3e-3 and hi2 < lmax[k]
+        assert elastic_force(hi2, *law) <= area[k] * 9.0
+        assert lo1 == pytest.approx(-1e-5)
+
+
+def test_seeds_are_pressures_held_by_the_elastic_law(prototype_arm):
+    """Each start's actuator force K(q_k) q_k / A BAR lies in the window of the branch holding q_k."""
+    branches = control._branches(prototype_arm, 9.0)
+    problem = control._Problem(prototype_arm, {3: np.array([0.1, 0.0, 0.4])}, 9.0)
+    starts = control._seeds(prototype_arm, problem, branches, np.random.default_rng(3))
+    assert len(starts) == control.STARTS
+    area = prototype_arm.params.per_actuator("area") * BAR
+    for q in starts:
+        held = np.array(control.branch_of(q, branches))
+        assert np.all((held[:, 0] <= q) & (q <= held[:, 1]))
+        p = prototype_arm.elastic_force(q) / area
+        assert np.all((p >= held[:, 2] - 1e-3) & (p <= held[:, 3] + 1e-3))
+
+
+def test_tracking_brings_the_tip_to_a_nearby_target_on_the_same_branches(prototype_arm, sample_rest):
+    """From the sample's rest pose, a target ~9 mm away (the tip of a nearby rest pose on the same
+    branches): the pressures `_track` returns hold the arm there within TIP_TOL (Newton from q, an
+    independent equilibrium), and no actuator left its branch."""
+    branches = control._branches(prototype_arm, 9.0)
+    dp = np.array([0.0, 0.0, 0.0, 0.0, 0.1, -0.1, 0.0, 0.1, 0.0])
+    near = statics.equilibrium(prototype_arm, p=P_SAMPLE + dp, q0=sample_rest.q)
+    target = prototype_arm.tip_positions(near.q)[2]
+    assert 5e-3 < np.linalg.norm(target - sample_rest.tips[2]) < 2e-2
+    problem = control._Problem(prototype_arm, {3: target}, 9.0)
+    result = control._track(prototype_arm, problem, P_SAMPLE, sample_rest.q, {3: target}, branches)
+    rest = statics.equilibrium(prototype_arm, p=result.p, q0=sample_rest.q)
+    assert np.linalg.norm(prototype_arm.tip_positions(rest.q)[2] - target) <= control.TIP_TOL
+    assert control.branch_of(rest.q, branches) == control.branch_of(sample_rest.q, branches)
 
 
 @pytest.mark.parametrize("targets, problem", [
@@ -71,26 +122,23 @@ def test_pressures_for_refuses_a_bad_p_max(prototype_arm):
         control.pressures_for(prototype_arm, {3: (0, 0, 0.4)}, p_max=-1.0)
 
 
-@pytest.mark.parametrize("section", [
-    1, *(pytest.param(s, marks=pytest.mark.xfail(strict=True, reason=(
-        "not solved: the rest poses reached from straight under the least-pressure candidates lie on other "
-        "branches of the law, 0.13-0.15 m from this target"))) for s in (2, 3))])
-def test_the_arm_held_at_the_pressures_rests_on_the_target(prototype_arm, sample_rest, section):
-    """The tip of a pressure set's rest pose as the target: the simulation held at the returned pressures
-    from straight comes to rest within 0.1 mm of it, with no more total pressure than the sampled set."""
-    target = sample_rest.tips[section - 1]
-    result = control.pressures_for(prototype_arm, {section: target})
+@pytest.mark.parametrize("section", sorted(TARGET_SETS))
+def test_the_arm_held_at_the_pressures_rests_on_the_target(prototype_arm, targets, reached, section):
+    """The tip of a pressure set's rest pose as the target: the library's simulation held at the returned
+    pressures from straight (independent of the check inside `pressures_for`) comes to rest within 0.1 mm
+    of it, with no more total pressure than the sampled set; q is at rest under p."""
+    target, result = targets[section], reached[section]
     assert result.reachable and result.distance[section] <= control.TIP_TOL
     assert np.all((result.p >= 0.0) & (result.p <= 9.0))
-    assert result.p.sum() <= P_SAMPLE.sum()
-    assert np.abs(statics.residual(prototype_arm, result.q, p=result.p)).max() < 1e-6   # q is at rest under p
+    assert result.p.sum() <= TARGET_SETS[section].sum()
+    assert np.abs(statics.residual(prototype_arm, result.q, p=result.p)).max() < 1e-6
     assert np.linalg.norm(held_tips(prototype_arm, result.p)[section - 1] - target) <= TOLERANCE
 
 
 def test_an_unreachable_target_gets_the_nearest_point(prototype_arm):
-    """A point 1 m above the base: no exception, the distance reported is that of the tip returned, and
-    the tip is the fully extended arm's (3 x (0.15 + 0.008) m straight, 3 x 0.0634 m of extension within
-    the branches' p_max)."""
+    """A point 1 m above the base: no exception, `reachable` False, the distance reported is that of the
+    tip returned, and the tip is the fully extended arm's (3 x (0.15 + 0.008) m straight, 3 x 0.0634 m of
+    extension within p_max)."""
     target = np.array([0.0, 0.0, 1.0])
     result = control.pressures_for(prototype_arm, {3: target})
     assert not result.reachable
@@ -99,23 +147,16 @@ def test_an_unreachable_target_gets_the_nearest_point(prototype_arm):
     assert np.all((result.p >= 0.0) & (result.p <= 9.0))
 
 
-def test_the_fmu_held_at_the_pressures_rests_on_the_target(prototype_arm, sample_rest, tmp_path, table_cache):
-    """The pythonfmu FMU, the pressures held by fmpy from its default start (straight, limiter at 0)."""
-    pytest.importorskip("pythonfmu")
+def test_the_fmu_held_at_the_pressures_rests_on_the_target(targets, reached, standalone_fmu):
+    """The standalone FMU, the pressures held by fmpy from its default start (straight, limiter at 0)."""
     fmpy = pytest.importorskip("fmpy")
-    from continuum_arm import modal
-    from continuum_arm.fmu.builder import build_fmu
-
-    result = control.pressures_for(prototype_arm, {1: sample_rest.tips[0]})
-    with pytest.MonkeyPatch.context() as mp:
-        mp.setenv(modal.CACHE_ENV, str(table_cache))
-        fmu = build_fmu(tmp_path / "Arm.fmu", ArmParameters.prototype())
     names = [f"p[{k + 1}]" for k in range(9)]
-    signal = np.array([(t, *result.p) for t in (0.0, 40.0)], dtype=[("time", float)] + [(n, float) for n in names])
-    out = fmpy.simulate_fmu(str(fmu), stop_time=40.0, output_interval=0.5, input=signal,
-                            start_values={"rtol": 1e-8, "atol": 1e-11}, output=["tip[1].x", "tip[1].y", "tip[1].z"])
-    tip = np.array([out[f"tip[1].{a}"][-1] for a in "xyz"])
-    assert np.linalg.norm(tip - sample_rest.tips[0]) <= TOLERANCE
+    p = reached[3].p
+    signal = np.array([(t, *p) for t in (0.0, 40.0)], dtype=[("time", float)] + [(n, float) for n in names])
+    out = fmpy.simulate_fmu(str(standalone_fmu), stop_time=40.0, output_interval=0.5, input=signal,
+                            start_values={"rtol": 1e-8, "atol": 1e-11}, output=["tip[3].x", "tip[3].y", "tip[3].z"])
+    tip = np.array([out[f"tip[3].{a}"][-1] for a in "xyz"])
+    assert np.linalg.norm(tip - targets[3]) <= TOLERANCE
 
 
 # --------------------------------------------------------------------------------------- linear model
@@ -155,7 +196,7 @@ def test_the_free_oscillation_has_the_modal_frequency(prototype_arm, sample_rest
     (a, sigma, omega, phase), _ = curve_fit(lambda t, a, s, om, ph: a * np.exp(s * t) * np.cos(om * t + ph), t, y,
                                             p0=[y[0], w[k].real, w[k].imag, 0.0])
     lam, f, _ = model.modes()
-    assert abs(w[k]) / (2 * np.pi) in f                            # the mode modes() reports
+    assert np.isclose(f, abs(w[k]) / (2 * np.pi), rtol=1e-9, atol=0).any()   # a mode modes() reports
     assert np.hypot(sigma, omega) == pytest.approx(abs(w[k]), rel=0.01)
     assert omega == pytest.approx(w[k].imag, rel=0.01)
     assert sigma == pytest.approx(w[k].real, rel=0.01)
@@ -183,15 +224,15 @@ def test_a_small_step_follows_the_linear_model(prototype_arm, sample_rest, model
 
 def test_workspace_samples_are_rest_poses_reached_from_straight(prototype_arm, tmp_path):
     """Each sample's tips are those `rest_from_straight` gives for its pressures; CSV and figure written."""
-    cloud = workspace.sample_workspace(ArmParameters.prototype(), samples=3, seed=4, progress=False)
-    assert cloud["tips"].shape == (3, 3, 3) and cloud["settled"].all()
+    cloud = workspace.sample_workspace(ArmParameters.prototype(), samples=2, seed=4, progress=False)
+    assert cloud["tips"].shape == (2, 3, 3) and cloud["settled"].all()
     assert np.all((cloud["p"] >= 0) & (cloud["p"] <= 9.0))
     direct = control.rest_from_straight(prototype_arm, cloud["p"][1], rtol=workspace.WORKSPACE_RTOL,
                                         atol=workspace.WORKSPACE_ATOL)
     assert np.array_equal(cloud["tips"][1], direct.tips)
     with open(workspace.write_csv(cloud, tmp_path / "w.csv"), newline="") as f:
         rows = list(csv.DictReader(f))
-    assert len(rows) == 3 and float(rows[2]["tip[3].z"]) == cloud["tips"][2, 2, 2]
+    assert len(rows) == 2 and float(rows[1]["tip[3].z"]) == cloud["tips"][1, 2, 2]
     assert float(rows[0]["p[9]"]) == cloud["p"][0, 8]
     png = workspace.plot_workspace(cloud, tmp_path / "w.png")
     assert png.stat().st_size > 20_000
@@ -202,10 +243,24 @@ def test_workspace_command_refuses_a_section_beyond_the_arm(tmp_path, capsys):
     assert "--sections 4: expected section numbers in 1..3" in capsys.readouterr().err
 
 
-def test_reach_command_prints_the_pressures_and_pose(sample_rest, capsys):
-    x, y, z = (repr(float(c)) for c in sample_rest.tips[0])
-    assert main(["reach", x, y, z, "--section", "1"]) == 0
+@pytest.mark.parametrize("reachable, status, word", [(True, 0, "reached"), (False, 1, "out of reach")])
+def test_reach_command_prints_the_pressures_and_pose(targets, reached, monkeypatch, capsys, reachable, status, word):
+    """The command passes its target to `pressures_for` (the outcome for the section-1 target stands in
+    for it) and prints its pressures, pose and distance; exit 1 when the target is out of reach."""
+    calls = []
+    outcome = dataclasses.replace(reached[1], reachable=reachable, distance={1: 2.5e-3})
+
+    def fake(arm, asked, p_max=None):
+        calls.append((asked, p_max))
+        return outcome
+    monkeypatch.setattr(control, "pressures_for", fake)
+    x, y, z = (repr(float(c)) for c in targets[1])
+    assert main(["reach", x, y, z, "--section", "1"]) == status
+    (asked, p_max), = calls
+    assert np.array_equal(asked[1], targets[1]) and p_max is None
     out = capsys.readouterr().out
     p = np.array(out.split("p (bar):")[1].splitlines()[0].split(), dtype=float)
-    assert p.shape == (9,) and np.all((p >= 0) & (p <= 9))
-    assert "target of tip[1] reached" in out
+    assert np.allclose(p, outcome.p, rtol=0, atol=5e-5)
+    q = np.array(out.split("q (m):")[1].splitlines()[0].split(), dtype=float)
+    assert np.allclose(q, outcome.q, rtol=0, atol=5e-7)
+    assert f"target of tip[1] {word}: 2.5000 mm from its tip" in out

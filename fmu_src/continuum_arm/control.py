@@ -258,7 +258,7 @@ def pressures_for(arm: ContinuumArm, targets, p_max: float | None = None, q0=Non
     starts, drawn from `seed`).
 
     The pose returned is always the one `rest_from_straight` reaches under the pressures returned: the
-    stable candidates of the statics, nearest and then least pressure first, are simulated from straight
+    stable candidates of the statics, those within their windows first, then nearest and least pressure, are simulated from straight
     (VERIFIED of them, one where the target is out of reach) until one comes to rest on its target;
     where the arm comes to rest elsewhere, the pressures are corrected from that rest pose on the
     branches it reached (`_track`) and simulated again (REBRANCH simulations per candidate)."""
@@ -271,8 +271,9 @@ def pressures_for(arm: ContinuumArm, targets, p_max: float | None = None, q0=Non
     starts = _seeds(arm, problem, branches, np.random.default_rng(seed))
     if q0 is not None:
         starts.insert(0, arm._vector(q0, "q0"))
-    candidates = sorted((c for c in (_solve(problem, start, branches) for start in starts)
-                         if c is not None and _stable(arm, c.q)), key=_rank)
+    solved = [_solve(problem, start, branches) for start in starts]
+    candidates = [c for c, in_windows in sorted(((c, w) for c, w in solved if _stable(arm, c.q)),
+                                                key=lambda cw: (not cw[1], _rank(cw[0])))]
     best = None
     for candidate in candidates[:VERIFIED if candidates and candidates[0].reachable else 1]:
         goal = goals if candidate.reachable else {i: candidate.tips[i - 1] for i in goals}   # or its nearest tips
@@ -291,18 +292,17 @@ def pressures_for(arm: ContinuumArm, targets, p_max: float | None = None, q0=Non
     return best
 
 
-def _solve(problem: _Problem, start, branches) -> Reach | None:
+def _solve(problem: _Problem, start, branches) -> tuple[Reach, bool]:
     """The statics on the branches holding `start`: the nearest tips (stage 1), then the least total
-    pressure holding them (stage 2); None where stage 2 ends with a pressure out of its window."""
+    pressure holding them (stage 2); and whether stage 2 ended with every pressure in its window."""
     problem.hold(np.array(branch_of(start, branches)))
     q = problem.nearest(start)
     tips = problem.arm.tip_positions(q)
     reached = all(np.linalg.norm(tips[i - 1] - x) <= TIP_TOL for i, x in problem.targets.items())
     q = problem.least_pressure(q, problem.targets if reached else {i: tips[i - 1] for i in problem.targets})
     p = problem.pressures(q)
-    if np.any(p < problem.p_lo - WINDOW_TOL) or np.any(p > problem.p_hi + WINDOW_TOL):
-        return None
-    return _reach(problem.arm, problem, q, problem.targets)
+    in_windows = bool(np.all((p >= problem.p_lo - WINDOW_TOL) & (p <= problem.p_hi + WINDOW_TOL)))
+    return _reach(problem.arm, problem, q, problem.targets), in_windows
 
 
 def _track(arm: ContinuumArm, problem: _Problem, p, q, goals, branches) -> Reach:

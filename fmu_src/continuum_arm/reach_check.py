@@ -1,10 +1,12 @@
 """The check of `control.pressures_for` on many targets: `python -m continuum_arm.reach_check`.
 
 Targets are the section tips of random pressure sets (uniform in [0, p_max]) held from the straight pose
-to rest, kept when that rest pose lies in the branches `pressures_for` uses (its module docstring; the
-others are counted). For each, `pressures_for` gives pressures; the library's simulation (the FMU's model,
-`simulation.simulate`, independent of the check inside `pressures_for`) holds them from straight for
-HOLD s, and the tip's distance from the target is measured. Exit 1 if any is beyond TOLERANCE.
+to rest, kept when that rest pose lies in the branches' intervals of length `pressures_for` searches
+(its module docstring; the others are counted). For each, `pressures_for` gives pressures; the library's
+simulation (the FMU's model, `simulation.simulate`, independent of the check inside `pressures_for`)
+holds them from straight for HOLD s, and the tip's distance from the target is measured. A table per
+section (how many within TOLERANCE, how many `pressures_for` itself reported reachable); exit 1 if any
+target is beyond TOLERANCE.
 """
 from __future__ import annotations
 
@@ -58,14 +60,15 @@ def main(argv: list[str] | None = None) -> int:
             result = control.pressures_for(arm, {section: rest.tips[section - 1]})
             times.append(time.perf_counter() - start)
             error = float(np.linalg.norm(held_tips(arm, result.p)[section - 1] - rest.tips[section - 1]))
-            errors.append((section, error, result.p.sum(), p.sum()))
+            errors.append((section, error, result.p.sum(), p.sum(), result.reachable))
             worst = max(worst, error)
             bar.update()
     errors = np.array(errors)
     for s in range(1, arm.n_sections + 1):
         e = errors[errors[:, 0] == s]
         print(f"section {s}: {len(e)} targets, tip error median {np.median(e[:, 1]):.2e} m, largest "
-              f"{e[:, 1].max():.2e} m, within {TOLERANCE:g} m: {int((e[:, 1] <= TOLERANCE).sum())}/{len(e)}; "
+              f"{e[:, 1].max():.2e} m, within {TOLERANCE:g} m: {int((e[:, 1] <= TOLERANCE).sum())}/{len(e)} "
+              f"(reported reachable: {int(e[:, 4].sum())}); "
               f"total pressure {e[:, 2].mean():.1f} bar on average (the sampled sets: {e[:, 3].mean():.1f})")
     print(f"{len(errors)} of {drawn} random pressure sets came to rest in the branches; pressures_for took "
           f"{np.median(times):.1f} s (median), {max(times):.1f} s at most")

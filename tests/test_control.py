@@ -109,6 +109,36 @@ def test_tracking_brings_the_tip_to_a_nearby_target_on_the_same_branches(prototy
     assert control.branch_of(rest.q, branches) == control.branch_of(sample_rest.q, branches)
 
 
+def test_pressures_along_a_circle_hold_the_tip_on_each_point(prototype_arm, sample_rest):
+    """A 10 mm circle of 12 points through the sample's tip 3, from the sample's rest pose: each point's
+    pressures hold the tip on it within 1 um (an independent Newton solve from the last point's pose;
+    the correction stops at its damping's limit, ~1e-7 m),
+    on the start's branches and within their pressure windows or no farther out than at the start
+    (actuator 3 reaches its upper window's 2.76 bar edge at the 9th point, and the others take over)."""
+    branches = control._branches(prototype_arm, 9.0)
+    angle = np.linspace(0.0, 2 * np.pi, 13)[:-1]
+    centre = sample_rest.tips[2] - [0.005, 0.0, 0.0]
+    points = centre + 0.005 * np.c_[np.cos(angle), np.sin(angle), np.zeros(12)]
+    table = control.pressures_along(prototype_arm, 3, points, start=(P_SAMPLE, sample_rest.q))
+    assert table.p.shape == (12, 9) and np.all(table.distance <= 1e-6)
+    held = np.array(control.branch_of(sample_rest.q, branches))
+    lo, hi = np.minimum(held[:, 2], P_SAMPLE), np.maximum(held[:, 3], P_SAMPLE)   # actuator 2 starts below
+    assert np.all((table.p >= lo - 1e-9) & (table.p <= hi + 1e-9))
+    assert np.isclose(table.p[8:, 2], held[2, 2], rtol=0, atol=0.1).any()
+    q = sample_rest.q
+    for p, x in zip(table.p, points):
+        q = statics.equilibrium(prototype_arm, p=p, q0=q).q
+        assert np.linalg.norm(prototype_arm.tip_positions(q)[2] - x) <= 1e-6
+        assert control.branch_of(q, branches) == control.branch_of(sample_rest.q, branches)
+
+
+def test_pressures_along_refuses_bad_points(prototype_arm):
+    with pytest.raises(ValueError, match=r"points: shape \(3,\)"):
+        control.pressures_along(prototype_arm, 3, [0.0, 0.0, 0.4])
+    with pytest.raises(ValueError, match="section 4"):
+        control.pressures_along(prototype_arm, 4, [[0.0, 0.0, 0.4]])
+
+
 @pytest.mark.parametrize("targets, problem", [
     ({}, "non-empty dict"), ({0: (0, 0, 0.4)}, "section 0"), ({4: (0, 0, 0.4)}, "section 4"),
     ({3: (0, np.nan, 0.4)}, "targets[3]"), ({3: (0, 0.4)}, "targets[3]"), ([(0, 0, 0.4)], "non-empty dict")])

@@ -41,7 +41,8 @@ from .arm import ContinuumArm
 from .fmu.variables import P_MAX_DEFAULT
 from .simulation import ArmSimulator
 
-__all__ = ["Reach", "Rest", "pressures_for", "rest_from_straight"]
+__all__ = ["LinearModel", "PathTable", "Reach", "Rest", "linearize", "pressures_along", "pressures_for",
+           "rest_from_straight"]
 
 BRANCH_STIFFNESS = 0.5     # of Kmin: the least elastic tangent stiffness of a length a solution may use
 BRANCH_GRID = 20001        # points of the length grid on which the branches are found
@@ -290,6 +291,43 @@ def pressures_for(arm: ContinuumArm, targets, p_max: float | None = None, q0=Non
     if best is None:   # no candidate: what the arm does from straight with the pressures off
         best = _reach(arm, problem, rest_from_straight(arm, np.zeros(arm.n_dof)).q, goals, np.zeros(arm.n_dof))
     return best
+
+
+@dataclass(frozen=True)
+class PathTable:
+    """The outcome of `pressures_along`: per point of the path, the pressures p (n, 3N) bar, the rest pose
+    q (n, 3N) m, the section tips (n, N, 3) m, and the distance of the point from its tip (n,) m."""
+
+    p: np.ndarray
+    q: np.ndarray
+    tips: np.ndarray
+    distance: np.ndarray
+
+
+def pressures_along(arm: ContinuumArm, section: int, points, p_max: float | None = None, start=None) -> PathTable:
+    """Pressures holding tip `section` (1-based) at rest at each of `points` ((n, 3) m, task frame) in turn,
+    the table of a feedforward: from the rest pose at the first point (`start` = (p, q) of a rest pose
+    near it, default `pressures_for`'s, which the arm reaches from straight), each point's pressures are
+    corrected from the last point's by `_track`, so the pose stays on the branches it started on and
+    neighbouring points get neighbouring pressures (least total pressure at each point is not sought);
+    where one reaches the edge of its branch's window the others take over, a kink in the table."""
+    points = np.asarray(points, dtype=float)
+    if points.ndim != 2 or points.shape[1] != 3 or not np.all(np.isfinite(points)):
+        raise ValueError(f"points: shape {points.shape}: expected (n, 3) finite coordinates (m)")
+    _targets(arm, {section: points[0]})   # the section checked
+    p_max = P_MAX_DEFAULT if p_max is None else float(p_max)
+    if start is None:
+        first = pressures_for(arm, {section: points[0]}, p_max=p_max)
+        start = (first.p, first.q)
+    p, q = (arm._vector(x, name) for x, name in zip(start, ("p", "q")))
+    problem = _Problem(arm, {section: points[0]}, p_max)
+    branches = _branches(arm, p_max)
+    rows = []
+    for x in points:
+        step = _track(arm, problem, p, q, {section: x}, branches)
+        p, q = step.p, step.q
+        rows.append((p, q, step.tips, float(np.linalg.norm(step.tips[section - 1] - x))))
+    return PathTable(*(np.array(column) for column in zip(*rows)))
 
 
 def _solve(problem: _Problem, start, branches) -> tuple[Reach, bool]:

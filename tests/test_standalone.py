@@ -23,9 +23,10 @@ fmpy = pytest.importorskip("fmpy")
 pytest.importorskip("pythonfmu")
 
 from fmpy.validation import validate_fmu  # noqa: E402
+from sanitized_fmu import unpack  # noqa: E402
 from test_fmu import FMI2_DISCARD, FMI2_ERROR, FMI2_OK, FMI2_WARNING, H, Instance  # noqa: E402
 
-from continuum_arm import ArmParameters, modal, native  # noqa: E402
+from continuum_arm import ArmParameters, native  # noqa: E402
 from continuum_arm.fmu import builder, standalone  # noqa: E402
 from continuum_arm.scenarios import definitions, runner  # noqa: E402
 
@@ -39,27 +40,14 @@ IGNORED = ("generationTool", "generationDateAndTime", "guid")   # attributes tha
 
 
 @pytest.fixture(scope="module")
-def fmus(tmp_path_factory, table_cache) -> dict[str, Path]:
-    """The prototype's FMUs: "standalone" and "pythonfmu"."""
-    folder = tmp_path_factory.mktemp("standalone")
-    with pytest.MonkeyPatch.context() as mp:
-        mp.setenv(modal.CACHE_ENV, str(table_cache))
-        return {"standalone": standalone.build_standalone_fmu(folder / "ContinuumArm-standalone.fmu",
-                                                              ArmParameters.prototype()),
-                "pythonfmu": builder.build_fmu(folder / "ContinuumArm.fmu", ArmParameters.prototype())}
+def fmus(build_arm_fmu) -> dict[str, Path]:
+    """The prototype's FMUs: "standalone" and "pythonfmu" (the session's, conftest.py)."""
+    return {kind: build_arm_fmu(kind) for kind in ("standalone", "pythonfmu")}
 
 
 def _description(fmu: Path) -> ET.Element:
     with zipfile.ZipFile(fmu) as z:
         return ET.fromstring(z.read("modelDescription.xml"))
-
-
-def _unpack(fmu: Path, folder: Path) -> Path:
-    with zipfile.ZipFile(fmu) as z:
-        z.extractall(folder)
-    for so in (folder / "binaries" / "linux64").iterdir():
-        so.chmod(0o755)
-    return folder
 
 
 # ------------------------------------------------------------------------- the FMU and its XML
@@ -78,7 +66,7 @@ def test_validates_and_describes_what_the_pythonfmu_fmu_does(fmus):
 
 
 def test_the_binary_needs_no_python_and_ships_its_sundials(fmus, tmp_path):
-    folder = _unpack(fmus["standalone"], tmp_path)
+    folder = unpack(fmus["standalone"], tmp_path)
     binaries = folder / "binaries" / "linux64"
     needed = {}
     for so in binaries.iterdir():
@@ -161,6 +149,23 @@ def test_planar_bending_gives_the_pythonfmu_fmus_outputs(fmus):
     assert worst <= TIP_TOL, worst
     assert all(np.array_equal(a[n], b[n]) for n in a.dtype.names), "not bitwise equal"
     assert np.ptp(a["tip[3].x"]) > 0.05   # the pressure steps bent the arm
+
+
+SCENARIO_STOP = 2.0   # s of each other scenario run on both FMUs
+
+
+@pytest.mark.parametrize("name", ["spatial_two_sections", "spatial_three_sections", "random_forces", "ten_sections"])
+def test_every_scenario_gives_the_pythonfmu_fmus_outputs(build_arm_fmu, name):
+    """The paper's other experiments through fmpy: the two FMUs give the same outputs bit for bit (the
+    same C slave runs in both)."""
+    scenario = definitions.load_scenario(name)
+    stop = min(SCENARIO_STOP, scenario.stop_time)
+    a, b = (runner.simulate(scenario, build_arm_fmu(kind, scenario.n_sections), stop_time=stop, progress=False)
+            for kind in ("standalone", "pythonfmu"))
+    assert a.dtype.names == b.dtype.names and len(a) == len(b) > 10
+    assert all(np.array_equal(a[n], b[n]) for n in a.dtype.names), "not bitwise equal"
+    tip = f"tip[{scenario.n_sections}].z"
+    assert np.ptp(a[tip]) > 1e-3, f"{name}: the arm did not move"   # a run that moved, not a rest
 
 
 def test_changed_parameters_give_the_pythonfmu_fmus_outputs(fmus):
@@ -318,7 +323,7 @@ def test_the_checker_and_the_c_host_run_it_where_no_python_is_reachable(checker,
     _assert_clean(run)
     host = tmp_path / "fmi2_host"
     subprocess.run([builder.c_compiler(), "-O1", "-o", str(host), str(HERE / "fmi2_host.c"), "-ldl"], check=True)
-    unpacked = _unpack(fmus["standalone"], tmp_path / "unpacked")
+    unpacked = unpack(fmus["standalone"], tmp_path / "unpacked")
     vr = native.Slave(standalone.model_file(ArmParameters.prototype())).vr
     args = [str(host), str(unpacked), "ContinuumArm", "3", "30", repr(H), str(vr["p[9]"]), "6.0", str(vr["tip[3].x"])]
     run = subprocess.run([*prefix, *args], cwd=tmp_path, env=CLEAN_ENV, capture_output=True, text=True, timeout=300)

@@ -24,7 +24,6 @@ import pytest
 from test_hosts import _finish_host
 
 from continuum_arm import hosts, payload, statics, system
-from continuum_arm.fmu.builder import build_payload_fmu
 from continuum_arm.payload import PayloadParameters
 from requirements_of_hosts import ECOS_MISSING
 
@@ -67,14 +66,10 @@ np.savez(out, wall=wall, **{f.name: getattr(run, f.name) for f in dataclasses.fi
 
 
 @pytest.fixture(scope="session")
-def payload_system_fmu(tmp_path_factory) -> Path:
-    return build_payload_fmu(tmp_path_factory.mktemp("system_fmus") / "Payload.fmu", PAYLOAD)
-
-
-@pytest.fixture(scope="session")
-def system_fmus(arm_fmu, payload_system_fmu) -> tuple[Path, Path]:
-    """The prototype's FMU (order 11) of each kind in turn (tests/conftest.py) and the payload's."""
-    return arm_fmu, payload_system_fmu
+def system_fmus(arm_fmu, payload_fmus) -> tuple[Path, Path]:
+    """The prototype's FMU (order 11) of each kind in turn (tests/conftest.py) and the payload's of the
+    same kind (its folder is named after its kind)."""
+    return arm_fmu, payload_fmus[arm_fmu.parent.name]
 
 
 def _start(engine: str, scenario: str, fmus: tuple[Path, Path], folder: Path) -> subprocess.Popen:
@@ -132,6 +127,23 @@ def test_the_engines_run_the_same_trajectory(runs, engine):
             report.append(f"{scenario} {key}: {diff:.1e}")
             assert diff <= tol, f"libcosim and {engine} differ by {diff:.3g} in {key} ({scenario})"
     print(f"libcosim - {engine}:", "; ".join(report))
+
+
+@pytest.fixture(scope="module")
+def pairs(pythonfmu_fmu, standalone_fmu, payload_fmus, tmp_path_factory) -> dict[str, dict[str, np.ndarray]]:
+    """The bend in libcosim with the arm and the payload both pythonfmu, and both standalone (C only)."""
+    root = tmp_path_factory.mktemp("system_pairs")
+    arms = {"pythonfmu": pythonfmu_fmu, "standalone": standalone_fmu}
+    procs = {kind: _start("libcosim", "bend", (arm, payload_fmus[kind]), root / kind) for kind, arm in arms.items()}
+    return {kind: _finish_host(proc, f"libcosim, both FMUs {kind} (bend)", root / kind) for kind, proc in procs.items()}
+
+
+def test_both_fmus_standalone_run_the_pythonfmu_pairs_trajectory_bitwise(pairs):
+    """The same C slaves run in both pairs, so every exchanged value is the same double."""
+    a, b = pairs["pythonfmu"], pairs["standalone"]
+    for key in ("t", "q", "tips", "tip_velocity", "mass", "mass_velocity", "force"):
+        assert np.array_equal(a[key], b[key]), f"{key}: the pairs differ by {np.abs(a[key] - b[key]).max():.3g}"
+    assert np.abs(b["force"] - WEIGHT).max() > 0.1, "the bend moved nothing"
 
 
 @pytest.mark.parametrize("engine", IN_DOUBLES)

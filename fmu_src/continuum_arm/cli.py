@@ -5,8 +5,10 @@ Examples:
     continuum-arm build --sections 10 -o build/Arm10.fmu
     continuum-arm build --python /opt/venv/bin/python   # native hosts run the FMU in that Python
     continuum-arm build --standalone          # build/ContinuumArm-standalone.fmu, C only: no Python at run time
+    continuum-arm build --standalone --platforms linux64,win64   # with binaries/win64 too (MinGW-w64)
     continuum-arm build-payload               # build/Payload.fmu, the 50 g mass on a spring for the arm's tip
     continuum-arm build-payload --m 0.1 --k 200 -o build/Payload100g.fmu
+    continuum-arm build-payload --standalone  # build/Payload-standalone.fmu, C only: no Python at run time
     continuum-arm derive --order 9            # regenerate the modal tables of order 9
     continuum-arm scenario planar_bending     # a paper experiment through the FMU with fmpy
     continuum-arm check                       # re-simulate every scenario against data/*_ref.csv
@@ -22,11 +24,19 @@ from __future__ import annotations
 
 import argparse
 import sys
+import textwrap
 from pathlib import Path
 
 DEFAULT_FMU = Path("build/ContinuumArm.fmu")
 DEFAULT_STANDALONE_FMU = Path("build/ContinuumArm-standalone.fmu")
 DEFAULT_PAYLOAD_FMU = Path("build/Payload.fmu")
+DEFAULT_STANDALONE_PAYLOAD_FMU = Path("build/Payload-standalone.fmu")
+STANDALONE = "standalone, no Python at run time"
+
+
+def _no_python(args: argparse.Namespace) -> None:
+    if args.python:
+        raise ValueError("--standalone and --python: the standalone FMU runs no Python")
 
 
 def _build(args: argparse.Namespace) -> int:
@@ -37,14 +47,20 @@ def _build(args: argparse.Namespace) -> int:
         raise ValueError("--sections and --params: give one of them (the file sets the sections)")
     params = (ArmParameters.load_json(args.params) if args.params
               else ArmParameters.uniform(args.sections) if args.sections else ArmParameters.prototype())
+    from .fmu.platforms import DEFAULT_PLATFORMS, parse_platforms
+
     if args.standalone:
         from .fmu.standalone import build_standalone_fmu
 
-        if args.python:
-            raise ValueError("--standalone and --python: the standalone FMU runs no Python")
-        path = build_standalone_fmu(args.output or DEFAULT_STANDALONE_FMU, params=params, order=args.order)
-        kind = "standalone, no Python at run time"
+        _no_python(args)
+        platforms = parse_platforms(args.platforms)
+        path = build_standalone_fmu(args.output or DEFAULT_STANDALONE_FMU, params=params, order=args.order,
+                                    platforms=platforms)
+        kind = f"{STANDALONE}, {' and '.join(platforms)}"
     else:
+        if args.platforms != ",".join(DEFAULT_PLATFORMS):
+            raise ValueError(f"--platforms {args.platforms}: only the standalone FMU (--standalone) is built "
+                             "for other platforms than linux64")
         path = build_fmu(args.output or DEFAULT_FMU, params=params, order=args.order, python=args.python)
         kind = "pythonfmu"
     print(f"built {path} ({params.n_sections} sections, order {args.order}, {kind})")
@@ -56,9 +72,17 @@ def _build_payload(args: argparse.Namespace) -> int:
     from .payload import PayloadParameters
 
     params = PayloadParameters(m=args.m, k=args.k, c=args.c, rest_length=args.rest_length)
-    path = build_payload_fmu(args.output, payload_params=params, python=args.python)
+    if args.standalone:
+        from .fmu.standalone import build_payload_standalone_fmu
+
+        _no_python(args)
+        path = build_payload_standalone_fmu(args.output or DEFAULT_STANDALONE_PAYLOAD_FMU, payload_params=params)
+        kind = STANDALONE
+    else:
+        path = build_payload_fmu(args.output or DEFAULT_PAYLOAD_FMU, payload_params=params, python=args.python)
+        kind = "pythonfmu"
     print(f"built {path} (m = {params.m:g} kg, k = {params.k:g} N/m, c = {params.c:g} N s/m, "
-          f"rest length {params.rest_length:g} m)")
+          f"rest length {params.rest_length:g} m, {kind})")
     return 0
 
 
@@ -92,17 +116,48 @@ def _check(args: argparse.Namespace) -> int:
     return 0 if check_scenarios(args.names or None, fmu=args.fmu) else 1
 
 
+def _identify_description() -> str:
+    from . import fit_verdict as v
+    from .identify import FIRST_WINDOW, JUMP_FACTORS, MAX_JUMPS, MAX_SIMULATIONS
+
+    intro = textwrap.fill(
+        f"Weighted least squares of simulated against measured section tips, fitted on windows of the recordings "
+        f"that grow from {FIRST_WINDOW:g} s after each file's first input change to the whole (--whole: all at "
+        f"once); after a window's local fit that leaves more misfit than the noise, up to {MAX_JUMPS} jumps (--jumps) of one parameter to "
+        f"{', '.join(f'{f:g}' for f in JUMP_FACTORS)} times its estimate, taken when one lowers chi^2, each "
+        f"followed by a new local fit. DATA: CSV files of data/'s layout (time, p[k]/tau[k] and "
+        f"tip[i].Fx/Fy/Fz inputs, measured tip[i].x/y/z, optional q0[k]; see continuum_arm/stepdata.py). Writes "
+        f"FITTED.json, FITTED.report.json, FITTED.report.txt and FITTED.tips.png.", width=100)
+    return intro + f"""
+
+The report ends with a verdict of three checks; the exit status is 0 only when all three hold, else
+the sum of the bits of those that failed:
+  {v.EXIT_NOT_CONVERGED}  did not converge: the optimizer's evaluation limit or the simulation budget
+     (--max-simulations, default {MAX_SIMULATIONS}) stopped it, or a Gauss-Newton step of more than
+     {v.OPEN_STEP_LIMIT:g} standard errors is still open
+  {v.EXIT_NOT_EXPLAINED}  the model does not explain the data: s^2 or a file's RMS tip error is beyond the
+     chi-square bound ({v.CHI2_CONFIDENCE:.1%}) of the assumed tip noise (--tip-sigma): a local minimum,
+     something the model lacks (an unlisted force, a payload), or more noise than assumed
+  {v.EXIT_NOT_DETERMINED}  the data do not determine every parameter: a rank-deficient Jacobian, a correlation
+     above {v.CORRELATION_LIMIT:g}, a standard error above {v.RELATIVE_SE_LIMIT:.0%} of the value, or a parameter at its bound
+  2  bad input or a failed simulation (as for every command)
+When {v.EXIT_NOT_CONVERGED} or {v.EXIT_NOT_EXPLAINED} is set, the standard errors and intervals are not meaningful.
+"""
+
+
 def _identify(args: argparse.Namespace) -> int:
     from .batch import BatchError
     from .identify import run_identify
 
-    noise = {} if args.tip_sigma is None else {"tip_sigma": args.tip_sigma}   # else identify's TIP_SIGMA
+    options = {k: v for k, v in (("tip_sigma", args.tip_sigma), ("max_simulations", args.max_simulations),
+                                 ("jumps", args.jumps)) if v is not None}  # else identify's defaults
     try:
         result = run_identify(args.data, args.fit, args.output, params_path=args.params, order=args.order,
-                              scheduler=args.scheduler, max_workers=args.workers, **noise)
+                              scheduler=args.scheduler, max_workers=args.workers, continuation=not args.whole,
+                              **options)
     except BatchError as err:  # a candidate the solver cannot integrate: say which, as for bad input
         raise ValueError(f"a simulation of the fit failed: {err}") from err
-    return 0 if result.identifiable else 1
+    return result.exit_code
 
 
 def _sweep(args: argparse.Namespace) -> int:
@@ -183,6 +238,9 @@ def main(argv: list[str] | None = None) -> int:
                                                      f"{DEFAULT_STANDALONE_FMU})")
     p.add_argument("--standalone", action="store_true",
                    help="the FMU in C (native/slave.c, fmi2.c): no Python at run time, any Linux x86-64 machine")
+    p.add_argument("--platforms", default="linux64",
+                   help="with --standalone: the binaries, a comma-separated list of linux64, win64 (win64 is "
+                        "cross-compiled with MinGW-w64, Debian's gcc-mingw-w64-x86-64; default linux64)")
     p.add_argument("--python", help="the Python (a venv's bin/python selects the venv) that native FMI hosts run "
                                     "the FMU in; it needs the FMU's requirements (default: this Python, "
                                     f"{sys.executable})")
@@ -197,8 +255,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--c", type=float, default=payload.c, help=f"damping in N s/m (default {payload.c:g})")
     p.add_argument("--rest-length", type=float, default=payload.rest_length,
                    help=f"unstretched spring length in m (default {payload.rest_length:g})")
-    p.add_argument("-o", "--output", type=Path, default=DEFAULT_PAYLOAD_FMU,
-                   help=f"FMU path (default {DEFAULT_PAYLOAD_FMU})")
+    p.add_argument("-o", "--output", type=Path, help=f"FMU path (default {DEFAULT_PAYLOAD_FMU}, with --standalone "
+                                                     f"{DEFAULT_STANDALONE_PAYLOAD_FMU})")
+    p.add_argument("--standalone", action="store_true",
+                   help="the FMU in C (native/payload_slave.c, fmi2.c): no Python at run time, any Linux x86-64 "
+                        "machine")
     p.add_argument("--python", help="the Python that native FMI hosts run the FMU in (as for build)")
     p.set_defaults(func=_build_payload)
 
@@ -229,12 +290,7 @@ def main(argv: list[str] | None = None) -> int:
     p.set_defaults(func=_bench)
 
     p = sub.add_parser("identify", help="fit arm parameters to recorded step responses (Sec. 4.3)",
-                       description="Weighted least squares of simulated against measured section tips. "
-                                   "DATA: CSV files of data/'s layout (time, p[k]/tau[k] and tip[i].Fx/Fy/Fz "
-                                   "inputs, measured tip[i].x/y/z, optional q0[k]; see "
-                                   "continuum_arm/stepdata.py). Writes FITTED.json, "
-                                   "FITTED.report.json, FITTED.report.txt and FITTED.tips.png. Exit code 1 "
-                                   "when the data do not identify every fitted parameter.")
+                       description=_identify_description(), formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("data", nargs="+", help="step-response CSV files (one per actuator step, as the paper)")
     p.add_argument("--fit", required=True, help="parameters to estimate, comma-separated: per section Kmin, D, "
                                                 "m, Ixx, lmax (all sections, or one: section[2].Kmin), per "
@@ -243,6 +299,12 @@ def main(argv: list[str] | None = None) -> int:
                                     "(default: the prototype)")
     p.add_argument("--tip-sigma", type=float,
                    help="standard deviation of a measured tip coordinate, m (default: 1 mm, a two-camera system's)")
+    p.add_argument("--max-simulations", type=int, help="simulation budget of the fit (default in the description)")
+    p.add_argument("--jumps", type=int, help="jumps to a lower valley per window (default in the description; "
+                                            "0: none)")
+    p.add_argument("--whole", action="store_true", help="fit the whole recordings at once (default: a "
+                                                        "continuation on windows growing from 0.5 s after each "
+                                                        "file's first input change)")
     p.add_argument("-o", "--output", type=Path, required=True, help="FITTED.json, for continuum-arm build --params")
     _add_batch_options(p)
     p.set_defaults(func=_identify)

@@ -7,6 +7,12 @@ scikit-sundae ships; they are loaded globally first, so the kernel library resol
 
 `Model` holds one arm: its modal tables reduced per section to the combinations the recursion uses
 (`reduced_tables`), its parameters, and the kernel's workspace. `Solver` is CVODE on that model.
+
+ctypes releases the GIL inside every call, and the workspace serves one call at a time, so a Model and its
+Solvers admit one thread at a time: a call while another thread is inside raises ConcurrentUseError
+(never a wait, which would serialise the threads unseen, and never a shared workspace, which gives
+wrong numbers or CV_REPTD_RHSFUNC_ERR). One thread after another is fine; threads at once need a
+model each (`batch.cached_arm` keeps one arm per thread).
 """
 from __future__ import annotations
 
@@ -15,6 +21,7 @@ import functools
 import importlib.machinery
 import importlib.util
 import sys
+import threading
 import weakref
 from pathlib import Path
 
@@ -38,6 +45,16 @@ _long_p = np.ctypeslib.ndpointer(dtype=_LONG, flags="C_CONTIGUOUS")
 
 class NativeError(RuntimeError):
     """The compiled library or SUNDIALS cannot be loaded; the message says what to do."""
+
+
+class ConcurrentUseError(RuntimeError):
+    """A thread called into a compiled model (or one of its solvers) while another thread was inside."""
+
+
+def _thread_named(ident: int | None) -> str:
+    """"thread 'its name'" of the live thread `ident`, else "another thread"."""
+    thread = next((t for t in threading.enumerate() if t.ident == ident), None)
+    return f"thread {thread.name!r}" if thread is not None else "another thread"
 
 
 def _sundials_folder() -> Path:
@@ -102,6 +119,8 @@ def library() -> ctypes.CDLL:
     lib.ca_solver_stats.argtypes = [ctypes.c_void_p, _long_p]
     lib.ca_solver_stats.restype = None
     _declare_slave(lib)
+    lib.ca_payload_propagator.argtypes = [ctypes.c_double] * 3 + [_double_p]
+    lib.ca_payload_propagator.restype = None
     return lib
 
 
@@ -254,10 +273,15 @@ def section_table(sets: tuple[sparse.csr_matrix, ...], m: float, Ixx: float) -> 
 
 
 class Model:
-    """The compiled kernel of one arm (tables, parameters, workspace); not for concurrent use."""
+    """The compiled kernel of one arm (tables, parameters, workspace), one thread at a time (module
+    docstring); `owner` names it in the error a second thread gets."""
 
-    def __init__(self, tables, params, B: np.ndarray, c: np.ndarray, RJ: np.ndarray, pJ: np.ndarray):
+    def __init__(self, tables, params, B: np.ndarray, c: np.ndarray, RJ: np.ndarray, pJ: np.ndarray,
+                 owner: str = "a native.Model"):
         self._lib = library()
+        self.owner = owner
+        self._lock = threading.Lock()
+        self._holder: int | None = None   # the thread that took the lock last
         N = params.n_sections
         self.n = 3 * N
         m = np.array([sec.m for sec in params.sections])
@@ -286,6 +310,26 @@ class Model:
             self._lib.ca_model_free(self._ptr)
             self._ptr = None
 
+    def run(self, function, *args):
+        """function(*args), a call of the compiled library on this model's workspace or on one of its
+        solvers, by one thread at a time: ConcurrentUseError if another thread is inside."""
+        if not self._lock.acquire(False):
+            raise self._busy()
+        self._holder = threading.get_ident()
+        try:
+            return function(*args)
+        finally:
+            self._lock.release()
+
+    def _busy(self) -> ConcurrentUseError:
+        holder = self._holder
+        me = threading.current_thread()
+        return ConcurrentUseError(
+            f"{self.owner} is in use by {_thread_named(holder if holder != me.ident else None)}, "
+            f"and thread {me.name!r} called it at the same time: an arm (its compiled model and its "
+            f"solvers) serves one thread at a time. Give each thread an arm of its own (as "
+            f"continuum_arm.batch.cached_arm does), or call it from one thread only")
+
     def _pointers(self, *arrays: np.ndarray) -> list[int]:
         for x in arrays:
             if x.dtype != np.float64 or not x.flags.c_contiguous or x.size != self.n:
@@ -301,7 +345,7 @@ class Model:
         """ddq of Eq. 58 (q, dq, tau float64 and contiguous, shape (n,); F, forces at the tips, (N, 3))."""
         ddq = np.empty(self.n)
         q_ptr, dq_ptr, tau_ptr, ddq_ptr = self._pointers(q, dq, tau, ddq)
-        if self._lib.ca_forward_dynamics(self._ptr, q_ptr, dq_ptr, tau_ptr, self._forces(F), ddq_ptr):
+        if self.run(self._lib.ca_forward_dynamics, self._ptr, q_ptr, dq_ptr, tau_ptr, self._forces(F), ddq_ptr):
             raise np.linalg.LinAlgError(f"the mass matrix is not positive definite at q = {q.tolist()}")
         return ddq
 
@@ -319,15 +363,15 @@ class Model:
         ptr = {k: v.ctypes.data for k, v in out.items()}
         q_ptr, = self._pointers(q)
         dq_ptr = None if dq is None else self._pointers(dq)[0]
-        self._lib.ca_terms(self._ptr, q_ptr, dq_ptr, self._forces(F), ptr["M"], ptr["G"], ptr.get("Cdq"),
-                           ptr["elastic"], ptr.get("tau_ext"), ptr["tips"], ctypes.addressof(P_g))
+        self.run(self._lib.ca_terms, self._ptr, q_ptr, dq_ptr, self._forces(F), ptr["M"], ptr["G"], ptr.get("Cdq"),
+                 ptr["elastic"], ptr.get("tau_ext"), ptr["tips"], ctypes.addressof(P_g))
         out["P_g"] = P_g.value
         return out
 
     def tips(self, q: np.ndarray) -> np.ndarray:
         """The section tips (N, 3) at q (Eq. 2, 57), from the recursion's frames."""
         tips = np.empty((self.n // 3, 3))
-        self._lib.ca_tip_kinematics(self._ptr, *self._pointers(q), None, tips.ctypes.data, None, None, None)
+        self.run(self._lib.ca_tip_kinematics, self._ptr, *self._pointers(q), None, tips.ctypes.data, None, None, None)
         return tips
 
     def tip_kinematics(self, q: np.ndarray, dq: np.ndarray | None = None) -> dict[str, np.ndarray]:
@@ -339,8 +383,8 @@ class Model:
             out["v"] = np.empty((N, 3))
         q_ptr, = self._pointers(q)
         dq_ptr = None if dq is None else self._pointers(dq)[0]
-        self._lib.ca_tip_kinematics(self._ptr, q_ptr, dq_ptr, out["tips"].ctypes.data, out["R"].ctypes.data,
-                                    out["J"].ctypes.data, out["v"].ctypes.data if dq is not None else None)
+        self.run(self._lib.ca_tip_kinematics, self._ptr, q_ptr, dq_ptr, out["tips"].ctypes.data,
+                 out["R"].ctypes.data, out["J"].ctypes.data, out["v"].ctypes.data if dq is not None else None)
         return out
 
     def state_jacobian(self, q: np.ndarray, dq: np.ndarray, tau: np.ndarray, F: np.ndarray | None = None,
@@ -349,8 +393,8 @@ class Model:
         ddq = self.forward_dynamics(q, dq, tau, F)
         J_q, J_dq = np.empty((self.n, self.n)), np.empty((self.n, self.n))
         q_ptr, dq_ptr, tau_ptr, ddq_ptr = self._pointers(q, dq, tau, ddq)
-        if self._lib.ca_state_jacobian(self._ptr, q_ptr, dq_ptr, tau_ptr, self._forces(F), ddq_ptr, int(central),
-                                       J_q.ctypes.data, J_dq.ctypes.data):
+        if self.run(self._lib.ca_state_jacobian, self._ptr, q_ptr, dq_ptr, tau_ptr, self._forces(F), ddq_ptr,
+                    int(central), J_q.ctypes.data, J_dq.ctypes.data):
             raise np.linalg.LinAlgError(f"the mass matrix is not positive definite near q = {q.tolist()}")
         return J_q, J_dq
 
@@ -407,6 +451,14 @@ class Slave:
         return self._lib.ca_slave_set_state(self._ptr, state, len(state))
 
 
+def payload_propagator(stiffness: float, damping: float, h: float) -> np.ndarray:
+    """exp(A h) of e'' = -stiffness e - damping e' as the 2x2 matrix acting on (e, e'), in closed form
+    (native/payload_slave.h `ca_payload_propagator`, the payload FMUs' step)."""
+    phi = np.empty(4)
+    library().ca_payload_propagator(float(stiffness), float(damping), float(h), phi)
+    return phi.reshape(2, 2)
+
+
 def jacobian_interval(n: int) -> int:
     """Steps allowed between two of CVODE's Jacobians: its default, 51, for the prototype (n = 9), growing
     as n^2 (a Jacobian costs 2n right-hand sides, each growing with n). Measured (`make bench`, 3 s of
@@ -416,7 +468,8 @@ def jacobian_interval(n: int) -> int:
 
 
 class Solver:
-    """SUNDIALS CVODE (BDF) on Eq. 58 with inputs held between calls (`native/solver.c`)."""
+    """SUNDIALS CVODE (BDF) on Eq. 58 with inputs held between calls (`native/solver.c`); its calls go
+    through its model's `Model.run` (an advance works in the model's workspace): one thread at a time."""
 
     def __init__(self, model: Model, area: np.ndarray, rate: float, rtol: float, atol: float,
                  first_step: float, max_steps: int, jacobian: str = "forward"):
@@ -438,26 +491,32 @@ class Solver:
 
     def set_state(self, t: float, x: np.ndarray) -> None:
         self.x = np.array(x, dtype=float)
-        self._lib.ca_solver_set_state(self._ptr, t, self.x)
+        self.model.run(self._lib.ca_solver_set_state, self._ptr, t, self.x)
 
     def set_inputs(self, t_ref: float, tau_cmd: np.ndarray, p_cmd: np.ndarray, p_ref: np.ndarray,
                    F: np.ndarray) -> None:
         """Hold these inputs (see HeldInputs; F the forces at the section tips, (N, 3) N)."""
-        self._lib.ca_solver_set_inputs(self._ptr, t_ref, *(np.ascontiguousarray(v, dtype=float)
-                                                           for v in (tau_cmd, p_cmd, p_ref, F)))
+        self.model.run(self._lib.ca_solver_set_inputs, self._ptr, t_ref,
+                       *(np.ascontiguousarray(v, dtype=float) for v in (tau_cmd, p_cmd, p_ref, F)))
 
     def restart(self) -> None:
-        self._lib.ca_solver_restart(self._ptr)
+        self.model.run(self._lib.ca_solver_restart, self._ptr)
 
     def advance(self, t1: float) -> str | None:
         """Integrate to t1; None on success, else why not (the state stays at the last good time)."""
         x = np.empty_like(self.x)
+        problem = self.model.run(self._advance, t1, x)
+        if problem is None:
+            self.x = x
+        return problem
+
+    def _advance(self, t1: float, x: np.ndarray) -> str | None:
+        """The compiled advance into x, and its message if it failed (read before another call)."""
         if self._lib.ca_solver_advance(self._ptr, t1, x):
             return self._lib.ca_solver_message(self._ptr).decode()
-        self.x = x
         return None
 
     def stats(self) -> dict[str, int]:
         out = np.zeros(len(STATS), dtype=_LONG)
-        self._lib.ca_solver_stats(self._ptr, out)
+        self.model.run(self._lib.ca_solver_stats, self._ptr, out)
         return dict(zip(STATS, out.tolist()))

@@ -12,6 +12,7 @@
  * fmi2Error (a refused value, refused parameters at the end of initialization) does not end the
  * instance, its later calls say why. The GUID is not checked (the model file is: slave.h).
  */
+#include <ctype.h>
 #include <math.h>
 #include <stdarg.h>
 #include <stdio.h>
@@ -20,6 +21,7 @@
 
 #include "fmi2Functions.h"
 #include "fmi2_model.h"
+#include "platform.h"
 
 #ifndef CA_FMI2_MODEL
 #error "compile with -DCA_FMI2_MODEL=<the model's ca_fmi2_model table>"
@@ -55,7 +57,7 @@ typedef enum {
 #define MASK_fmi2Derivatives (INITIALIZATION | STEP_COMPLETE)
 
 typedef struct {
-    const fmi2CallbackFunctions *functions;
+    fmi2CallbackFunctions functions;   /* a copy: a host may free its struct after fmi2Instantiate */
     char *name;
     int logging_on;
     state state;
@@ -75,9 +77,9 @@ static void forward(void *env, int status, const char *message)
 {
     instance *c = env;
     if (status == fmi2OK && !c->logging_on) return;
-    if (!c->functions->logger) return;
-    c->functions->logger(c->functions->componentEnvironment, c->name, (fmi2Status)status,
-                         CATEGORY[status >= 0 && status <= fmi2Fatal ? status : fmi2Error], "%s", message);
+    if (!c->functions.logger) return;
+    c->functions.logger(c->functions.componentEnvironment, c->name, (fmi2Status)status,
+                        CATEGORY[status >= 0 && status <= fmi2Fatal ? status : fmi2Error], "%s", message);
 }
 
 static fmi2Status refuse(instance *c, const char *format, ...)
@@ -160,12 +162,17 @@ static char *local_path(const char *uri, const char *file)
     if (!out) return NULL;
     char *o = out;
     for (; *p; p++) {
-        unsigned hex;
-        if (*p == '%' && sscanf(p + 1, "%2x", &hex) == 1) { *o++ = (char)hex; p += 2; }
-        else *o++ = *p;
+        if (p[0] == '%' && isxdigit((unsigned char)p[1]) && isxdigit((unsigned char)p[2])) {
+            const char hex[3] = {p[1], p[2], '\0'};
+            *o++ = (char)strtol(hex, NULL, 16);
+            p += 2;
+        } else {
+            *o++ = *p;
+        }
     }
     if (o > out && o[-1] != '/') *o++ = '/';
     strcpy(o, file);
+    ca_native_path(out);
     return out;
 }
 
@@ -178,14 +185,14 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
     if (!functions) return NULL;
     instance *c = calloc(1, sizeof *c);
     if (!c) return NULL;
-    c->functions = functions;
+    c->functions = *functions;
     c->logging_on = loggingOn != fmi2False;
     c->state = INSTANTIATED;
     const char *name = instanceName ? instanceName : "";
     c->name = malloc(strlen(name) + 1);
     if (!c->name) { free(c); return NULL; }
     strcpy(c->name, name);
-    char *path = NULL;
+    char *path = NULL, why[512];
     if (!instanceName || !*instanceName) {
         refuse(c, "fmi2Instantiate: argument instanceName = %s: expected a non-empty name", instanceName ? "\"\"" : "NULL");
     } else if (fmuType != fmi2CoSimulation) {
@@ -196,6 +203,8 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
     } else if (!(path = local_path(fmuResourceLocation, MODEL->resource_file))) {
         refuse(c, "fmi2Instantiate: argument fmuResourceLocation = %s: expected a file: URI of a local folder",
                fmuResourceLocation);
+    } else if (!ca_platform_ready(why, sizeof why)) {
+        refuse(c, "fmi2Instantiate: %s", why);
     } else {
         c->model = MODEL->instantiate(path, forward, c);
     }

@@ -19,6 +19,7 @@ Examples:
     continuum-arm sweep planar_bending --vary "section[3].Kmin=1500:2500" --vary "p[9]=4,6" --grid 3 -o sweep.csv
     continuum-arm reach 0.12 0.05 0.38 --section 3   # the pressures that hold tip 3 there at rest
     continuum-arm workspace --samples 200 -o results/workspace   # reachable tips: CSV and figure
+    continuum-arm tracking --frequencies 0.1 --engine ecos   # tip 3 on a circle, controller and arm FMUs
 """
 from __future__ import annotations
 
@@ -352,6 +353,16 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("-o", "--output", type=Path, default=Path("results/workspace"), help="folder (default results/workspace)")
     _add_batch_options(p)
     p.set_defaults(func=_workspace)
+
+    from . import tracking
+
+    p = sub.add_parser("tracking", help="closed loop: a controller FMU steers the arm FMU's tip 3 along a circle",
+                       description="Builds the standalone arm and controller FMUs, runs them connected in OSP "
+                                   "libcosim or Ecos at each frequency, prints the RMS and largest tracking error "
+                                   "after the first lap and writes OUTPUT/tracking_<f>Hz.png; exit code 1 when a "
+                                   f"run misses the {tracking.RMS_TARGET * 1e3:g} mm RMS target.")
+    tracking.add_arguments(p)
+    p.set_defaults(func=tracking.run_command)
 
     args = parser.parse_args(argv)
     try:

@@ -304,13 +304,20 @@ class PathTable:
     distance: np.ndarray
 
 
-def pressures_along(arm: ContinuumArm, section: int, points, p_max: float | None = None, start=None) -> PathTable:
+def pressures_along(arm: ContinuumArm, section: int, points, p_max: float | None = None, start=None,
+                    closed: bool = False) -> PathTable:
     """Pressures holding tip `section` (1-based) at rest at each of `points` ((n, 3) m, task frame) in turn,
     the table of a feedforward: from the rest pose at the first point (`start` = (p, q) of a rest pose
     near it, default `pressures_for`'s, which the arm reaches from straight), each point's pressures are
     corrected from the last point's by `_track`, so the pose stays on the branches it started on and
     neighbouring points get neighbouring pressures (least total pressure at each point is not sought);
-    where one reaches the edge of its branch's window the others take over, a kink in the table."""
+    where one reaches the edge of its branch's window the others take over, a kink in the table.
+
+    closed: the points are a loop, and the table must close on itself. With more pressures than tip
+    coordinates the continuation drifts (a lap of it does not bring the pressures back: the least-change
+    steps are not integrable), so the drift of one lap, d = the pressures continued from the last point
+    back to the first minus the first's, is spread over the lap: point j's pressures, less j/n d, are
+    held at rest (`statics.equilibrium`) and corrected onto the point again (`_track`)."""
     points = np.asarray(points, dtype=float)
     if points.ndim != 2 or points.shape[1] != 3 or not np.all(np.isfinite(points)):
         raise ValueError(f"points: shape {points.shape}: expected (n, 3) finite coordinates (m)")
@@ -327,6 +334,12 @@ def pressures_along(arm: ContinuumArm, section: int, points, p_max: float | None
         step = _track(arm, problem, p, q, {section: x}, branches)
         p, q = step.p, step.q
         rows.append((p, q, step.tips, float(np.linalg.norm(step.tips[section - 1] - x))))
+    if closed:
+        drift = _track(arm, problem, p, q, {section: points[0]}, branches).p - rows[0][0]
+        for j, (x, (p, q, _, _)) in enumerate(zip(points, list(rows))):
+            p = p - drift * j / len(points)
+            step = _track(arm, problem, p, statics.equilibrium(arm, p=p, q0=q).q, {section: x}, branches)
+            rows[j] = (step.p, step.q, step.tips, float(np.linalg.norm(step.tips[section - 1] - x)))
     return PathTable(*(np.array(column) for column in zip(*rows)))
 
 

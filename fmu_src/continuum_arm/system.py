@@ -52,8 +52,8 @@ import numpy as np
 from . import hosts
 from .hosts import HostError, InputEvent
 
-__all__ = ["ARM", "PAYLOAD", "SystemRun", "connections", "run_system_ecos", "run_system_ecos_cli", "run_system_libcosim",
-           "system_structure_xml", "write_ssp"]
+__all__ = ["ARM", "PAYLOAD", "SystemRun", "connected_ecos", "connected_libcosim", "connections", "run_system_ecos",
+           "run_system_ecos_cli", "run_system_libcosim", "system_structure_xml", "write_ssp"]
 
 ARM, PAYLOAD = "arm", "payload"  # instance names in both engines
 AXES = ("x", "y", "z")
@@ -166,25 +166,38 @@ def run_system_libcosim(arm_fmu: str | os.PathLike, payload_fmu: str | os.PathLi
     its rtol) are set as initial values before initialization; `step_finished(t)` is called after
     every step (a progress bar's hook).
     """
-    from libcosimpy._internal import get_last_error_message
-
     system = _System.check(arm_fmu, payload_fmu, section)
     n, t = hosts.grid(stop_time, step_size)
-    run = hosts.LibcosimRun(step_size, log_level)
     changes = system.changes(events, step_size, n)
-    for instance, fmu in ((ARM, arm_fmu), (PAYLOAD, payload_fmu)):
+    data = connected_libcosim({ARM: arm_fmu, PAYLOAD: payload_fmu}, system.links, system.observed, t, changes, ARM,
+                              log_level, {ARM: dict(start_values or {})}, step_finished)
+    return system.run("libcosim", t, data)
+
+
+def connected_libcosim(fmus: Mapping[str, str | os.PathLike], links, observed, t: np.ndarray,
+                       changes: Mapping[int, Mapping[str, float]], driven: str, log_level: str | None = "WARNING",
+                       start_values: Mapping[str, Mapping[str, float]] | None = None,
+                       step_finished: Callable[[float], None] | None = None) -> np.ndarray:
+    """Run the FMUs `fmus` (instance -> file) in OSP libcosim over the grid t, connected by
+    `CosimExecution.connect_real_variables` as `links` ((source, output, sink, input)) say, `changes` set
+    on the instance `driven`, `start_values` (instance -> name -> value) set before initialization; the
+    `observed` (instance, variable) at every communication point, (t.size, len(observed))."""
+    from libcosimpy._internal import get_last_error_message
+
+    run = hosts.LibcosimRun(float(t[1] - t[0]), log_level)
+    for instance, fmu in fmus.items():
         run.add(fmu, instance)
     ex, index, vr = run.ex, run.index, run.vr
-    for name, value in (start_values or {}).items():
-        if name not in vr[ARM] or not ex.real_initial_value(index[ARM], vr[ARM][name], float(value)):
-            raise HostError(f"libcosim could not set the start value {name} = {value!r} of the arm: "
-                            f"{get_last_error_message() if name in vr[ARM] else 'no such variable'}")
-    for src, out, dst, inp in system.links:
+    for instance, values in (start_values or {}).items():
+        for name, value in values.items():
+            if name not in vr[instance] or not ex.real_initial_value(index[instance], vr[instance][name], float(value)):
+                raise HostError(f"libcosim could not set the start value {name} = {value!r} of {instance}: "
+                                f"{get_last_error_message() if name in vr[instance] else 'no such variable'}")
+    for src, out, dst, inp in links:
         if ex.connect_real_variables(index[src], vr[src][out], index[dst], vr[dst][inp]) != 0:
             raise HostError(f"libcosim could not connect {src}.{out} to {dst}.{inp}: {get_last_error_message()}")
-    run.observe(system.observed)
-    data = run.steps(t, changes, ARM, step_finished)
-    return system.run("libcosim", t, data)
+    run.observe(observed)
+    return run.steps(t, changes, driven, step_finished)
 
 
 # -------------------------------------------------------------------------------- Ecos, Python API
@@ -199,17 +212,26 @@ def run_system_ecos(arm_fmu: str | os.PathLike, payload_fmu: str | os.PathLike, 
     system = _System.check(arm_fmu, payload_fmu, section)
     n, t = hosts.grid(stop_time, step_size)
     changes = system.changes(events, step_size, n)
+    rows = connected_ecos({ARM: arm_fmu, PAYLOAD: payload_fmu}, system.links, system.observed, step_size, n, changes,
+                          ARM)
+    return system.run("ecos", t, rows)
+
+
+def connected_ecos(fmus: Mapping[str, str | os.PathLike], links, observed, step_size: float, n: int,
+                   changes: Mapping[int, Mapping[str, float]], driven: str) -> np.ndarray:
+    """Run the FMUs `fmus` (instance -> file) in Ecos for n steps, connected by
+    `EcosSimulationStructure.make_real_connection` as `links` say, `changes` set on `driven`; the
+    `observed` (instance, variable) after initialization and every step, (n + 1, len(observed))."""
     from ecospy import EcosSimulationStructure  # loads libecosc.so (needs TBB)
 
     with EcosSimulationStructure() as structure:
-        structure.add_model(ARM, str(Path(arm_fmu).resolve()))
-        structure.add_model(PAYLOAD, str(Path(payload_fmu).resolve()))
-        for src, out, dst, inp in system.links:
+        for instance, fmu in fmus.items():
+            structure.add_model(instance, str(Path(fmu).resolve()))
+        for src, out, dst, inp in links:
             structure.make_real_connection(f"{src}::{out}", f"{dst}::{inp}")
-        rows = hosts.ecos_rows(structure, step_size, n, changes, ARM,
-                               [f"{instance}::{name}" for instance, name in system.observed],
-                               f"{arm_fmu} and {payload_fmu}")
-    return system.run("ecos", t, rows)
+        return hosts.ecos_rows(structure, step_size, n, changes, driven,
+                               [f"{instance}::{name}" for instance, name in observed],
+                               " and ".join(str(f) for f in fmus.values()))
 
 
 # ------------------------------------------------------------------------ Ecos, the `ecos` program

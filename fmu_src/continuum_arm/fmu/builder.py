@@ -45,17 +45,19 @@ from ..kinematics import curve_parametric_tip_positions
 from ..modal import load_tables
 from ..parameters import ArmParameters, check_order
 from ..payload import PayloadParameters
-from . import payload_slave, slave
+from . import controller_slave, payload_slave, slave
 from . import variables as fmu_vars
-from .standalone import (ARM_SLAVE, PAYLOAD_SLAVE, CSlave, bundled_libraries, license_entries, model_file,
-                         payload_model_file, slave_library, sundials_libraries)
+from .standalone import (ARM_SLAVE, CONTROLLER_SLAVE, PAYLOAD_SLAVE, CSlave, bundled_libraries, license_entries,
+                         model_file, payload_model_file, slave_library, sundials_libraries)
 
 DEFAULT_MODEL_IDENTIFIER = "ContinuumArm"
 PAYLOAD_MODEL_IDENTIFIER = "Payload"
+CONTROLLER_MODEL_IDENTIFIER = "TrackingController"
 # resources/<entry module>.py, named in resources/slavemodule.txt. pythonfmu imports it by this name once
 # per process, so each kind of FMU needs its own: an arm and a payload loaded in one host.
 ENTRY_MODULE = "continuum_arm_fmu"
 PAYLOAD_ENTRY_MODULE = "continuum_arm_payload_fmu"
+CONTROLLER_ENTRY_MODULE = "continuum_arm_controller_fmu"
 MODEL_DESCRIPTION = "modelDescription.xml"
 LOADER_SOURCE = Path(__file__).with_name("loader.c")
 PYTHONFMU_BINARY = "libpythonfmu-export.so"  # pythonfmu's Linux binary in the FMU, beside the loader
@@ -126,6 +128,15 @@ def payload_recipe(payload_params: PayloadParameters, arm: ArmParameters) -> Rec
     return Recipe(PAYLOAD_MODEL_IDENTIFIER, PAYLOAD_ENTRY_MODULE, PAYLOAD_SLAVE, "build-payload",
                   _config(PAYLOAD_MODEL_IDENTIFIER, PAYLOAD_SLAVE, table), table, trial_input=("tip.vz", -0.01),
                   model=payload_model_file(starts))
+
+
+def controller_recipe(model: bytes, n: int) -> Recipe:
+    """The recipe of the tracking controller's FMU of n pressures (native/controller_slave.c) whose model
+    file is `model` (standalone.controller_model_file)."""
+    table = controller_slave.variables(n)
+    return Recipe(CONTROLLER_MODEL_IDENTIFIER, CONTROLLER_ENTRY_MODULE, CONTROLLER_SLAVE, "tracking",
+                  _config(CONTROLLER_MODEL_IDENTIFIER, CONTROLLER_SLAVE, table), table, trial_input=("tip.x", 0.0),
+                  model=model)
 
 
 def _config(model_identifier: str, c_slave: CSlave, table: Sequence[fmu_vars.Variable]) -> dict:

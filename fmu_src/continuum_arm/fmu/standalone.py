@@ -24,6 +24,8 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
+
 from .. import native
 from ..modal import load_tables
 from ..parameters import ArmParameters, check_order
@@ -292,3 +294,34 @@ def build_payload_standalone_fmu(output: Path, payload_params=None, arm: ArmPara
 
     return package_standalone_fmu(Path(output), payload_recipe(
         PayloadParameters() if payload_params is None else payload_params, arm or ArmParameters.prototype()))
+
+
+# ------------------------------------------------------------------- the tracking controller's standalone FMU
+
+CONTROLLER_MODEL_FILE = "continuum_arm_controller.bin"   # CA_CONTROLLER_FILE of controller_slave.h
+CONTROLLER_MODEL_MAGIC = b"CACTRLR\0"                    # CA_CONTROLLER_MAGIC
+CONTROLLER_MODEL_FORMAT = 1                              # CA_CONTROLLER_FORMAT
+CONTROLLER_SLAVE = CSlave(("controller_slave.c",), "ca_controller_fmi2_model", "ca_controller",
+                          "continuum_arm_controller_slave.so", CONTROLLER_MODEL_FILE, sundials=False,
+                          description="Tip tracking controller of a continuum arm: tip position in, pressure "
+                                      "commands out; feedforward of the inverse statics and dynamics along a "
+                                      "tabulated closed path, feedback through the static gain's pseudo-inverse",
+                          default_experiment=(0.0, 28.0, 1.0 / 32.0))
+
+
+def controller_model_file(targets, p0, p1, p2, gain, starts: dict[str, float]) -> bytes:
+    """The bytes of resources/continuum_arm_controller.bin (controller_slave.h): the controller's variables
+    (controller_slave.variables(n)) with the start values `starts`, the path's rows (targets (m, 3) m; p0,
+    p1, p2 (m, n): bar, bar s, bar s^2) and the gain (n, 3) bar/m."""
+    from .controller_slave import variables
+
+    p0, p1, p2, gain = (np.asarray(a, dtype="<f8") for a in (p0, p1, p2, gain))
+    targets = np.asarray(targets, dtype="<f8")
+    m, n = p0.shape
+    if targets.shape != (m, 3) or p1.shape != (m, n) or p2.shape != (m, n) or gain.shape != (n, 3):
+        raise ValueError(f"controller table: targets {targets.shape}, p0 {p0.shape}, p1 {p1.shape}, p2 {p2.shape}, "
+                         f"gain {gain.shape}: expected (m, 3), (m, n) three times and (n, 3)")
+    table = variables(n)
+    rows = np.hstack([targets, p0, p1, p2])
+    return sealed(CONTROLLER_MODEL_MAGIC + struct.pack("<4I", CONTROLLER_MODEL_FORMAT, n, m, len(table))
+                  + variable_records(table, starts) + rows.tobytes() + gain.tobytes())

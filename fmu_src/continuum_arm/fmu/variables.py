@@ -67,6 +67,9 @@ UNITS: dict[str, tuple[dict[str, int], float]] = {
     "bar": ({"kg": 1, "m": -1, "s": -2}, 1e5),  # 1 bar = 1e5 Pa (DESIGN.md)
     "bar/s": ({"kg": 1, "m": -1, "s": -3}, 1e5),
     "rad": ({"rad": 1}, 1.0),
+    "s": ({"s": 1}, 1.0),
+    "1/s": ({"s": -1}, 1.0),
+    "Hz": ({"s": -1}, 1.0),
 }
 
 

@@ -213,7 +213,10 @@ def plot(run: TrackingRun, frequency: float, path: str | Path, t_hold: float = T
     top.plot(run.tip[~after, 0] * 1e3, run.tip[~after, 1] * 1e3, color="tab:orange", lw=0.8,
              label="tip 3, first lap and hold")
     top.plot(run.tip[after, 0] * 1e3, run.tip[after, 1] * 1e3, color="tab:blue", lw=1.2, label="tip 3, after")
-    top.set(xlabel="x (mm)", ylabel="y (mm)", title="seen from above", aspect="equal")
+    centre, radius = (run.target.max(axis=0) + run.target.min(axis=0)) / 2, np.ptp(run.target[:, :2], axis=0).max() / 2
+    top.set(xlabel="x (mm)", ylabel="y (mm)", title="seen from above (the swing from straight leaves the frame)",
+            aspect="equal", xlim=(np.array([-1.6, 1.6]) * radius + centre[0]) * 1e3,
+            ylim=(np.array([-1.6, 1.6]) * radius + centre[1]) * 1e3)
     top.legend(fontsize=8)
     err = fig.add_subplot(grid[2, 0])
     err.plot(run.t, run.error * 1e3, color="tab:red", lw=1)
@@ -224,13 +227,14 @@ def plot(run: TrackingRun, frequency: float, path: str | Path, t_hold: float = T
         ax = fig.add_subplot(grid[row, 1])
         ax.plot(run.t, run.target[:, row] * 1e3, "k--", lw=1.2, label="target")
         ax.plot(run.t, run.tip[:, row] * 1e3, color="tab:blue", lw=1, label="tip 3")
-        ax.set(ylabel=f"{axis} (mm)")
+        ax.set(ylabel=f"{axis} (mm)", ylim=(np.array([-1.6, 1.6]) * radius + centre[row]) * 1e3)
         ax.legend(fontsize=8, loc="upper right")
     ax = fig.add_subplot(grid[2, 1])
     for k in range(run.p.shape[1]):
         ax.plot(run.t, run.p[:, k], lw=1, label=f"p[{k + 1}]")
-    ax.set(xlabel="t (s)", ylabel="command (bar)")
-    ax.legend(fontsize=7, ncol=3, loc="lower right")
+    ax.set(xlabel="t (s)", ylabel="command (bar)", ylim=(np.floor(run.p[run.t >= t_hold].min() * 4) / 4,
+                                                          np.ceil(run.p[run.t >= t_hold].max() * 4) / 4))
+    ax.legend(fontsize=7, ncol=9, loc="upper center")
     fig.suptitle(f"tip 3 on a 50 mm circle at {frequency:g} Hz ({run.engine}, step {STEP} s, hold {t_hold:g} s)")
     fig.tight_layout()
     path = Path(path)
@@ -253,7 +257,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help=f"laps per second (default {' '.join(map(str, FREQUENCIES))})")
     p.add_argument("--engine", choices=ENGINES, default="libcosim", help="the co-simulation engine (default libcosim)")
     p.add_argument("--laps", type=int, default=2, help="laps after the hold (default 2: the second is summarised)")
-    p.add_argument("--arm-fmu", type=Path, help="a standalone arm FMU of the prototype (default: built now)")
+    p.add_argument("--arm-fmu", type=Path, help="the arm FMU to steer (default: the prototype's standalone FMU, built "
+                                                "now); the controller is designed on the prototype")
+    p.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
+                   help="a parameter of the controller FMU, e.g. --set dynamics=0 --set Ki=0 (fmu/controller_slave.py)")
     p.add_argument("-o", "--output", type=Path, default=Path("results/tracking"),
                    help="folder of the figures tracking_<f>Hz.png (default results/tracking)")
 
@@ -264,6 +271,17 @@ def run_command(args: argparse.Namespace) -> int:
 
     if args.laps < 2:
         raise ValueError(f"--laps {args.laps}: expected 2 or more (the first lap is not summarised)")
+    settings = {}
+    for item in args.set:
+        name, sep, value = item.partition("=")
+        try:
+            settings[name.strip()] = float(value)
+        except ValueError:
+            sep = ""
+        if not sep:
+            raise ValueError(f"--set {item!r}: expected NAME=NUMBER")
+    start_values((0.0, 0.0, 0.0), settings)   # an unknown name refused before the long part
+    t_hold = settings.get("t_hold", T_HOLD)
     params = ArmParameters.prototype()
     d = design(ContinuumArm(params))
     failed = 0
@@ -272,11 +290,11 @@ def run_command(args: argparse.Namespace) -> int:
         for f in args.frequencies:
             if not (math.isfinite(f) and f > 0):
                 raise ValueError(f"--frequencies {f}: expected a frequency > 0 (Hz)")
-            controller = build_controller_fmu(Path(tmp) / f"Controller_{f:g}Hz.fmu", d, {"frequency": f})
-            stop = round((T_HOLD + args.laps / f) / STEP) * STEP
+            controller = build_controller_fmu(Path(tmp) / f"Controller_{f:g}Hz.fmu", d, {**settings, "frequency": f})
+            stop = round((t_hold + args.laps / f) / STEP) * STEP
             run = run_tracking(arm_fmu, controller, stop, args.engine)
-            s = summary(run, f)
-            png = plot(run, f, args.output / f"tracking_{f:g}Hz.png")
+            s = summary(run, f, t_hold)
+            png = plot(run, f, args.output / f"tracking_{f:g}Hz.png", t_hold)
             ok = s["rms"] <= RMS_TARGET
             failed += not ok
             print(f"{f:g} Hz ({args.engine}): RMS {s['rms'] * 1e3:.3f} mm, largest {s['max'] * 1e3:.3f} mm after "

@@ -387,7 +387,8 @@ int ca_controller_do_step(ca_controller *c, double t, double h)
     }
     double *p = c->value + P, *commanded = c->work + n;
     unsigned char *clipped = c->flags, *limited = c->flags + n;
-    path_at(c, t + h, r, c->work);
+    path_at(c, t + 1.5 * h, r, c->work);   /* the feedforward of the middle of the step it is held over */
+    path_at(c, t + h, r, commanded);       /* the target at t + h (`commanded` only as scratch here) */
     const double p_max = param(c, P_MAX), step = param(c, RATE_LIMIT) * h;
     int any_clipped = 0, any_limited = 0;
     for (uint32_t k = 0; k < n; k++) {

@@ -17,7 +17,9 @@
  *   p = p_ff + Gp (Kp e + Ki I),  e = r(phi) - tip,  I = the integral of e.
  * A doStep(t, h) reads the tip inputs at t (the arm's outputs at t, exchanged by the master), so e is
  * e(t); it integrates I over the step with e held, and its outputs are the commands for the next step,
- * p at t + h with e(t), the target r at t + h. The commands are clipped to [0, p_max] and, when
+ * [t + h, t + 2h], with e(t) and the feedforward of the middle of that step, p_ff(t + 3h/2) (a command
+ * held over a step lags by half a step: 0.25 mm on the 25 mm circle at 0.1 Hz and h = 1/32 s, were
+ * p_ff taken at t + h), and the target r at t + h. The commands are clipped to [0, p_max] and, when
  * rate_limit > 0, moved by at most rate_limit h per step from the last ones (from 0 at the start, as
  * the arm's own rate limiter starts: the arm's limiter then never binds beyond this one). Anti-windup by
  * clamping: when a command is clipped or rate-limited, I keeps its value of the last step. Each episode

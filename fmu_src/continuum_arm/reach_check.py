@@ -5,8 +5,9 @@ to rest, kept when that rest pose lies in the branches' intervals of length `pre
 (its module docstring; the others are counted). For each, `pressures_for` gives pressures; the library's
 simulation (the FMU's model, `simulation.simulate`, independent of the check inside `pressures_for`)
 holds them from straight for HOLD s, and the tip's distance from the target is measured. A table per
-section (how many within TOLERANCE, how many `pressures_for` itself reported reachable); exit 1 if any
-target is beyond TOLERANCE.
+section (how many within TOLERANCE, how many `pressures_for` itself reported reachable), a line per
+missed target (with the sampled pressures, which reach it from straight: the miss is the search's); exit
+1 if any target is beyond TOLERANCE.
 """
 from __future__ import annotations
 
@@ -62,6 +63,11 @@ def main(argv: list[str] | None = None) -> int:
             error = float(np.linalg.norm(held_tips(arm, result.p)[section - 1] - rest.tips[section - 1]))
             errors.append((section, error, result.p.sum(), p.sum(), result.reachable))
             worst = max(worst, error)
+            if error > TOLERANCE:   # the sampled set reaches it from straight: a miss of the search
+                said = "reachable" if result.reachable else "out of reach"
+                bar.write(f"MISSED: section {section} target {np.round(rest.tips[section - 1], 5).tolist()} m, "
+                          f"{error:.3g} m away (pressures_for called it {said}); the sampled pressures "
+                          f"{np.round(p, 3).tolist()} bar reach it from straight")
             bar.update()
     errors = np.array(errors)
     for s in range(1, arm.n_sections + 1):

@@ -115,7 +115,7 @@ def static_gain(arm: ContinuumArm, q, p, section: int = SECTION) -> np.ndarray:
 def design(arm: ContinuumArm, p_start=P_START, radius: float = RADIUS, points: int = POINTS) -> Design:
     """The tables of the controller for the circle of `radius` whose first point is tip 3 at rest from
     straight under `p_start` (module docstring): the inverse statics continued along it from that rest
-    pose, their inverse dynamics and the gain at the centre. Raises RuntimeError when a point is not held
+    pose, their inverse dynamics and the gain at the centre. Raises ValueError when a point is not held
     within PATH_TOL (the circle leaves the branches the arm starts on)."""
     if not (math.isfinite(radius) and radius > 0):
         raise ValueError(f"radius = {radius!r}: expected a finite length > 0 (m)")
@@ -124,13 +124,13 @@ def design(arm: ContinuumArm, p_start=P_START, radius: float = RADIUS, points: i
     p_start = arm._vector(p_start, "p_start")
     rest = control.rest_from_straight(arm, p_start)
     if not rest.settled:
-        raise RuntimeError(f"p_start = {p_start.tolist()} bar: the arm had not settled from straight in {rest.time} s")
+        raise ValueError(f"p_start = {p_start.tolist()} bar: the arm had not settled from straight in {rest.time} s")
     centre = rest.tips[SECTION - 1] - [radius, 0.0, 0.0]
     targets = circle(centre, radius, points)
     table = control.pressures_along(arm, SECTION, targets, start=(p_start, rest.q), closed=True)
     worst = int(np.argmax(table.distance))
     if table.distance[worst] > PATH_TOL:
-        raise RuntimeError(f"the circle of radius {radius} m about {centre.tolist()} m leaves the arm's branches: "
+        raise ValueError(f"the circle of radius {radius} m about {centre.tolist()} m leaves the arm's branches: "
                            f"point {worst} is held {table.distance[worst]:.3g} m away (expected <= {PATH_TOL} m)")
     middle = control.pressures_along(arm, SECTION, centre[None], start=(p_start, rest.q))
     gain = np.linalg.pinv(static_gain(arm, middle.q[0], middle.p[0]))
@@ -257,8 +257,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help=f"laps per second (default {' '.join(map(str, FREQUENCIES))})")
     p.add_argument("--engine", choices=ENGINES, default="libcosim", help="the co-simulation engine (default libcosim)")
     p.add_argument("--laps", type=int, default=2, help="laps after the hold (default 2: the second is summarised)")
-    p.add_argument("--arm-fmu", type=Path, help="the arm FMU to steer (default: the prototype's standalone FMU, built "
-                                                "now); the controller is designed on the prototype")
+    p.add_argument("--params", type=Path, help="ArmParameters JSON of the arm, e.g. identify's FITTED.json: the "
+                                               "controller is designed on it (default: the prototype)")
+    p.add_argument("--p-start", type=float, nargs="+", help="the pressures (bar) whose rest tip from straight starts "
+                                                            "the circle (default: P_START, every actuator of the "
+                                                            "prototype on its upper branch)")
+    p.add_argument("--arm-fmu", type=Path, help="the arm FMU to steer (default: the standalone FMU of --params, built "
+                                                "now); another arm than the design's shows the feedback at work")
     p.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
                    help="a parameter of the controller FMU, e.g. --set dynamics=0 --set Ki=0 (fmu/controller_slave.py)")
     p.add_argument("-o", "--output", type=Path, default=Path("results/tracking"),
@@ -282,8 +287,8 @@ def run_command(args: argparse.Namespace) -> int:
             raise ValueError(f"--set {item!r}: expected NAME=NUMBER")
     start_values((0.0, 0.0, 0.0), settings)   # an unknown name refused before the long part
     t_hold = settings.get("t_hold", T_HOLD)
-    params = ArmParameters.prototype()
-    d = design(ContinuumArm(params))
+    params = ArmParameters.load_json(args.params) if args.params else ArmParameters.prototype()
+    d = design(ContinuumArm(params), P_START if args.p_start is None else args.p_start)
     failed = 0
     with tempfile.TemporaryDirectory(prefix="continuum_arm_tracking_") as tmp:
         arm_fmu = args.arm_fmu or build_standalone_fmu(Path(tmp) / "ContinuumArm.fmu", params)
@@ -292,7 +297,7 @@ def run_command(args: argparse.Namespace) -> int:
                 raise ValueError(f"--frequencies {f}: expected a frequency > 0 (Hz)")
             controller = build_controller_fmu(Path(tmp) / f"Controller_{f:g}Hz.fmu", d, {**settings, "frequency": f})
             stop = round((t_hold + args.laps / f) / STEP) * STEP
-            run = run_tracking(arm_fmu, controller, stop, args.engine)
+            run = run_tracking(arm_fmu, controller, stop, args.engine, n=params.n_sections * 3)
             s = summary(run, f, t_hold)
             png = plot(run, f, args.output / f"tracking_{f:g}Hz.png", t_hold)
             ok = s["rms"] <= RMS_TARGET

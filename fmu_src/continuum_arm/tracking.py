@@ -26,7 +26,7 @@ The circle: diameter 5 cm (radius RADIUS = 25 mm) in the horizontal plane of its
 tip 3 at rest from straight under P_START (so the start is where the arm goes by itself: the branches
 the table is continued on are the ones it reaches), its centre RADIUS along -x from there, laps
 counter-clockwise seen from +z; that plane is 0.63 m below the straight arm's tip (0.474 m): the arm
-hangs. The controller holds the first point for t_hold (3 s: the arm comes from straight and settles)
+hangs. The controller holds the first point for t_hold (8 s: the arm comes from straight and settles)
 before the target starts moving; the errors are summarised after the first lap.
 
 The connections, for both engines: arm tip[3].x, .y, .z -> controller tip.x, .y, .z;

@@ -20,6 +20,9 @@ Examples:
     continuum-arm identify-demo               # identify on synthetic recordings of a hidden arm
     continuum-arm sweep planar_bending --vary "section[3].Kmin=1500:2500" --vary "p[9]=4,6" --grid 3 -o sweep.csv
     continuum-arm soak                        # an hour simulated and 1000 load/free cycles of the FMU
+    continuum-arm reach 0.12 0.05 0.38 --section 3   # the pressures that hold tip 3 there at rest
+    continuum-arm workspace --samples 200 -o results/workspace   # reachable tips: CSV and figure
+    continuum-arm tracking --frequencies 0.1 --engine ecos   # tip 3 on a circle, controller and arm FMUs
     continuum-arm bench                       # timing figures (developers: against an older commit)
 """
 from __future__ import annotations
@@ -258,6 +261,43 @@ def _add_arm_options(p: argparse.ArgumentParser) -> None:
                                     "continuum-arm params --write FILE writes one to edit, identify -o another")
 
 
+def _reach(args: argparse.Namespace) -> int:
+    from .arm import ContinuumArm
+    from .control import pressures_for
+    from .parameters import ArmParameters
+
+    params = ArmParameters.load_json(args.params) if args.params else ArmParameters.prototype()
+    arm = ContinuumArm(params, order=args.order)
+    result = pressures_for(arm, {args.section: (args.x, args.y, args.z)}, p_max=args.p_max)
+    print("p (bar):   " + " ".join(f"{x:.4f}" for x in result.p))
+    print("q (m):     " + " ".join(f"{x:.6f}" for x in result.q))
+    for i, tip in enumerate(result.tips, start=1):
+        print(f"tip[{i}] (m): " + " ".join(f"{x:.6f}" for x in tip))
+    distance = result.distance[args.section]
+    print(f"target of tip[{args.section}] {'reached' if result.reachable else 'out of reach'}: "
+          f"{distance * 1e3:.4f} mm from its tip")
+    return 0 if result.reachable else 1
+
+
+def _workspace(args: argparse.Namespace) -> int:
+    from .parameters import ArmParameters
+    from .workspace import plot_workspace, sample_workspace, write_csv
+
+    params = ArmParameters.load_json(args.params) if args.params else ArmParameters.prototype()
+    sections = args.sections or None
+    for i in sections or []:
+        if not 1 <= i <= params.n_sections:
+            raise ValueError(f"--sections {i}: expected section numbers in 1..{params.n_sections}")
+    cloud = sample_workspace(params, samples=args.samples, p_max=args.p_max, seed=args.seed, order=args.order,
+                             client=args.scheduler, max_workers=args.workers)
+    csv_path = write_csv(cloud, args.output / "workspace.csv")
+    png = plot_workspace(cloud, args.output / "workspace.png", sections)
+    unsettled = int((~cloud["settled"]).sum())
+    print(f"wrote {csv_path} and {png} ({args.samples} pressure sets"
+          f"{f', {unsettled} not settled' if unsettled else ''})")
+    return 0 if not unsettled else 1
+
+
 def _add_batch_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--scheduler", help="Dask scheduler address, e.g. tcp://10.0.0.5:8786 (default: local "
                                        "worker processes)")
@@ -420,6 +460,41 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quick", action="store_true", help="fewer repetitions and shorter runs")
     p.add_argument("--baseline", default=bench.BASELINE, help="the commit to compare with, taken from git (a "
                                                               "source checkout only; default %(default)s)")
+    p = _command(sub, "reach", "inverse statics: the least pressures holding a section tip at a point", _reach,
+                 description="Prints the pressures (bar), the rest pose and the tips; exit code 1 when the point "
+                             "is out of reach (then the nearest reachable one is given).")
+    for axis in "xyz":
+        p.add_argument(axis, type=float, help=f"target {axis} (m, task frame)")
+    p.add_argument("--section", type=int, default=3, help="the section whose tip goes there (1-based, default %(default)s)")
+    p.add_argument("--params", metavar="FILE", help="ArmParameters JSON of the arm, e.g. identify's FITTED.json "
+                                                    "(default: the prototype)")
+    p.add_argument("--p-max", type=float, help="highest pressure, bar (default: the FMU's p_max, 9)")
+    _add_order(p)
+
+    from .workspace import DEFAULT_SAMPLES
+
+    p = _command(sub, "workspace", "the reachable section tips for random pressures: CSV and figure", _workspace,
+                 description="Random pressure sets in [0, p_max], each held from the straight pose to rest (library "
+                             "simulation). Writes OUTPUT/workspace.csv and OUTPUT/workspace.png.")
+    p.add_argument("--params", metavar="FILE", help="ArmParameters JSON of the arm (default: the prototype)")
+    p.add_argument("--sections", type=int, nargs="+", help="the section tips to draw (1-based, default all)")
+    p.add_argument("--samples", type=int, default=DEFAULT_SAMPLES, help="pressure sets (default %(default)s)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the pressure sets (default %(default)s)")
+    p.add_argument("--p-max", type=float, help="highest pressure, bar (default: the FMU's p_max, 9)")
+    p.add_argument("-o", "--output", type=Path, default=Path("results/workspace"), help="folder (default %(default)s)")
+    _add_batch_options(p)
+
+    from . import tracking
+
+    p = _command(sub, "tracking", "closed loop: a controller FMU steers the arm FMU's tip 3 along a circle",
+                 tracking.run_command,
+                 description="Builds the standalone arm and controller FMUs, runs them connected in OSP libcosim or "
+                             "Ecos at each frequency, prints the RMS and largest tracking error after the first lap "
+                             "and writes OUTPUT/tracking_<f>Hz.png; exit code 1 when a run misses the "
+                             f"{tracking.RMS_TARGET * 1e3:g} mm RMS target.")
+    tracking.add_arguments(p)
+
+
     return parser
 
 

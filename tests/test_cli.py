@@ -14,7 +14,7 @@ from continuum_arm import ArmParameters, checkout, cli, modal
 from continuum_arm.scenarios import crosscheck, definitions, scenario_names
 
 USER_COMMANDS = {"demo", "build", "params", "build-payload", "derive", "scenario", "check", "identify",
-                 "identify-demo", "sweep", "soak", "bench"}
+                 "identify-demo", "sweep", "soak", "reach", "workspace", "tracking", "bench"}
 
 
 def _subcommands(parser: argparse.ArgumentParser) -> dict[str, argparse.ArgumentParser]:

@@ -254,9 +254,9 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--frequencies", type=float, nargs="+", default=list(FREQUENCIES),
-                   help=f"laps per second (default {' '.join(map(str, FREQUENCIES))})")
-    p.add_argument("--engine", choices=ENGINES, default="libcosim", help="the co-simulation engine (default libcosim)")
-    p.add_argument("--laps", type=int, default=2, help="laps after the hold (default 2: the second is summarised)")
+                   help="laps per second (default %(default)s)")
+    p.add_argument("--engine", choices=ENGINES, default="libcosim", help="the co-simulation engine (default %(default)s)")
+    p.add_argument("--laps", type=int, default=2, help="laps after the hold (default %(default)s: the last is summarised)")
     p.add_argument("--params", type=Path, help="ArmParameters JSON of the arm, e.g. identify's FITTED.json: the "
                                                "controller is designed on it (default: the prototype)")
     p.add_argument("--p-start", type=float, nargs="+", help="the pressures (bar) whose rest tip from straight starts "
@@ -264,10 +264,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                                                             "prototype on its upper branch)")
     p.add_argument("--arm-fmu", type=Path, help="the arm FMU to steer (default: the standalone FMU of --params, built "
                                                 "now); another arm than the design's shows the feedback at work")
-    p.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
-                   help="a parameter of the controller FMU, e.g. --set dynamics=0 --set Ki=0 (fmu/controller_slave.py)")
+    p.add_argument("--set", action="append", metavar="NAME=VALUE",
+                   help="a parameter of the controller FMU, e.g. --set dynamics=0 --set Ki=0 (fmu/controller_slave.py; "
+                        "default: none, the design's)")
     p.add_argument("-o", "--output", type=Path, default=Path("results/tracking"),
-                   help="folder of the figures tracking_<f>Hz.png (default results/tracking)")
+                   help="folder of the figures tracking_<f>Hz.png (default %(default)s)")
 
 
 def run_command(args: argparse.Namespace) -> int:
@@ -277,7 +278,7 @@ def run_command(args: argparse.Namespace) -> int:
     if args.laps < 2:
         raise ValueError(f"--laps {args.laps}: expected 2 or more (the first lap is not summarised)")
     settings = {}
-    for item in args.set:
+    for item in args.set or []:
         name, sep, value = item.partition("=")
         try:
             settings[name.strip()] = float(value)

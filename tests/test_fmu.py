@@ -14,7 +14,6 @@ is the FMU against the library or against itself, run on the same solver, not th
 from __future__ import annotations
 
 import ast
-import functools
 import json
 import math
 import subprocess
@@ -29,9 +28,8 @@ import pytest
 fmpy = pytest.importorskip("fmpy")
 pytest.importorskip("pythonfmu")
 
-from fmpy import extract, read_model_description, simulate_fmu  # noqa: E402
+from fmpy import read_model_description, simulate_fmu  # noqa: E402
 from fmpy.fmi1 import FMICallException  # noqa: E402
-from fmpy.simulation import instantiate_fmu  # noqa: E402
 from fmpy.validation import validate_fmu  # noqa: E402
 
 import continuum_arm  # noqa: E402
@@ -39,11 +37,9 @@ from continuum_arm import ArmParameters, statics  # noqa: E402
 from continuum_arm.fmu import slave, standalone  # noqa: E402
 from continuum_arm.fmu import variables as fmu_vars  # noqa: E402
 from continuum_arm.simulation import DEFAULT_ATOL, DEFAULT_RTOL, simulate  # noqa: E402
+from fmi_helpers import FMI2_DISCARD, FMI2_ERROR, FMI2_LAST_SUCCESSFUL_TIME, FMI2_OK, H, Instance  # noqa: E402
 
-FMI2_OK, FMI2_WARNING, FMI2_DISCARD, FMI2_ERROR, FMI2_FATAL = 0, 1, 2, 3, 4
-FMI2_LAST_SUCCESSFUL_TIME = 2  # fmi2StatusKind fmi2LastSuccessfulTime
 RTOL, ATOL = 1e-6, 1e-8        # solver tolerances of these tests (FMU parameters rtol, atol)
-H = 1.0 / 30.0                 # the paper's 30 Hz output rate (Sec. 4.1), the default step
 L_SLACK = 0.002                # m, how far beyond [lmin, lmax] the tanh limits may let l go (12 bar test)
 
 
@@ -52,84 +48,6 @@ L_SLACK = 0.002                # m, how far beyond [lmin, lmax] the tanh limits 
 @pytest.fixture(scope="session")
 def fmu_n1_n10(build_arm_fmu) -> dict[int, Path]:
     return {n: build_arm_fmu("pythonfmu", n) for n in (1, 10)}
-
-
-@functools.lru_cache(maxsize=None)
-def _unpacked(fmu: str):
-    return read_model_description(fmu), extract(fmu)
-
-
-# fmpy's logger proxy (fmpy.logging.addLoggerProxy) keeps one global target, the last Python logger given
-# to instantiate_fmu, for every FMU of the process, also those on fmpy's default callbacks: a logger that
-# is garbage collected while an FMU may still log crashes the process at that FMU's next message (and
-# this FMU's warnings and errors reach the host without debug logging). So every Instance stays alive.
-_ALIVE: list["Instance"] = []
-
-
-class Instance:
-    """One FMU2Slave instance with its log; `step` returns the FMI status instead of raising.
-    debug_logging=False: as a host that did not ask for debug logging."""
-
-    def __init__(self, fmu: Path, start_values: dict[str, float] | None = None, initialize: bool = True,
-                 debug_logging: bool = True):
-        _ALIVE.append(self)
-        self.md, unzipdir = _unpacked(str(fmu))
-        self.vr = {v.name: v.valueReference for v in self.md.modelVariables}
-        self.outputs = [v.name for v in self.md.modelVariables if v.causality == "output"]
-        self.logs: list[tuple[int, str]] = []
-        self.fmu = instantiate_fmu(unzipdir, self.md, "CoSimulation", debug_logging=debug_logging,
-                                   logger=self._log)
-        self.t = 0.0
-        self.init_status = FMI2_OK   # of exitInitializationMode: fmi2Error when the parameters were refused
-        if initialize:
-            self.init(start_values or {})
-
-    def _log(self, component, instance_name, status, category, message):
-        self.logs.append((int(status), message.decode("utf-8", "replace")))
-
-    def init(self, start_values: dict[str, float], t0: float = 0.0) -> None:
-        self.fmu.setupExperiment(startTime=t0)
-        self.set(start_values)
-        self.fmu.enterInitializationMode()
-        try:
-            self.fmu.exitInitializationMode()
-        except FMICallException as err:   # the refusal is in the log; every doStep is then discarded
-            self.init_status = err.status
-        self.t = t0
-
-    def set(self, values: dict[str, float]) -> None:
-        if values:
-            self.fmu.setReal([self.vr[k] for k in values], [float(x) for x in values.values()])
-
-    def get(self, names) -> np.ndarray:
-        return np.array(self.fmu.getReal([self.vr[k] for k in names]))
-
-    def all_outputs(self) -> np.ndarray:
-        return self.get(self.outputs)
-
-    def step(self, h: float = H) -> int:
-        try:
-            self.fmu.doStep(currentCommunicationPoint=self.t, communicationStepSize=h)
-        except FMICallException as err:
-            return err.status
-        self.t += h
-        return FMI2_OK
-
-    def run(self, n: int, inputs: dict[str, float] | None = None, h: float = H) -> np.ndarray:
-        """n steps with the inputs set before the first; the outputs after each step, (n, n_outputs)."""
-        self.set(inputs or {})
-        rows = []
-        for _ in range(n):
-            assert self.step(h) == FMI2_OK, self.errors()
-            rows.append(self.all_outputs())
-        return np.array(rows)
-
-    def errors(self) -> str:
-        return "\n".join(m for s, m in self.logs if s >= FMI2_WARNING)
-
-    def close(self) -> None:
-        self.fmu.terminate()
-        self.fmu.freeInstance()
 
 
 @pytest.fixture

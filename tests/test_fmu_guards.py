@@ -10,7 +10,7 @@ import sys
 from pathlib import Path
 
 import pytest
-from test_fmu import FMI2_DISCARD as DISCARD, FMI2_ERROR as ERROR, FMI2_OK as OK, FMI2_WARNING as WARNING, H, Instance
+from fmi_helpers import FMI2_DISCARD as DISCARD, FMI2_ERROR as ERROR, FMI2_OK as OK, FMI2_WARNING as WARNING, H, Instance
 
 SEQUENCES = 300       # random call sequences
 CALLS = 14            # calls per sequence

@@ -32,6 +32,7 @@ import pytest
 
 from continuum_arm import hosts
 from continuum_arm.simulation import simulate
+from fmi_helpers import HOST_TIMEOUT, finish_host
 from requirements_of_hosts import ECOS_MISSING, requires_ecos
 
 STEP = 1.0 / 32.0      # s, communication step (a power of two: exact times in every host)
@@ -48,7 +49,6 @@ PLANAR = [hosts.InputEvent(_on_grid(t), name, value)
           for t, name, value in ((0.0, "p[9]", 6.0), (3.2, "p[5]", 5.0), (7.55, "p[1]", 5.0))]
 ECOS_HOSTS = ("ecos", "ecos_cli")
 HOSTS = ("fmpy", "libcosim") + (ECOS_HOSTS if ECOS_MISSING is None else ())  # Ecos needs libtbb.so.12
-HOST_TIMEOUT = 600.0   # s; the `ecos` program compiles the kernels first, slower under load
 TIP_TOL = 1e-6         # m, the agreement required between every pair of runs
 EXACT_TOL = 1e-12      # m, between runs that all hold doubles (all but the ecos CSV)
 CSV_ROUNDING = 5e-7    # m, half the last digit of the ecos CSV (6 decimals)
@@ -88,23 +88,6 @@ def _start_host(host: str, fmu: Path, folder: Path, events=PLANAR, stop=STOP, st
         return subprocess.Popen(args, cwd=folder, stdout=log, stderr=subprocess.STDOUT, text=True)
 
 
-def _finish_host(proc: subprocess.Popen, host: str, folder: Path) -> dict[str, np.ndarray]:
-    try:
-        proc.wait(timeout=HOST_TIMEOUT)
-    except subprocess.TimeoutExpired:
-        proc.kill()
-        proc.wait()
-        pytest.fail(f"{host}: no result within {HOST_TIMEOUT} s:\n{_tail(folder / 'log.txt')}")
-    assert proc.returncode == 0, f"{host} exited with {proc.returncode}:\n{_tail(folder / 'log.txt')}"
-    with np.load(folder / "run.npz") as data:
-        return {k: data[k] for k in data.files}
-
-
-def _tail(path: Path, n: int = 6000) -> str:
-    text = path.read_text(errors="replace")
-    return text[-n:]
-
-
 @pytest.fixture(scope="module")
 def planar_runs(fmu, tmp_path_factory, prototype_arm) -> dict[str, dict[str, np.ndarray]]:
     """The planar scenario in every host and in the library, keyed by host ("library" for the library)."""
@@ -114,7 +97,7 @@ def planar_runs(fmu, tmp_path_factory, prototype_arm) -> dict[str, dict[str, np.
     runs = {}
     for host in HOSTS:
         if host not in procs:
-            runs[host] = _finish_host(_start_host(host, fmu, root / host), host, root / host)
+            runs[host] = finish_host(_start_host(host, fmu, root / host), host, root / host)
     t = np.arange(round(STOP / STEP) + 1) * STEP
     arm = prototype_arm
     samples = hosts.zero_order_hold(PLANAR, [f"p[{k + 1}]" for k in range(arm.n_dof)], t)
@@ -123,7 +106,7 @@ def planar_runs(fmu, tmp_path_factory, prototype_arm) -> dict[str, dict[str, np.
     runs["library"] = {"t": lib.t, "q": lib.q, "tips": lib.tips, "p_limited": lib.p_limited,
                        "wall": time.perf_counter() - start}
     for host, proc in procs.items():
-        runs[host] = _finish_host(proc, host, root / host)
+        runs[host] = finish_host(proc, host, root / host)
     return runs
 
 

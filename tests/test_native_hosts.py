@@ -38,14 +38,12 @@ from fmpy import simulate_fmu  # noqa: E402
 from continuum_arm import hosts, modal  # noqa: E402
 from continuum_arm.cli import main as cli_main  # noqa: E402
 from continuum_arm.fmu import builder  # noqa: E402
+from fmi_helpers import CHECKER, CLEAN_ENV, H  # noqa: E402
 from requirements_of_hosts import ECOS_MISSING, requires_ecos  # noqa: E402
 
 HERE = Path(__file__).resolve().parent
-CHECKER = HERE.parent.parent / "shared" / "tools" / "fmuchk" / "fmuCheck.linux64"
 HOST_SOURCE = HERE / "fmi2_host.c"
-CLEAN_ENV = {"PATH": "/usr/bin:/bin", "LANG": "C.UTF-8"}
 DEBIAN_PYTHON = Path("/usr/bin/python3.11")
-H = 1.0 / 30.0          # s, communication step of the checker runs (the paper's 30 Hz)
 STOP = 2.0              # s, checker runs
 CHECKER_RUNS = 20       # consecutive checker runs, each must exit 0
 ECOS_RUNS = 20          # consecutive `ecos simulate` runs

@@ -20,6 +20,7 @@ from scipy.integrate import solve_ivp
 
 from continuum_arm import payload
 from continuum_arm.payload import PayloadParameters
+from fmi_helpers import CHECKER, PAYLOAD_STEP as H, PAYLOAD_WEIGHT_Z as WEIGHT_Z
 
 SOLVER_RTOL = 1e-12   # of the reference solve_ivp
 SOLVER_ATOL = 1e-14   # m, m/s
@@ -147,12 +148,7 @@ def test_a_bad_step_size_is_refused():
 # -------------------------------------------------------------------------------------------- the FMU
 
 FMI_OK, FMI_DISCARD, FMI_ERROR = 0, 2, 3
-H = 1e-3              # s, communication step of the FMU runs
 STRAIGHT_TIP = (0.0, 0.0, 0.474)  # m, the prototype's straight tip, where the FMU's tip inputs start
-# The FMU Compliance Checker, in the shared tools beside the checkout (or where $FMU_CHECKER says).
-CHECKER = Path(os.environ.get("FMU_CHECKER") or Path(__file__).resolve().parents[2] / "shared" / "tools" / "fmuchk"
-               / "fmuCheck.linux64")
-WEIGHT_Z = -0.05 * 9.81  # N, the default payload's weight on the tip
 
 
 @pytest.fixture(params=["pythonfmu", "standalone"])
@@ -164,7 +160,7 @@ def payload_fmu(request, payload_fmus) -> Path:
 @pytest.fixture
 def instance(payload_fmu):
     """instance(start_values=None, initialize=True) -> test_fmu.Instance of the payload FMU, freed afterwards."""
-    from test_fmu import Instance
+    from fmi_helpers import Instance
 
     made = []
 

@@ -27,10 +27,9 @@ pytest.importorskip("pythonfmu")
 
 from fmpy.fmi1 import FMICallException  # noqa: E402
 from fmpy.simulation import instantiate_fmu  # noqa: E402
-from test_fmu import FMI2_DISCARD, FMI2_ERROR, FMI2_OK, Instance  # noqa: E402
-from test_payload import CHECKER, H, WEIGHT_Z  # noqa: E402
+from fmi_helpers import (CHECKER, CLEAN_ENV, FMI2_DISCARD, FMI2_ERROR, FMI2_OK, HIDE_PYTHON,  # noqa: E402
+                         PAYLOAD_STEP as H, PAYLOAD_WEIGHT_Z as WEIGHT_Z, Instance)
 from sanitized_fmu import unpack  # noqa: E402
-from test_standalone import CLEAN_ENV, HIDE_PYTHON  # noqa: E402
 
 from continuum_arm.fmu import builder, payload_slave, standalone  # noqa: E402
 from continuum_arm.payload import PayloadParameters  # noqa: E402

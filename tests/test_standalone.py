@@ -24,16 +24,14 @@ pytest.importorskip("pythonfmu")
 
 from fmpy.validation import validate_fmu  # noqa: E402
 from sanitized_fmu import unpack  # noqa: E402
-from test_fmu import FMI2_DISCARD, FMI2_ERROR, FMI2_OK, FMI2_WARNING, H, Instance  # noqa: E402
+from fmi_helpers import (CHECKER, CLEAN_ENV, FMI2_DISCARD, FMI2_ERROR, FMI2_OK, FMI2_WARNING, H,  # noqa: E402
+                         HIDE_PYTHON, Instance)
 
 from continuum_arm import ArmParameters, native  # noqa: E402
 from continuum_arm.fmu import builder, standalone  # noqa: E402
 from continuum_arm.scenarios import definitions, runner  # noqa: E402
 
 HERE = Path(__file__).resolve().parent
-CHECKER = Path(os.environ.get("FMU_CHECKER", HERE.parent.parent / "shared" / "tools" / "fmuchk" / "fmuCheck.linux64"))
-HIDE_PYTHON = HERE / "hide_python.sh"
-CLEAN_ENV = {"PATH": "/usr/bin:/bin", "LANG": "C.UTF-8"}
 TIP_TOL = 1e-9      # m, the two FMUs against each other (they are bitwise equal where the operations are)
 PLANAR_STOP = 4.0   # s of planar_bending (two pressure steps)
 IGNORED = ("generationTool", "generationDateAndTime", "guid")   # attributes that name the build

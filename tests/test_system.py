@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from test_hosts import _finish_host
+from fmi_helpers import finish_host
 
 from continuum_arm import hosts, payload, statics, system
 from continuum_arm.payload import PayloadParameters
@@ -90,7 +90,7 @@ def runs(system_fmus, tmp_path_factory) -> dict[tuple[str, str], dict[str, np.nd
 
     def finish() -> None:
         (engine, scenario), proc = running.pop(0)
-        out[engine, scenario] = _finish_host(proc, f"{engine} ({scenario})", root / f"{engine}_{scenario}")
+        out[engine, scenario] = finish_host(proc, f"{engine} ({scenario})", root / f"{engine}_{scenario}")
 
     for job in [(engine, scenario) for scenario in SCENARIOS for engine in ENGINES]:
         if len(running) == PARALLEL:
@@ -135,7 +135,7 @@ def pairs(pythonfmu_fmu, standalone_fmu, payload_fmus, tmp_path_factory) -> dict
     root = tmp_path_factory.mktemp("system_pairs")
     arms = {"pythonfmu": pythonfmu_fmu, "standalone": standalone_fmu}
     procs = {kind: _start("libcosim", "bend", (arm, payload_fmus[kind]), root / kind) for kind, arm in arms.items()}
-    return {kind: _finish_host(proc, f"libcosim, both FMUs {kind} (bend)", root / kind) for kind, proc in procs.items()}
+    return {kind: finish_host(proc, f"libcosim, both FMUs {kind} (bend)", root / kind) for kind, proc in procs.items()}
 
 
 def test_both_fmus_standalone_run_the_pythonfmu_pairs_trajectory_bitwise(pairs):

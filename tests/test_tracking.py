@@ -20,8 +20,7 @@ fmpy = pytest.importorskip("fmpy")
 
 from fmpy.fmi1 import FMICallException  # noqa: E402
 from requirements_of_hosts import ECOS_MISSING  # noqa: E402
-from test_fmu import FMI2_DISCARD, FMI2_ERROR, FMI2_OK, FMI2_WARNING, Instance  # noqa: E402
-from test_payload import CHECKER  # noqa: E402
+from fmi_helpers import CHECKER, FMI2_DISCARD, FMI2_ERROR, FMI2_OK, FMI2_WARNING, Instance  # noqa: E402
 
 from continuum_arm import control, statics, tracking  # noqa: E402
 from continuum_arm.actuation import BAR  # noqa: E402

@@ -16,7 +16,8 @@
  *   Case 2 (prior j, local k):  m a_j.Theta Ip_k + <U_j, Y_k>
  *   Case 3 (local j, k):  <S_jk, Theta^T Theta>
  * The task-frame derivatives keep the scheme exact for the non-orthogonal truncated modal rotation (see
- * README, "Where this departs"); the recursion runs in section coordinates w = (u, v, s), affine in q.
+ * docs/model.md, "Where this departs from the paper"); the recursion runs in section coordinates
+ * w = (u, v, s), affine in q.
  */
 #include "kernel.h"
 
@@ -507,7 +508,7 @@ static void coriolis_terms(ca_model *M, const tables_t *t, int P, double mi, con
 
 /* What the recursion reports of the section tips besides the dynamics; each pointer may be NULL. */
 typedef struct {
-    double *tips;   /* N x 3, Psi after each section's joint (DESIGN.md) */
+    double *tips;   /* N x 3, Psi after each section's joint (docs/design.md, Conventions) */
     double *R;      /* N x 9, the tip frames' rotation Theta there, row-major */
     double *J;      /* N x 3 x n, d tip_i / dq (zero beyond section i) */
     double *v;      /* N x 3, d tip_i / dt = J_i dq */

@@ -40,7 +40,7 @@ int32_t ca_forward_dynamics(ca_model *model, const double *q, const double *dq, 
 int32_t ca_terms(ca_model *model, const double *q, const double *dq, const double *F, double *M, double *G,
                  double *Cdq, double *elastic, double *tau_ext, double *tips, double *P_g);
 
-/* The section tips and their frames (DESIGN.md: after each joint), each output optional (NULL): tips
+/* The section tips and their frames (docs/design.md, Conventions: after each joint), each output optional (NULL): tips
  * (N x 3), R (N x 3 x 3, the rotation of the modal kinematics, row-major), J (N x 3 x n, d tip_i / dq),
  * v (N x 3, J_i dq; needs dq). Returns 0. */
 int32_t ca_tip_kinematics(ca_model *model, const double *q, const double *dq, double *tips, double *R, double *J,

@@ -35,7 +35,7 @@ test: $(STAMP)
 	        echo "make test: not root with apt-get, so not installed; the Ecos tests will be skipped"; \
 	    fi; \
 	fi
-	$(BIN)/python -m pytest
+	$(BIN)/python -m pytest -n auto --dist loadfile
 
 soak: $(STAMP)
 	$(BIN)/continuum-arm soak

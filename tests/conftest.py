@@ -191,8 +191,9 @@ def pytest_report_header(config):
 # ------------------------------------------------------------------------------------ background runs
 
 def pytest_collection_finish(session):
-    """Start the long 10-section rest run now, beside the rest of the suite, when its test is selected."""
-    if session.config.option.collectonly:
+    """Start the long 10-section rest run now, beside the rest of the suite, when its test is selected (not in
+    a worker of a parallel run, pytest-xdist's: there the test starts it, the other worker in parallel)."""
+    if session.config.option.collectonly or hasattr(session.config, "workerinput"):
         return
     if any(getattr(item, "originalname", item.name) == ten_sections_rest.TEST_NAME for item in session.items):
         folder = Path(tempfile.mkdtemp(prefix="continuum_arm_rest_"))

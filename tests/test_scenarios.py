@@ -432,11 +432,17 @@ def linearized_decay_rate(arm, q_star: np.ndarray) -> tuple[float, float]:
 
 
 @pytest.fixture(scope="module")
-def ten_sections_at_rest(request):
-    """The fmpy result of ten_sections over REST_HORIZON s, run in the background (conftest.py)."""
+def ten_sections_at_rest(request, tmp_path_factory):
+    """The fmpy result of ten_sections over REST_HORIZON s: run in the background since the suite started
+    (conftest.py), or, in a worker of a parallel run, started now (the other worker keeps the second core
+    busy)."""
     job = request.config.stash.get(ten_sections_rest.JOB, None)
-    assert job is not None, "the background run starts when the suite collects " + ten_sections_rest.TEST_NAME
-    return job.result(timeout=3600.0)
+    if job is None:
+        job = ten_sections_rest.Job(tmp_path_factory.mktemp("ten_sections_rest"))
+    try:
+        return job.result(timeout=3600.0)
+    finally:
+        job.stop()
 
 
 def test_ten_section_arm_comes_to_rest(ten_sections_at_rest, arms):

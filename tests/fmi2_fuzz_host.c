@@ -1,4 +1,4 @@
-/* A native FMI 2.0 host that tries to break the standalone FMU, for tests/test_standalone_hardened.py
+/* A native FMI 2.0 host that tries to break the standalone FMU, for tests/fmu/test_standalone_hardened.py
  * (compiled by the test, with the FMU's C sources, under AddressSanitizer and UndefinedBehaviorSanitizer).
  *
  * fmi2_fuzz_host BINARY RESOURCES OTHER_RESOURCES WORKDIR N_IN N_OUT N_PAR SEQUENCES CALLS SEED PARTS

@@ -1,4 +1,4 @@
-/* A minimal native FMI 2.0 co-simulation host for tests/test_native_hosts.py (compiled by the test).
+/* A minimal native FMI 2.0 co-simulation host for tests/hosts/test_native_hosts.py (compiled by the test).
  *
  * fmi2_host FMU_DIR MODEL_ID CYCLES STEPS STEP INPUT_VR INPUT_VALUE OUTPUT_VR
  *

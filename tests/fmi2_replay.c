@@ -1,4 +1,4 @@
-/* An FMI 2.0 co-simulation host that replays a script of calls, for tests/test_windows.py: the same
+/* An FMI 2.0 co-simulation host that replays a script of calls, for tests/fmu/test_windows.py: the same
  * source is compiled for Linux (cc) and for Windows (MinGW-w64, run under Wine), so that one script run
  * on binaries/linux64/<id>.so and on binaries/win64/<id>.dll gives two transcripts to compare.
  *

@@ -1,4 +1,4 @@
-/* A native FMI 2.0 host with threads, for tests/test_standalone_instances.py (compiled by the test):
+/* A native FMI 2.0 host with threads, for tests/fmu/test_standalone_instances.py (compiled by the test):
  * do instances of the standalone FMU share anything?
  *
  * fmi2_threads_host BINARY RESOURCE_URI INSTANCES STOP STEPS ALONE VR_P1 VR_P5 VR_P9 VR_TAU OUT_FIRST OUT_COUNT

@@ -14,7 +14,7 @@ from fmpy import extract, read_model_description
 from fmpy.fmi1 import FMICallException
 from fmpy.simulation import instantiate_fmu
 
-HERE = Path(__file__).resolve().parent
+TESTS_DIR = HERE = Path(__file__).resolve().parent   # tests/: the shared helpers, the C hosts among them
 FMI2_OK, FMI2_WARNING, FMI2_DISCARD, FMI2_ERROR, FMI2_FATAL = 0, 1, 2, 3, 4
 FMI2_LAST_SUCCESSFUL_TIME = 2  # fmi2StatusKind fmi2LastSuccessfulTime
 H = 1.0 / 30.0                 # s, the paper's 30 Hz output rate (Sec. 4.1), the default step

@@ -1,5 +1,5 @@
 #!/bin/sh
-# Run a command where no Python is reachable (tests/test_standalone.py): inside a mount namespace of its
+# Run a command where no Python is reachable (tests/fmu/test_standalone.py): inside a mount namespace of its
 # own (run this under `unshare -m`, as root), hide every Python installation, the virtual environments
 # given as arguments and every libpython under empty tmpfs mounts (or /dev/null for a file), prove that
 # no Python starts, then run the command.

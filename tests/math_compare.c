@@ -1,5 +1,5 @@
 /* native/platform_win_math.c (compiled for Linux with -DCA_MATH_TEST) against the GNU C library, for
- * tests/test_windows.py:
+ * tests/fmu/test_windows.py:
  *
  *   math_compare plain|fused|dispatch N
  *

@@ -10,7 +10,7 @@ returns their results in order:
 - any `concurrent.futures.Executor`.
 
 The simulation is deterministic (fixed-order compiled code, no threads inside), so a job gives bitwise the
-same result wherever it runs; tests/test_batch.py checks that for a local pool, a Dask `LocalCluster`
+same result wherever it runs; tests/end_to_end/test_batch.py checks that for a local pool, a Dask `LocalCluster`
 with threaded workers, a thread pool and this process.
 A job builds its `ContinuumArm` in the worker from plain data (a parameter dict), so nothing compiled or
 unpicklable travels; each thread of a worker keeps the arms of its last few parameter sets

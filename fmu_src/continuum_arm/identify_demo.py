@@ -7,7 +7,7 @@ prototype's values (Sec. 4.3 did this by hand, with real recordings).
 writes one data file per actuator (the paper's protocol: each actuator stepped on its own, here twice,
 to two pressures, 3.5 and 4.5 bar, so that A and K_min can be told apart), runs the fit as ``continuum-arm identify``
 does, writes its report and figure next to FITTED.json, and prints the estimates against the truth.
-`tests/test_identify.py` runs a smaller version of the same experiment.
+`tests/end_to_end/test_identify.py` runs a smaller version of the same experiment.
 """
 from __future__ import annotations
 

@@ -18,7 +18,7 @@ the others are drawn from a seeded generator (`hard_cases`). ``--strategy`` pick
 (`STRATEGIES`: the whole recordings at once, the continuation alone, or with jumps: the default);
 ``--local-cluster`` runs the simulations on a Dask `LocalCluster` of worker processes (one thread
 each); ``--figure`` writes `LOCAL_MINIMUM_CASE` fitted the whole way and the default way (`figure`).
-`tests/test_identify.py` runs `small_case`.
+`tests/end_to_end/test_identify.py` runs `small_case`.
 """
 from __future__ import annotations
 

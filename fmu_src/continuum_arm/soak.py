@@ -2,7 +2,7 @@
 
     continuum-arm soak [--hours H] [--cycles N] [--fmu PATH] [--json PATH]
 
-Too long for the test suite (tests/test_soak.py runs it tiny). Two parts, both through fmpy's
+Too long for the test suite (tests/end_to_end/test_soak.py runs it tiny). Two parts, both through fmpy's
 `FMU2Slave` in this process, on the prototype's FMU (built into a temporary folder unless --fmu):
 
 (a) Soak: the steps of the scenario `planar_bending` (Sec. 5.4: p[9] = 6 bar from 0 s,
@@ -24,7 +24,7 @@ Too long for the test suite (tests/test_soak.py runs it tiny). Two parts, both t
 Exit status 0 if everything held and the resident memory grew by at most RSS_BOUND_MB after the
 warm-up (WARMUP cycles), both from the warm-up sample to the last and as the least-squares slope per
 1000 cycles; 1 otherwise, with what failed. What the memory does (measured, fmpy and the C host of
-tests/test_native_hosts.py alike): the first ~100 cycles add ~0.1 MB each (the allocator's arenas,
+tests/hosts/test_native_hosts.py alike): the first ~100 cycles add ~0.1 MB each (the allocator's arenas,
 Python's caches; the C host's "0.1 MB a cycle" is this warm-up, over its first 100 cycles), then it
 grows by ~1 kB a cycle, steadily (1 MB per 1000 cycles, also over 5000), with +-1 MB of noise. That 1 kB
 is pythonfmu 0.7.0's: each fmi2Instantiate leaves one list of the slave class's MRO
@@ -59,7 +59,7 @@ SAMPLE = 50                # cycles between two RSS samples
 WARMUP = 100               # cycles, before the RSS baseline
 RSS_BOUND_MB = 10.0        # MB per 1000 cycles after the warm-up (module docstring)
 # m, the tips at the end of a cycle's steps against the second cycle's: the bound of the tips' deviation
-# from a tight-tolerance run (tests/test_simulation.py). Each cycle starts from where the last one's rest
+# from a tight-tolerance run (tests/model/test_simulation.py). Each cycle starts from where the last one's rest
 # left the arm, a few um from rest and still moving (dq ~ 14 mm/s after 3 s; it settles to 1e-6 m/s in
 # ~20 s), and the solver's steps differ with it: measured 1e-8 - 1e-7 m from cycle to cycle.
 DRIFT_BOUND = 1e-5

@@ -11,7 +11,7 @@
  * multiply-adds when the processor has FMA and AVX2 (or FMA4): so does this one (the *_fused variants).
  * hypot: C. F. Borges, "An Improved Algorithm for hypot(a, b)", arXiv:1904.09481 (2019), the correction
  * of sqrt(x^2 + y^2) without fused multiply-adds, as the GNU C library (2.35 and later) computes it.
- * tests/test_windows.py compiles this file for Linux and compares it with the C library, bitwise.
+ * tests/fmu/test_windows.py compiles this file for Linux and compares it with the C library, bitwise.
  */
 #include <math.h>
 #include <stdint.h>

@@ -33,7 +33,7 @@ TIME_EPS = 1e-9               # s, slack when comparing times
 # FMU solver tolerances of a `held` run: its rest is only as exact as they are. A pose dq from rest
 # leaves a force residual of ~5e5 N/m (the stiffness at l = 0) times dq. After the first planar step,
 # CVODE leaves 5e-4 N at the defaults (1e-6, 1e-9 m), 2.4e-4 N at atol 1e-10 m; atol 1e-11 m gives
-# <= 3.2e-5 N over the held scenarios of tests/test_scenarios.py (measured).
+# <= 3.2e-5 N over the held scenarios of tests/end_to_end/test_scenarios.py (measured).
 HELD_TOLERANCES = {"rtol": 1e-7, "atol": 1e-11}
 
 _INPUT_NAME = re.compile(r"^(tau|p)\[([0-9]+)\]$")

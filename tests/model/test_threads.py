@@ -1,7 +1,7 @@
 """A ContinuumArm used from two threads at once: the second thread is refused with an error naming the arm,
 the thread inside and what to do (native.ConcurrentUseError), never given numbers from a workspace that
 the other thread is writing; one thread after another is fine. (The batch layer gives each thread an arm
-of its own: tests/test_batch.py.)"""
+of its own: tests/end_to_end/test_batch.py.)"""
 from __future__ import annotations
 
 import threading

@@ -1,7 +1,7 @@
 """The standalone payload FMU (`continuum-arm build-payload --standalone`: native/payload_slave.c under
 native/fmi2.c, no Python at run time) against the pythonfmu payload FMU, through fmpy.
 
-What tests/test_payload.py runs on both FMUs (validation, the released mass against a tight numerical
+What tests/fmu/test_payload.py runs on both FMUs (validation, the released mass against a tight numerical
 solution, refusals naming the variable, the Compliance Checker) is not repeated here. Here: the two FMUs
 give the same numbers bitwise (they step with the same C propagator and the same operations) and the
 same refusals word for word; a state restored into a fresh instance steps on bitwise; damaged and
@@ -27,14 +27,13 @@ pytest.importorskip("pythonfmu")
 
 from fmpy.fmi1 import FMICallException  # noqa: E402
 from fmpy.simulation import instantiate_fmu  # noqa: E402
-from fmi_helpers import (CHECKER, CLEAN_ENV, FMI2_DISCARD, FMI2_ERROR, FMI2_OK, HIDE_PYTHON,  # noqa: E402
+from fmi_helpers import (CHECKER, CLEAN_ENV, FMI2_DISCARD, FMI2_ERROR, FMI2_OK, HIDE_PYTHON, TESTS_DIR,  # noqa: E402
                          PAYLOAD_STEP as H, PAYLOAD_WEIGHT_Z as WEIGHT_Z, Instance)
 from sanitized_fmu import unpack  # noqa: E402
 
 from continuum_arm.fmu import builder, payload_slave, standalone  # noqa: E402
 from continuum_arm.payload import PayloadParameters  # noqa: E402
 
-HERE = Path(__file__).resolve().parent
 RELEASED = {"mass0_at_rest": 0.0, "mass0.x": 0.004, "mass0.y": -0.002, "mass0.z": 0.43, "mass0.vy": 0.05}
 # Tip inputs that move (set before the step at that index): a master feeding the arm's tip in.
 TIP_INPUTS = {0: {"tip.vz": -0.02}, 40: {"tip.x": 0.01, "tip.vx": 0.3}, 90: {"tip.vx": -0.1, "tip.z": 0.47},
@@ -275,7 +274,7 @@ def test_the_checker_and_the_c_host_run_it_where_no_python_is_reachable(checker,
     np.testing.assert_allclose(force, WEIGHT_Z, rtol=0, atol=1e-12)
 
     host = tmp_path / "fmi2_host"
-    subprocess.run([builder.c_compiler(), "-O1", "-o", str(host), str(HERE / "fmi2_host.c"), "-ldl"], check=True)
+    subprocess.run([builder.c_compiler(), "-O1", "-o", str(host), str(TESTS_DIR / "fmi2_host.c"), "-ldl"], check=True)
     unpacked = unpack(payload_fmus["standalone"], tmp_path / "unpacked")
     vr = {v.name: k for k, v in enumerate(payload_slave.VARIABLES)}
     args = [str(host), str(unpacked), "Payload", "3", "40", repr(H), str(vr["tip.vz"]), "-0.05", str(vr["F.z"])]

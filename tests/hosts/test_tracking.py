@@ -2,7 +2,7 @@
 (native/controller_slave.c under fmi2.c) against an independent statement of its law, its refusals and
 its episode warnings, and the loop of the controller and arm FMUs connected by OSP libcosim and by Ecos.
 
-The loop runs once per engine, each in a Python process of its own (as in tests/test_system.py): 0.2 Hz,
+The loop runs once per engine, each in a Python process of its own (as in tests/hosts/test_system.py): 0.2 Hz,
 the fastest reported frequency, for the 8 s hold and two laps (18 s simulated, ~5 s each).
 """
 from __future__ import annotations
@@ -31,7 +31,7 @@ H = tracking.STEP
 LOOP_FREQUENCY = 0.2   # Hz
 LOOP_STOP = tracking.T_HOLD + 2 / LOOP_FREQUENCY   # s
 # Both engines are Jacobi-type fixed-step masters exchanging the same values at exact times (a power-of-two
-# step): the same trajectory up to the arm solver's rounding, as the payload system's (tests/test_system.py).
+# step): the same trajectory up to the arm solver's rounding, as the payload system's (tests/hosts/test_system.py).
 ENGINE_TOL = 1e-12     # m
 # After the first lap at 0.2 Hz (measured: RMS 0.064 mm, largest 0.11 mm): the issue's target, and a bound
 # near the measured figure, so that losing the inverse dynamics (4.1 mm) or the half-step lead (0.5 mm) fails.

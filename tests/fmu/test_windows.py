@@ -32,7 +32,8 @@ from continuum_arm import ArmParameters, cli, native  # noqa: E402
 from continuum_arm.fmu import builder, platforms, standalone  # noqa: E402
 from continuum_arm.scenarios import definitions  # noqa: E402
 
-HERE = Path(__file__).resolve().parent
+from fmi_helpers import TESTS_DIR  # noqa: E402
+
 TIP_TOL = 1e-9                # m, win64 against linux64
 H = 1.0 / 30.0                # s, the communication step
 PLANAR_STOP = 4.0             # s of planar_bending: two pressure steps
@@ -113,7 +114,7 @@ def hosts(tmp_path_factory) -> dict[str, Path]:
     """tests/fmi2_replay.c for linux64 (cc) and win64 (MinGW-w64), in a folder of their own."""
     _need_mingw()
     folder = tmp_path_factory.mktemp("hosts")
-    source = str(HERE / "fmi2_replay.c")
+    source = str(TESTS_DIR / "fmi2_replay.c")
     out = {"linux64": folder / "fmi2_replay", "win64": folder / "fmi2_replay.exe"}
     flags = ["-O1", "-std=gnu11", "-Wall", f"-I{standalone.fmi2_headers()}"]
     subprocess.run([builder.c_compiler(), *flags, "-o", str(out["linux64"]), source, "-ldl"], check=True)
@@ -240,7 +241,7 @@ def test_the_windows_exp_pow_and_hypot_are_the_c_librarys_bitwise(tmp_path):
     exe = tmp_path / "math_compare"
     flags = [f for f in standalone.CFLAGS if f not in ("-fPIC", "-shared", "-fvisibility=hidden")]
     subprocess.run([builder.c_compiler(), *flags, "-DCA_MATH_TEST", "-o", str(exe),
-                    str(standalone.NATIVE_DIR / "platform_win_math.c"), str(HERE / "math_compare.c"), "-lm"], check=True)
+                    str(standalone.NATIVE_DIR / "platform_win_math.c"), str(TESTS_DIR / "math_compare.c"), "-lm"], check=True)
     for variant, env in (("dispatch", {}), ("plain", {"GLIBC_TUNABLES": NO_FMA_GLIBC})):
         run = subprocess.run([str(exe), variant, str(MATH_SAMPLES)], capture_output=True, text=True,
                              env={"PATH": "/usr/bin:/bin", **env}, timeout=120)

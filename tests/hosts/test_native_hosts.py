@@ -38,11 +38,10 @@ from fmpy import simulate_fmu  # noqa: E402
 from continuum_arm import hosts, modal  # noqa: E402
 from continuum_arm.cli import main as cli_main  # noqa: E402
 from continuum_arm.fmu import builder  # noqa: E402
-from fmi_helpers import CHECKER, CLEAN_ENV, H  # noqa: E402
+from fmi_helpers import CHECKER, CLEAN_ENV, TESTS_DIR, H  # noqa: E402
 from requirements_of_hosts import ECOS_MISSING, requires_ecos  # noqa: E402
 
-HERE = Path(__file__).resolve().parent
-HOST_SOURCE = HERE / "fmi2_host.c"
+HOST_SOURCE = TESTS_DIR / "fmi2_host.c"
 DEBIAN_PYTHON = Path("/usr/bin/python3.11")
 STOP = 2.0              # s, checker runs
 CHECKER_RUNS = 20       # consecutive checker runs, each must exit 0

@@ -18,7 +18,7 @@ from pathlib import Path
 
 import pytest
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 NOT_SOURCES = (".venv", ".git", "build", "results", "__pycache__", "*.egg-info", "*.so", ".pytest_cache")
 TIMEOUT = 300  # s, for one command
 STOP = 0.5     # s simulated by each run

@@ -175,7 +175,7 @@ def test_the_arm_bends_in_the_plane_of_the_scenario(planar_runs):
 
 def test_ecos_executable_is_made_executable_and_needs_no_environment():
     """ecospy installs `ecos` without the execute bit; hosts sets it. No environment is prepared for it:
-    the FMU's loader starts the Python the FMU was built for (tests/test_native_hosts.py)."""
+    the FMU's loader starts the Python the FMU was built for (tests/hosts/test_native_hosts.py)."""
     program = hosts.ecos_executable()
     assert program.name == "ecos" and os.access(program, os.X_OK)
     assert program.stat().st_mode & stat.S_IXUSR

@@ -1,6 +1,6 @@
 """The arm and the payload as one system, connected by the engines: OSP libcosim and Ecos (continuum_arm.system).
 
-Every engine runs in a Python process of its own, as in tests/test_hosts.py (an engine that crashes then
+Every engine runs in a Python process of its own, as in tests/hosts/test_hosts.py (an engine that crashes then
 fails one test with its output); those processes import this checkout's `continuum_arm` before they load
 the FMUs, so both slaves run this checkout's code.
 

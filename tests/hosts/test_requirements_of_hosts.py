@@ -15,7 +15,7 @@ import pytest
 
 import requirements_of_hosts as req
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 
 LDCONFIG_WITH_TBB = """\
 1234 libs found in cache `/etc/ld.so.cache'
@@ -106,7 +106,7 @@ def test_make_n_shows_the_install_then_the_suite(tmp_path):
                          capture_output=True, text=True, timeout=60).stdout
     assert "tests/requirements_of_hosts.py" in out, out
     assert ("apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq libtbb12" in out), out
-    assert out.strip().endswith("-m pytest"), out
+    assert out.strip().endswith("-m pytest -n auto --dist loadfile"), out
 
 
 @pytest.fixture
@@ -152,7 +152,7 @@ def test_make_test_installs_tbb_as_root_with_apt_and_checks_again(make_test):
                      "apt-get update -qq DEBIAN_FRONTEND=",
                      "apt-get install -y -qq libtbb12 DEBIAN_FRONTEND=noninteractive",
                      "python tests/requirements_of_hosts.py",
-                     "python -m pytest"], calls
+                     "python -m pytest -n auto --dist loadfile"], calls
 
 
 def test_make_test_as_root_installs_tbb_and_then_runs_everything(make_test):
@@ -162,24 +162,24 @@ def test_make_test_as_root_installs_tbb_and_then_runs_everything(make_test):
                      "apt-get update -qq DEBIAN_FRONTEND=",
                      "apt-get install -y -qq libtbb12 DEBIAN_FRONTEND=noninteractive",
                      "python tests/requirements_of_hosts.py",
-                     "python -m pytest"], calls
+                     "python -m pytest -n auto --dist loadfile"], calls
 
 
 def test_make_test_runs_the_suite_when_apt_fails(make_test):
     code, out, calls = make_test(check_rc=1, uid=0, apt_rc=100)
     assert code == 0 and "apt-get failed; the Ecos tests will be skipped" in out, out
     assert calls == ["python tests/requirements_of_hosts.py", "apt-get update -qq DEBIAN_FRONTEND=",
-                     "python -m pytest"], calls  # update failed: no install, no second check
+                     "python -m pytest -n auto --dist loadfile"], calls  # update failed: no install, no second check
 
 
 @pytest.mark.parametrize("uid, with_apt", [(1000, True), (0, False)])
 def test_make_test_without_root_or_apt_runs_the_suite_without_installing(make_test, uid, with_apt):
     code, out, calls = make_test(check_rc=1, uid=uid, with_apt=with_apt)
     assert code == 0 and "not root with apt-get" in out and "check: missing" in out, out
-    assert calls == ["python tests/requirements_of_hosts.py", "python -m pytest"], calls
+    assert calls == ["python tests/requirements_of_hosts.py", "python -m pytest -n auto --dist loadfile"], calls
 
 
 def test_make_test_with_tbb_present_installs_nothing_and_keeps_pytests_status(make_test):
     code, out, calls = make_test(check_rc=0, uid=0, pytest_rc=3)
-    assert calls == ["python tests/requirements_of_hosts.py", "python -m pytest"], calls
+    assert calls == ["python tests/requirements_of_hosts.py", "python -m pytest -n auto --dist loadfile"], calls
     assert code != 0, out  # the suite's failure is make's

@@ -25,13 +25,12 @@ pytest.importorskip("pythonfmu")
 from fmpy.validation import validate_fmu  # noqa: E402
 from sanitized_fmu import unpack  # noqa: E402
 from fmi_helpers import (CHECKER, CLEAN_ENV, FMI2_DISCARD, FMI2_ERROR, FMI2_OK, FMI2_WARNING, H,  # noqa: E402
-                         HIDE_PYTHON, Instance)
+                         HIDE_PYTHON, TESTS_DIR, Instance)
 
 from continuum_arm import ArmParameters, native  # noqa: E402
 from continuum_arm.fmu import builder, standalone  # noqa: E402
 from continuum_arm.scenarios import definitions, runner  # noqa: E402
 
-HERE = Path(__file__).resolve().parent
 TIP_TOL = 1e-9      # m, the two FMUs against each other (they are bitwise equal where the operations are)
 PLANAR_STOP = 4.0   # s of planar_bending (two pressure steps)
 IGNORED = ("generationTool", "generationDateAndTime", "guid")   # attributes that name the build
@@ -320,7 +319,7 @@ def test_the_checker_and_the_c_host_run_it_where_no_python_is_reachable(checker,
     assert "hide_python: no Python starts here" in run.stdout, run.stdout[-3000:] + run.stderr[-3000:]
     _assert_clean(run)
     host = tmp_path / "fmi2_host"
-    subprocess.run([builder.c_compiler(), "-O1", "-o", str(host), str(HERE / "fmi2_host.c"), "-ldl"], check=True)
+    subprocess.run([builder.c_compiler(), "-O1", "-o", str(host), str(TESTS_DIR / "fmi2_host.c"), "-ldl"], check=True)
     unpacked = unpack(fmus["standalone"], tmp_path / "unpacked")
     vr = native.Slave(standalone.model_file(ArmParameters.prototype())).vr
     args = [str(host), str(unpacked), "ContinuumArm", "3", "30", repr(H), str(vr["p[9]"]), "6.0", str(vr["tip[3].x"])]

@@ -199,7 +199,7 @@ def pytest_collection_finish(session):
         session.config.stash[ten_sections_rest.JOB] = ten_sections_rest.Job(folder)
 
 
-# pythonfmu 0.7.0 can corrupt the heap when a Python process that ran FMUs finalizes (README, "Known
+# pythonfmu 0.7.0 can corrupt the heap when a Python process that ran FMUs finalizes (docs/reliability.md, "Known
 # issues"): seen as an abort at exit after every test had passed. The suite tests the FMU, not the
 # interpreter's teardown, so once pytest has printed its summary the process leaves with pytest's own
 # exit status and without finalization.

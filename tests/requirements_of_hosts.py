@@ -63,7 +63,7 @@ def tbb_missing(cache=_RUN_LDCONFIG, ld_library_path: str | None = None) -> str 
         return None
     where = "ldconfig -p" if cache is not None else "LD_LIBRARY_PATH (no ldconfig on this machine)"
     return (f"Ecos needs Intel TBB, {TBB}, which {where} does not list: install it with `sudo {INSTALL}` "
-            f"(Debian/Ubuntu; `make test` does this when run as root), see README, \"Use in other FMI tools\"")
+            f"(Debian/Ubuntu; `make test` does this when run as root), see docs/hosts.md")
 
 
 def ecos_missing(cache=_RUN_LDCONFIG, ld_library_path: str | None = None) -> str | None:

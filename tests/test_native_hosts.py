@@ -186,7 +186,7 @@ def test_checker_simulates_the_fmu_in_a_clean_environment(checker, build_arm_fmu
     reference = _fmpy_reference(fmu, STOP, H, tips)
     assert len(reference) == n + 1
     for name in tips:
-        # The FMU's trajectory does not depend on the communication step (README), so the checker's
+        # The FMU's trajectory does not depend on the communication step (docs/fmu.md), so the checker's
         # rounded step (its time is a running sum) gives the same tips as fmpy's exact grid.
         np.testing.assert_allclose(data[:, header.index(name)], reference[name], rtol=0, atol=1e-9, err_msg=name)
     sag = data[-1, header.index(f"tip[{n_sections}].z")] - data[0, header.index(f"tip[{n_sections}].z")]

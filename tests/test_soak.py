@@ -1,7 +1,7 @@
 """`python -m continuum_arm.soak` (`make soak`) run tiny, so that its code path is tested in the suite.
 
 The full run (an hour of simulated time, 1000 churn cycles: about 2.5 min) is `make soak`; its figures
-are in the README. Here: 60 s simulated (4 cycles of planar_bending and its rest) and 20 churn cycles,
+are in docs/reliability.md. Here: 60 s simulated (4 cycles of planar_bending and its rest) and 20 churn cycles,
 a refused doStep failing the run, and the verdict on the resident memory on made-up samples.
 """
 from __future__ import annotations

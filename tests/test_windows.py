@@ -215,7 +215,7 @@ def test_the_fmu_validates_and_lists_both_platforms(fmu):
 
 def test_the_dll_needs_only_windows_and_ships_its_sundials(unpacked):
     """The DLL imports kernel32 and msvcrt only (SUNDIALS delay-loaded), exports the fmi2 functions only;
-    the SUNDIALS DLLs are beside it; what they need beyond is Microsoft's C run time (README)."""
+    the SUNDIALS DLLs are beside it; what they need beyond is Microsoft's C run time (docs/hosts.md)."""
     folder = unpacked / "binaries" / "win64"
     dll = folder / "ContinuumArm.dll"
     assert {name.lower() for name in platforms.dll_imports(dll)} <= platforms.SYSTEM_DLLS

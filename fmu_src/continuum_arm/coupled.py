@@ -1,4 +1,4 @@
-"""The arm and a payload in one ODE: the monolithic reference of the two-FMU system (issue 12).
+"""The arm and a payload in one ODE: the monolithic reference of the two-FMU system.
 
 The payload (`continuum_arm.payload`: a point mass on a spring-damper hanging from a section tip) pushes
 on that tip with F(q, dq, x_m, v_m); the arm takes it as a tip force (Eq. 58 with tau_ext = J_i^T F),

@@ -239,7 +239,7 @@ def reset_fmpy_logger() -> None:
     """Point fmpy's logger proxy back at fmpy's own printer. fmpy (0.3.x) keeps one global target for it:
     the ctypes thunk of the last logger given to `simulate_fmu(logger=...)` or `instantiate_fmu`, which
     dies with that call; an FMU on fmpy's default callbacks that logs later would call it and crash the
-    process (README, "Known issues"). Call it after a run with a logger of one's own."""
+    process (docs/reliability.md, "Known issues"). Call it after a run with a logger of one's own."""
     from ctypes import byref
 
     from fmpy.fmi2 import fmi2CallbackFunctions, fmi2CallbackLoggerTYPE, printLogMessage

@@ -1,4 +1,4 @@
-"""A point mass hanging from the arm's tip on a linear spring-damper (issue 12): parameters and equations.
+"""A point mass hanging from the arm's tip on a linear spring-damper: parameters and equations.
 
 The payload's equations: a monolithic simulation (arm and mass in one ODE) uses `tip_force` and
 `mass_acceleration`; `step_held` is the exact step of the payload FMUs, whose slave (native/payload_slave.c)
@@ -29,7 +29,7 @@ __all__ = ["PayloadParameters", "mass_acceleration", "rest_position", "spring_of
 
 @dataclass(frozen=True)
 class PayloadParameters:
-    """The payload of issue 12: a 50 g mass on a spring-damper (omega = sqrt(k/m) = 44.7 rad/s, damping
+    """The example payload: a 50 g mass on a spring-damper (omega = sqrt(k/m) = 44.7 rad/s, damping
     ratio c / (2 sqrt(k m)) = 0.2), under the arm's gravity."""
 
     m: float = 0.05            # kg, the 50 g mass of the issue

@@ -444,7 +444,7 @@ def main(argv=None) -> int:
 
 if __name__ == "__main__":
     code = main()
-    # pythonfmu 0.7.0 can corrupt the heap when a process that ran FMUs finalizes (README, "Known
+    # pythonfmu 0.7.0 can corrupt the heap when a process that ran FMUs finalizes (docs/reliability.md, "Known
     # issues"; tests/conftest.py): leave with the status, without finalization.
     sys.stdout.flush()
     sys.stderr.flush()

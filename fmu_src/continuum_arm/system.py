@@ -1,6 +1,6 @@
 """Two-FMU systems run by co-simulation engines: the arm with the payload hanging from a section's tip.
 
-The engines connect the FMUs themselves (issue 12, item 4), no Python loop copies values between them:
+The engines connect the FMUs themselves, no Python loop copies values between them:
 OSP libcosim with `CosimExecution.connect_real_variables` (`run_system_libcosim`), Ecos with
 `EcosSimulationStructure.make_real_connection` (`run_system_ecos`). One table, `connections`, lists
 what is connected, for both:
@@ -117,7 +117,7 @@ class _System:
                 found = kinds[instance].get(name)
                 if found != causality:
                     problems.append(f"{files[instance]}: {name} is {'missing' if found is None else 'a ' + found}, "
-                                    f"expected an {causality} of the {instance} FMU (issue 12's coupling ports)")
+                                    f"expected an {causality} of the {instance} FMU (its coupling ports)")
         if problems:
             raise ValueError("the FMUs cannot be connected:\n  " + "\n  ".join(problems))
         connected = {inp for _, _, dst, inp in links if dst == ARM}

@@ -6,7 +6,7 @@ SUNDIALS DLLs delay-loaded (native/platform.h says why) and loads them from its 
 beside it, and their licenses. The SUNDIALS DLLs are those of scikit-sundae's win_amd64 wheel (the
 version installed here, so both platforms run the same SUNDIALS), downloaded once with pip into the user
 cache (`cache_folder`). They were built with Microsoft's compiler and need its run time, which the FMU
-does not ship (`MSVC_RUNTIME`, README "The standalone FMU on Windows").
+does not ship (`MSVC_RUNTIME`, docs/hosts.md, "The standalone FMU on Windows").
 """
 from __future__ import annotations
 

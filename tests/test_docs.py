@@ -43,6 +43,7 @@ USER_FILES = {
     "my_arm.json": 'ArmParameters.prototype().save("my_arm.json")',
 }
 OPTION = re.compile(r"^--?[A-Za-z][\w-]*")
+ISSUE = re.compile(r"\b(?:issues?|PR)\s*#?\d+", re.IGNORECASE)
 
 
 @dataclass(frozen=True)
@@ -291,20 +292,24 @@ def test_the_readme_links_into_the_docs_and_every_link_resolves():
 
 @pytest.mark.parametrize("page", PAGES, ids=lambda p: str(p.relative_to(REPO)))
 def test_no_page_cites_an_issue_number(page):
-    cited = re.findall(r"\b(?:issue|issues|PR)\s*#?\d+", page.read_text(encoding="utf-8"), re.IGNORECASE)
+    cited = ISSUE.findall(page.read_text(encoding="utf-8"))
     assert not cited, f"{page.relative_to(REPO)} cites {cited}"
 
 
 def test_the_site_builds_strictly(tmp_path):
     mkdocs = Path(sys.executable).parent / "mkdocs"
     if not mkdocs.exists():
-        pytest.skip("mkdocs is not installed: pip install -e '.[docs]' (make docs does this)")
+        why = "mkdocs is not installed: pip install -e '.[docs]' (make docs does this; so does .ci/run)"
+        pytest.fail(why) if os.environ.get("CI") else pytest.skip(why)
     run = subprocess.run([str(mkdocs), "build", "--strict", "--site-dir", str(tmp_path / "site")], cwd=REPO,
                          capture_output=True, text=True, timeout=300, env=dict(os.environ, NO_MKDOCS_2_WARNING="1"))
     assert run.returncode == 0, f"mkdocs build --strict failed:\n{run.stderr[-6000:]}"
     fmu_page = (tmp_path / "site" / "fmu.html").read_text(encoding="utf-8")
     assert "<code>section[3].lmax</code>" in fmu_page and "continuum_arm.arm.ContinuumArm" in \
         (tmp_path / "site" / "api" / "model.html").read_text(encoding="utf-8")
+    for page in (tmp_path / "site").rglob("*.html"):   # the API pages too: the docstrings cite none either
+        cited = ISSUE.findall(page.read_text(encoding="utf-8"))
+        assert not cited, f"{page.relative_to(tmp_path / 'site')} cites {cited}"
 
 
 def write_tables() -> None:

@@ -19,6 +19,9 @@ theme:
     scheme: default
     primary: indigo
 
+extra_css:
+  - stylesheets/extra.css
+
 markdown_extensions:
   - admonition
   - attr_list
@@ -52,9 +55,6 @@ validation:
   absolute_links: warn
   unrecognized_links: warn
   anchors: warn
-
-not_in_nav: |
-  /screenshots/*
 
 nav:
   - Home: index.md

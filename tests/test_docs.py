@@ -308,8 +308,9 @@ def test_the_site_builds_strictly(tmp_path):
     assert "<code>section[3].lmax</code>" in fmu_page and "continuum_arm.arm.ContinuumArm" in \
         (tmp_path / "site" / "api" / "model.html").read_text(encoding="utf-8")
     for page in (tmp_path / "site").rglob("*.html"):   # the API pages too: the docstrings cite none either
-        cited = ISSUE.findall(page.read_text(encoding="utf-8"))
-        assert not cited, f"{page.relative_to(tmp_path / 'site')} cites {cited}"
+        text = page.read_text(encoding="utf-8")
+        cited = ISSUE.findall(text) + re.findall(r"\bDESIGN\.md", text)
+        assert not cited, f"{page.relative_to(tmp_path / 'site')} cites {cited} (the design is docs/design.md)"
 
 
 def write_tables() -> None:

@@ -15,7 +15,7 @@ term's own magnitude:
   forward kinematics, complex-step Jacobians);
 - C dq (Eq. 9): the Christoffel form built here from `brute_force.mass_matrix_derivatives` (central
   differences of the brute-force M);
-- G^e = K(l) l (Eq. 56 with Sec. 4.3): the tanh law of DESIGN.md written out with numpy;
+- G^e = K(l) l (Eq. 56 with Sec. 4.3): the tanh law of docs/design.md written out with numpy;
 - D dq (Eq. 58): D_i of each section on its three actuators;
 - forward_dynamics (Eq. 58): the residual of the EoM with the oracles above, bounded by a fraction of
   the smallest term;

@@ -1,7 +1,7 @@
 """Tests of the kinematics: curve parameters and HTM (Appendix A.1), modal HTM (A.2), Eq. 2 and 57.
 
 Figures: Fig. 5 (curve parameters), Sec. 4.3 / 6.1 (order-11 tip error of about 1 % of 0.474 m,
-0.0043 m maximum).  Conventions: DESIGN.md (T^J after every section, tips after their connector).
+0.0043 m maximum).  Conventions: docs/design.md (T^J after every section, tips after their connector).
 """
 from __future__ import annotations
 
@@ -14,7 +14,7 @@ import sympy as sp
 
 from continuum_arm import ArmParameters, kinematics, symbolic
 
-L_TOTAL = 0.474            # m, straight prototype length 3 (0.15 + 0.008) (DESIGN.md)
+L_TOTAL = 0.474            # m, straight prototype length 3 (0.15 + 0.008) (docs/design.md)
 ONE_PERCENT = 0.01 * L_TOTAL
 PAPER_MAX_ERROR = 0.0043   # m, Sec. 4.3
 ACCEPTED_ERROR = 0.005     # m, Sec. 4.3: "an absolute position error of 0.005 m ... was considered acceptable"
@@ -43,7 +43,7 @@ def htm(R, p):
 
 
 def curve_parametric_literal(q_i, xi, r, L0):
-    """Eq. A.1 entry by entry, cos/sin(theta) from DESIGN.md (the quadrant-correct arctan of A.1)."""
+    """Eq. A.1 entry by entry, cos/sin(theta) from docs/design.md (the quadrant-correct arctan of A.1)."""
     l1, l2, l3 = q_i
     root = math.sqrt(l1**2 + l2**2 + l3**2 - l1 * l2 - l1 * l3 - l2 * l3)
     lam = (3 * L0 + l1 + l2 + l3) * r / (2 * root)

@@ -45,7 +45,7 @@ def test_prototype_values_match_the_paper():
     assert arm.Kmax == 1e6
     assert arm.mu == 2000.0
     assert arm.pressure_rate == 12.5  # Sec. 5.1
-    # The straight prototype is 3 * (0.15 + 0.008) = 0.474 m long (DESIGN.md, Sec. 4.3).
+    # The straight prototype is 3 * (0.15 + 0.008) = 0.474 m long (docs/design.md, Sec. 4.3).
     assert sum(s.L0 + s.joint_offset for s in arm.sections) == pytest.approx(0.474, rel=1e-12)
 
 

@@ -1,7 +1,7 @@
 """Tests of continuum_arm.symbolic and the table cache of continuum_arm.modal.
 
 Paper: Appendix A.2 (the order-11 modal HTM, transcribed independently in conftest.printed_a2_entries),
-Appendix A.1 (the curve it is expanded from), DESIGN.md "Modal order" and "Curve parameters".
+Appendix A.1 (the curve it is expanded from), docs/design.md "Modal order" and "Curve parameters".
 """
 from __future__ import annotations
 
@@ -43,7 +43,7 @@ def taylor_of_a1():
     """Appendix A.1 expanded independently: the entries of Eq. A.1 with the truncated series of order 11.
 
     cos(theta) = -A2 / (2 sqrt A1), sin(theta) = -sqrt(3) A3 / (2 sqrt A1), lambda = A4 r / (2 sqrt A1),
-    x = xi phi = xi 2 sqrt(A1) / (3 r); cos x to x^10, sin x to x^9 (degree < 11, DESIGN.md).
+    x = xi phi = xi 2 sqrt(A1) / (3 r); cos x to x^10, sin x to x^9 (degree < 11, docs/design.md).
     """
     root = sp.sqrt(A1)
     c, s_ = -A2 / (2 * root), -SQRT3 * A3 / (2 * root)
@@ -120,7 +120,7 @@ def test_modal_section_htm_has_the_printed_symmetries():
 
 @pytest.mark.parametrize("order, cos_degree, sin_degree", [(3, 2, 1), (4, 2, 3), (11, 10, 9), (12, 10, 11)])
 def test_truncation_keeps_degrees_below_the_order(order, cos_degree, sin_degree):
-    """DESIGN.md: order n keeps every term of degree < n of cos x and sin x."""
+    """docs/design.md: order n keeps every term of degree < n of cos x and sin x."""
     x = sp.Symbol("x")
     cos_x, sin_x = symbolic.truncated_cos_sin(x, order)
     assert sp.Poly(cos_x, x).degree() == cos_degree

@@ -50,7 +50,7 @@ def test_tip_velocities_are_the_jacobians_times_dq(case):
 
 
 def test_tip_frames_are_the_slice_frames_at_xi_1_after_their_joint(case):
-    """R_i = Theta_i(1) R^J_i (DESIGN.md), from the vectorised Eq. 2 and the joint transforms of Eq. 57."""
+    """R_i = Theta_i(1) R^J_i (docs/design.md), from the vectorised Eq. 2 and the joint transforms of Eq. 57."""
     arm, q, _, _ = case
     R = arm.tip_frames(q)
     for i, TJ in enumerate(kinematics.joint_transforms(arm.params)):

@@ -1,6 +1,6 @@
 """Actuation: the tanh stiffness law, the elastic force, pressure to force and the pressure rate limiter.
 
-Layer "actuation" of DESIGN.md; it depends only on the conventions of `parameters`.
+Layer "actuation" of docs/design.md; it depends only on the conventions of `parameters`.
 Paper (Godage et al., IJRR 2016) sections covered:
 
 - Sec. 4.3: the smooth stiffness law K(l) that emulates the actuators' mechanical length limits, and the
@@ -29,7 +29,7 @@ __all__ = [
 ]
 
 EXP_MAX = 700.0  # largest argument passed to exp (exp(700) ~ 1e304, below the float64 overflow)
-BAR = 1e5  # Pa per bar; the FMU's pressure inputs are gauge pressures in bar (DESIGN.md).
+BAR = 1e5  # Pa per bar; the FMU's pressure inputs are gauge pressures in bar (docs/design.md).
 
 
 def stiffness_law(l: ArrayLike, Kmin: ArrayLike, Kmax: ArrayLike, mu: ArrayLike, lmin: ArrayLike,

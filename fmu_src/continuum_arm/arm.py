@@ -112,7 +112,7 @@ class ContinuumArm:
 
     def tip_frames(self, q) -> np.ndarray:
         """The section tips' frame rotations (N, 3, 3) in the task frame, as the modal kinematics give them
-        (Theta of prod_{k<=i} T_k(1) T_k^J, DESIGN.md): orthogonal only up to the truncation of the series."""
+        (Theta of prod_{k<=i} T_k(1) T_k^J, docs/design.md): orthogonal only up to the truncation of the series."""
         return self._model.tip_kinematics(np.ascontiguousarray(self._vector(q, "q")))["R"]
 
     def tip_velocities(self, q, dq) -> np.ndarray:

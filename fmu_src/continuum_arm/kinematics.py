@@ -1,6 +1,6 @@
 """Section and arm kinematics: curve-parametric HTM (Appendix A.1), modal HTM (Appendix A.2), Eq. 2 and 57.
 
-Frames follow DESIGN.md: the slice frame of section i at xi is prod_{k<i} (T_k(1) T_k^J) T_i(xi), and
+Frames follow docs/design.md: the slice frame of section i at xi is prod_{k<i} (T_k(1) T_k^J) T_i(xi), and
 section tip i is the origin of prod_{k<=i} (T_k(1) T_k^J), the base of section i + 1.
 """
 from __future__ import annotations
@@ -14,7 +14,7 @@ SQRT3 = np.sqrt(3.0)
 
 
 def section_map(r: float, L0: float) -> tuple[np.ndarray, np.ndarray]:
-    """(B, c) with w = B q_i + c = (phi cos theta, phi sin theta, lambda phi) (DESIGN.md, Appendix A.1).
+    """(B, c) with w = B q_i + c = (phi cos theta, phi sin theta, lambda phi) (docs/design.md, Appendix A.1).
 
     u = -A2 / (3 r), v = -A3 / (sqrt(3) r), s = A4 / 3 with A2 = 2 l1 - l2 - l3, A3 = l2 - l3,
     A4 = 3 L0 + l1 + l2 + l3 (Appendix A.2).

@@ -1,6 +1,6 @@
 """Section and arm parameters, the paper's prototype, JSON load/save and validation.
 
-Layer "parameters" of DESIGN.md; it depends on nothing else in the package.
+Layer "parameters" of docs/design.md; it depends on nothing else in the package.
 Paper (Godage et al., IJRR 2016) sections covered:
 
 - Sec. 2.1: section geometry (L_i0, r_i, three actuators 2 pi/3 apart).
@@ -49,7 +49,7 @@ __all__ = [
 # (`SectionParameters.area`), to be identified for a real arm.
 A_DEFAULT = 2.8e-4  # m^2, effective area of one actuator (assumption, see above)
 
-MIN_ORDER = 3  # Lowest modal order: keeps the first bending terms (cos x to x^2, sin x to x), DESIGN.md.
+MIN_ORDER = 3  # Lowest modal order: keeps the first bending terms (cos x to x^2, sin x to x), docs/design.md.
 DEFAULT_ORDER = 11  # Sec. 4.3: order 11 gives a 0.0043 m maximum tip error on the prototype.
 
 # The paper's prototype arm; the source of each value is given at its right.
@@ -68,7 +68,7 @@ PROTOTYPE_KMAX = 1e6  # N/m, Sec. 4.3: K_max, stiffness beyond the length limits
 PROTOTYPE_MU = 2000.0  # 1/m, Sec. 4.3: mu, rate of stiffness variation at the limits
 PROTOTYPE_PRESSURE_RATE = 12.5  # bar/s, Sec. 5.1: pressure steps are rate limited to 12.5 bar/s
 
-# Gravity in the task frame {O}: Eq. 24-25 read literally, against the arm's Z axis (DESIGN.md).
+# Gravity in the task frame {O}: Eq. 24-25 read literally, against the arm's Z axis (docs/design.md).
 DEFAULT_GRAVITY = (0.0, 0.0, -PROTOTYPE_G)
 
 N_ACTUATORS = 3  # Sec. 2.1: three actuators per section
@@ -206,7 +206,7 @@ class SectionParameters:
             values[name] = _check_number(name, raw, rule, unit, problems)
         if self.Ixx is None:
             m, r = values["m"], values["r"]
-            # ASSUMPTION (DESIGN.md): slice mass on the actuator circle, Ixx = m r^2 / 2.
+            # ASSUMPTION (docs/design.md): slice mass on the actuator circle, Ixx = m r^2 / 2.
             values["Ixx"] = None if m is None or r is None else m * r**2 / 2.0
         lmin, lmax = values["lmin"], values["lmax"]
         if lmin is not None and lmax is not None and not lmin < lmax:
@@ -275,7 +275,7 @@ class ArmParameters:
     """Parameters of a multisection arm: its sections (base first) and what they share.
 
     sections: the sections, section 1 (at the base) first; lists are accepted.
-    gravity: gravity vector g in the task frame {O} (m/s^2); default (0, 0, -9.81), DESIGN.md.
+    gravity: gravity vector g in the task frame {O} (m/s^2); default (0, 0, -9.81), docs/design.md.
     Kmax: stiffness K_max added beyond the length limits (N/m), Sec. 4.3.
     mu: rate mu of the stiffness variation at the limits (1/m), Sec. 4.3.
     pressure_rate: rate limit of the pressure commands (bar/s), Sec. 5.1; 0 means no limit.
@@ -460,7 +460,7 @@ def _arm_problems(arm: Any, problems: list[str]) -> dict[str, Any]:
 def check_order(order: Any) -> int:
     """Return the modal order as an int; raise ValueError unless it is an integer >= MIN_ORDER.
 
-    The order n keeps every Taylor term of degree < n in the bending angle (DESIGN.md, Sec. 4.3).
+    The order n keeps every Taylor term of degree < n in the bending angle (docs/design.md, Sec. 4.3).
     """
     if isinstance(order, (bool, np.bool_)) or not isinstance(order, (int, np.integer)) or order < MIN_ORDER:
         raise ValueError(f"order = {_show(order)}: expected an integer >= {MIN_ORDER}")

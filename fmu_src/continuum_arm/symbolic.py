@@ -4,14 +4,14 @@ Paper sections: Appendix A.2 (modal HTM), Sec. 3.2-3.4 (the integrals of Eq. 41-
 Algebraic Identities 1-3 bring together), Appendix A.1 (the curve from which it is expanded).
 
 Coordinates.  A section's curve depends on q_i only through three numbers that are linear in q_i
-(DESIGN.md, "Curve parameters"):
+(docs/design.md, "Curve parameters"):
 
     u = phi cos(theta) = -A2 / (3 r),   v = phi sin(theta) = -A3 / (sqrt(3) r),   s = lambda phi = A4 / 3
 
 so every entry of the modal HTM is a polynomial in (xi, u, v, s), with no r or L0 in it: they enter
 through the linear map q_i -> (u, v, s) alone, which keeps sections of any L0 and r exact.  With the
 bending angle x = xi phi, x^2 = xi^2 (u^2 + v^2), and the truncated series C(x) ~ cos x, S(x) ~ sin x
-of order n (DESIGN.md, "Modal order"):
+of order n (docs/design.md, "Modal order"):
 
     R = [[1 - u^2 xi^2 F1, -u v xi^2 F1, u xi F2], [-u v xi^2 F1, 1 - v^2 xi^2 F1, v xi F2],
          [-u xi F2, -v xi F2, C]],      p = s xi [u xi F1, v xi F1, F2]
@@ -65,7 +65,7 @@ TABLES = {
 
 
 def truncated_cos_sin(x: sp.Expr, order: int) -> tuple[sp.Expr, sp.Expr]:
-    """Taylor polynomials of cos x and sin x keeping the terms of degree < order (DESIGN.md)."""
+    """Taylor polynomials of cos x and sin x keeping the terms of degree < order (docs/design.md)."""
     cos_x = sum((-1) ** (k // 2) * x**k / sp.factorial(k) for k in range(0, order, 2))
     sin_x = sum((-1) ** (k // 2) * x**k / sp.factorial(k) for k in range(1, order, 2))
     return sp.expand(cos_x), sp.expand(sin_x)

@@ -1,4 +1,4 @@
-"""The FMU layer (DESIGN.md): the FMI 2.0 co-simulation slave and its builder.
+"""The FMU layer (docs/design.md): the FMI 2.0 co-simulation slave and its builder.
 
 - `variables`: the table of every FMU variable of the arm, the single source of truth for its interface;
   `payload_slave`: the payload FMU's.

@@ -5,7 +5,7 @@ position is the value reference): the model file of the C slave (names, units, c
 values; fmu/standalone.py), the pythonfmu slave's registration, the units and the UnitDefinitions of
 the modelDescription; `markdown_table` renders it for docs/fmu.md.
 
-FMI names are 1-based (DESIGN.md): actuator k = 3(i-1)+j is actuator j of section i; Python indices
+FMI names are 1-based (docs/design.md): actuator k = 3(i-1)+j is actuator j of section i; Python indices
 (``q[3*i + j]``, ``sections[i]``) are 0-based.
 
 Where a value lives is a *path* into one of two plain dicts:
@@ -64,7 +64,7 @@ UNITS: dict[str, tuple[dict[str, int], float]] = {
     "N": ({"kg": 1, "m": 1, "s": -2}, 1.0),
     "N/m": ({"kg": 1, "s": -2}, 1.0),
     "N.s/m": ({"kg": 1, "s": -1}, 1.0),
-    "bar": ({"kg": 1, "m": -1, "s": -2}, 1e5),  # 1 bar = 1e5 Pa (DESIGN.md)
+    "bar": ({"kg": 1, "m": -1, "s": -2}, 1e5),  # 1 bar = 1e5 Pa (docs/design.md)
     "bar/s": ({"kg": 1, "m": -1, "s": -3}, 1e5),
     "rad": ({"rad": 1}, 1.0),
 }

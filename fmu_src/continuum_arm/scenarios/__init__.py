@@ -1,6 +1,6 @@
 """The paper's experiments as scenarios that drive the FMU through fmpy (Sec. 4.4, 5.3-5.6).
 
-Layer "scenarios" of DESIGN.md: everything here talks to the built FMU through `fmpy.simulate_fmu`, never
+Layer "scenarios" of docs/design.md: everything here talks to the built FMU through `fmpy.simulate_fmu`, never
 to the library's `simulate`. The library's kinematics and statics are used only to post-process FMU
 results: the backbone of the arm is drawn from the FMU's q outputs (`ContinuumArm.slice_pose`) and the
 static equilibrium G(q) + K(q) q = tau is checked at the end of every input step.
@@ -22,7 +22,7 @@ Modules:
   ``python -m continuum_arm.scenarios``.
 
 Naming: FMI names are 1-based (``p[9]`` is actuator 3 of section 3, the paper's l33); Python indices are
-0-based (DESIGN.md).
+0-based (docs/design.md).
 """
 from .crosscheck import VariableCheck, check_scenario, check_scenarios, compare, write_references
 from .definitions import (Event, Scenario, held, load_scenario, random_force_events, random_start_pose,

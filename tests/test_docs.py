@@ -15,13 +15,18 @@ As a script, ``python tests/test_docs.py --write-tables`` rewrites the variables
 """
 from __future__ import annotations
 
+import contextlib
+import io
 import os
 import re
+import runpy
 import shlex
 import subprocess
 import sys
+import warnings
 from dataclasses import dataclass
 from functools import cache
+from importlib import metadata
 from pathlib import Path
 
 import pytest
@@ -114,10 +119,31 @@ def is_fast(command: str) -> bool:
 
 @cache
 def help_text(program: tuple[str, ...]) -> str:
-    """The --help of a program of the docs (the venv's continuum-arm, a module, a script)."""
-    run = subprocess.run([*program, "--help"], capture_output=True, text=True, timeout=60, cwd=REPO)
-    assert run.returncode == 0, f"{' '.join(program)} --help failed: {run.stderr[-2000:]}"
-    return run.stdout
+    """The --help of a program of the docs: ("continuum-arm", SUBCOMMAND), ("-m", MODULE) or a command line.
+
+    The package's own programs print it in this process (the console script's entry point, or the
+    module run as __main__), the others in a subprocess."""
+    argv = sys.argv
+    try:
+        with contextlib.redirect_stdout(io.StringIO()) as out:
+            if program[0] == "continuum-arm":
+                (entry,) = metadata.entry_points(group="console_scripts", name="continuum-arm")
+                sys.argv = [*program, "--help"]
+                entry.load()()
+            elif program[0] == "-m" and program[1].startswith("continuum_arm"):
+                sys.argv = [program[1], "--help"]
+                with warnings.catch_warnings():   # a module the package imported already runs again as __main__
+                    warnings.simplefilter("ignore", RuntimeWarning)
+                    runpy.run_module(program[1], run_name="__main__", alter_sys=True)
+            else:
+                run = subprocess.run([*program, "--help"], capture_output=True, text=True, timeout=60, cwd=REPO)
+                assert run.returncode == 0, f"{' '.join(program)} --help failed: {run.stderr[-2000:]}"
+                return run.stdout
+    except SystemExit as done:
+        assert done.code in (0, None), f"{' '.join(program)} --help exited {done.code}"
+    finally:
+        sys.argv = argv
+    return out.getvalue()
 
 
 @cache
@@ -127,13 +153,12 @@ def make_targets() -> set[str]:
 
 
 def program_of(words: list[str]) -> tuple[tuple[str, ...], list[str]]:
-    """(the program as run here, its arguments) of a command's words."""
-    venv_bin = Path(sys.executable).parent
+    """(the program, as help_text takes it, its arguments) of a command's words."""
     tool = words[0].removeprefix(".venv/bin/")
     if tool == "continuum-arm":
-        return (str(venv_bin / "continuum-arm"), words[1]), words[2:]
+        return ("continuum-arm", words[1]), words[2:]
     if tool in ("python", "python3") and words[1] == "-m":
-        return (sys.executable, "-m", words[2]), words[3:]
+        return ("-m", words[2]) if words[2].startswith("continuum_arm") else (sys.executable, "-m", words[2]), words[3:]
     if tool in ("python", "python3") and words[1].endswith(".py"):
         assert (REPO / words[1]).is_file(), f"{words[1]}: no such script in the repository"
         return (sys.executable, str(REPO / words[1])), words[2:]
@@ -167,7 +192,7 @@ def check_command(command: str, page_text: str, written: set[str]) -> None:
         option = OPTION.match(arg)
         if option:
             assert re.search(rf"(^|[\s,\[]){re.escape(option.group())}\b", usage), \
-                f"{command}: {option.group()} is not an option of {' '.join(program[1:])} (its --help)"
+                f"{command}: {option.group()} is not an option of {' '.join(program)} (its --help)"
             if option.group() in OUTPUT_OPTIONS and k + 1 < len(args):
                 written.add(args[k + 1])
             continue
@@ -243,7 +268,7 @@ def test_a_command_that_reads_a_file_nothing_makes_is_caught():
         check_command(".venv/bin/continuum-arm identify lab/other.csv --fit Kmin -o out.json", page, set())
     with pytest.raises(AssertionError, match="does not say how to make my_arm.json"):
         check_command(".venv/bin/continuum-arm build --params my_arm.json", page, set())
-    with pytest.raises(AssertionError, match="--no-such-option is not an option of build"):
+    with pytest.raises(AssertionError, match="--no-such-option is not an option of continuum-arm build"):
         check_command(".venv/bin/continuum-arm build --no-such-option", page, set())
     with pytest.raises(AssertionError, match="no make target nonesuch"):
         check_command("make nonesuch", page, set())

@@ -51,4 +51,4 @@ docs: $(STAMP)
 	$(BIN)/mkdocs build --strict --site-dir build/site
 
 clean:
-	rm -rf $(VENV) build/*.fmu results
+	rm -rf $(VENV) build/*.fmu build/site results

@@ -166,8 +166,9 @@ def program_of(words: list[str]) -> tuple[tuple[str, ...], list[str]]:
                          "tests/test_docs.py (FAST, or program_of)")
 
 
-def check_command(command: str, page_text: str, written: set[str]) -> None:
-    """A command not run: its program, options and input files exist (see the module docstring)."""
+def check_command(command: str, page_text: str, written: set[str], workdir: Path = REPO) -> None:
+    """A command not run: its program, options and input files exist (see the module docstring): files
+    of the repository, of `workdir` (the FMUs in build/), or `written` by a command shown before."""
     words = shlex.split(command)
     if words[0] == "make":
         assert words[1] in make_targets(), f"{command}: no make target {words[1]}"
@@ -181,7 +182,7 @@ def check_command(command: str, page_text: str, written: set[str]) -> None:
         variable, first = words[1], words[3]
         body = command.split("; do", 1)[1].rsplit("done", 1)[0].replace(f'"${variable}"', first)
         for inner in commands(body):
-            check_command(inner, page_text, written)
+            check_command(inner, page_text, written, workdir)
         return
     if words[0] == "cp":        # copies what the command before it wrote
         assert any(w.rstrip("/").startswith(tuple(written)) for w in words[1:-1]), f"{command}: copies nothing written"
@@ -200,7 +201,7 @@ def check_command(command: str, page_text: str, written: set[str]) -> None:
             continue
         if "://" in arg or not ("/" in arg or re.search(r"\.(csv|json|fmu|xml|png)$", arg)):
             continue
-        known = (arg in written or (REPO / arg).exists() or any(Path(REPO).glob(arg))
+        known = (arg in written or (REPO / arg).exists() or (workdir / arg).exists() or any(REPO.glob(arg))
                  or any(arg.startswith(w.rstrip("/") + "/") for w in written))
         if not known:
             assert arg in USER_FILES, f"{command}: reads {arg}, which nothing shown before it makes"
@@ -257,7 +258,7 @@ def test_the_examples_of_a_page_run_and_its_commands_name_what_they_need(page, d
             run_block(block, workdir)
         else:
             for command in commands(block.text):
-                check_command(command, text, written)
+                check_command(command, text, written, workdir)
     if skipped:
         pytest.skip("; ".join(skipped))
 

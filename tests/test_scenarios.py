@@ -1,9 +1,9 @@
-"""The paper's experiments through the FMU with fmpy (continuum_arm.scenarios, scenarios/*.py).
+"""The paper's experiments through the FMU with fmpy (continuum_arm.scenarios and its catalog).
 
 Integration tier: the FMUs are built into a temporary folder and driven by fmpy exactly as
 `continuum-arm scenario NAME` does. planar_bending runs in full (12 s, through `run_scenario`, with its
 figures and GIF); the other scenarios run shortened and are compared with the head of their
-data/NAME_ref.csv in fmpy's cross-check band. The physics asserted: the planar motion stays in y = 0;
+cross-check file NAME_ref.csv in fmpy's cross-check band. The physics asserted: the planar motion stays in y = 0;
 every step settles (2 % band) around the static equilibrium of its inputs, solved independently with
 the library's statics; with each step held to rest (`definitions.held`) the pose at its end is that
 equilibrium, G(q) + K(q) q = tau within 1e-4 N; the FMU's tips equal the library's kinematics of its q;
@@ -62,7 +62,7 @@ def short_run(fmus):
     def run(name: str) -> np.ndarray:
         if name not in _SHORT_RUNS:
             scenario = definitions.load_scenario(name)
-            _SHORT_RUNS[name] = runner.simulate(scenario, fmus[scenario.n_sections], stop_time=SHORT[name],
+            _SHORT_RUNS[name] = runner.run_fmu(scenario, fmus[scenario.n_sections], stop_time=SHORT[name],
                                             progress=False, output_interval=OUTPUT_INTERVALS.get(name, 1 / 30))
         return _SHORT_RUNS[name]
     return run
@@ -137,7 +137,7 @@ def test_every_scenario_is_defined_as_the_paper_says():
     assert steps["planar_bending"] == [(0.0, "p[9]", 6.0), (3.2, "p[5]", 5.0), (7.55, "p[1]", 5.0)]
     assert steps["spatial_two_sections"] == [(0.0, "p[6]", 5.0), (3.3, "p[9]", 3.0)]
     assert steps["spatial_three_sections"] == [(0.0, "p[9]", 5.0), (2.55, "p[6]", 3.0), (5.05, "p[1]", 3.0)]
-    # issue 12: the planar steps with a 50 g payload at tip 3, the times on the 2^-9 s coupling grid
+    # payload: the planar steps with a 50 g payload at tip 3, the times on the 2^-9 s coupling grid
     payload = definitions.load_scenario("payload")
     assert [(e.input, e.value) for e in payload.events] == [(i, v) for _, i, v in steps["planar_bending"]]
     assert [e.time for e in payload.events] == [0.0, 3.25, 7.5]
@@ -182,7 +182,7 @@ def test_input_table_repeats_the_time_of_every_step():
 
 def test_a_scenario_with_problems_is_refused_with_all_of_them():
     with pytest.raises(ValueError) as info:
-        definitions.Scenario(name="bad", description="", stop_time=1.0, events=(definitions.Event(2.0, "p[10]", 1.0),),
+        definitions.Scenario(name="bad", description="", stop_time=1.0, events=(definitions.InputEvent(2.0, "p[10]", 1.0),),
                     reference=tuple(f"q[{k}]" for k in range(1, 12)))
     message = str(info.value)
     assert "events[0].input = 'p[10]'" in message and "events[0].time = 2.0" in message
@@ -231,7 +231,7 @@ def test_planar_bending_writes_csv_figures_and_animation(planar, fmus):
     assert summary["stop_time"] == 12.0 and len(summary["segments"]) == 3
 
 
-def test_a_long_run_is_animated_faster_than_real_time(arms, tmp_path, monkeypatch):
+def test_a_long_run_is_animated_faster_than_real_time_and_its_encoding_shown(arms, tmp_path, monkeypatch, capsys):
     from PIL import Image
 
     monkeypatch.setattr(figures, "GIF_MAX_FRAMES", 20)
@@ -241,9 +241,11 @@ def test_a_long_run_is_animated_faster_than_real_time(arms, tmp_path, monkeypatc
     result = np.zeros(101, dtype=[(n, float) for n in names])
     result["time"] = np.arange(101.0)                    # 100 s, sampled at 1 Hz
     result["q[9]"] = np.linspace(0.0, 0.06, 101)
-    path = figures.animate(scenario, result, arm, tmp_path / "long.gif", progress=False)
+    path = figures.animate(scenario, result, arm, tmp_path / "long.gif", progress=True)
     with Image.open(path) as animation:                  # 75 x real time: a frame every 5 s
         assert animation.n_frames == 21
+    bar = capsys.readouterr().err.split("\r")[-1]       # the encoding's progress bar, as it ended
+    assert f"encoding long.gif ({figures.GIF_DPI} dpi)" in bar and "21/21" in bar, bar
 
 
 def test_planar_bending_stays_in_the_y0_plane(planar):
@@ -322,7 +324,7 @@ def test_each_step_held_to_rest_ends_in_static_equilibrium(name, fmus, arms):
     """The paper's steps, each held HOLDS[name] s (definitions.held): at the end of every step the FMU's
     pose is a static equilibrium, G(q) + K(q) q = tau within 1e-4 N (Eq. 58 with dq = ddq = 0), at rest."""
     scenario = definitions.held(definitions.load_scenario(name), HOLDS[name])
-    result = runner.simulate(scenario, fmus[3], progress=False)
+    result = runner.run_fmu(scenario, fmus[3], progress=False)
     arm, _ = arms[name]
     inputs = runner.input_table(scenario, input_names(3))
     segments = analysis.analyse(scenario, result, inputs, arm)["segments"]
@@ -473,13 +475,13 @@ def test_a_refused_parameter_is_reported_not_truncated(fmus):
     fails with the FMU's message naming it, rather than returning a truncated result."""
     s = definitions.load_scenario("planar_bending")
     with pytest.raises(runner.FMUSimulationError, match=r"section\[1\]\.m") as info:
-        runner.simulate(s, fmus[3], stop_time=0.2, start_values={"section[1].m": -1.0}, progress=False)
+        runner.run_fmu(s, fmus[3], stop_time=0.2, start_values={"section[1].m": -1.0}, progress=False)
     assert "fmi2ExitInitializationMode failed with status 3" in str(info.value) and info.value.messages
 
 
 def test_a_scenario_needs_an_fmu_of_its_arm(fmus):
     with pytest.raises(ValueError, match="models 3 sections; scenario 'ten_sections' needs 10"):
-        runner.simulate(definitions.load_scenario("ten_sections"), fmus[3], stop_time=0.1, progress=False)
+        runner.run_fmu(definitions.load_scenario("ten_sections"), fmus[3], stop_time=0.1, progress=False)
 
 
 def test_scenario_file_runs_as_a_script(fmus, tmp_path):

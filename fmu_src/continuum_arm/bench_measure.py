@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 SIZES = (1, 3, 5, 10, 20, 40)       # uniform arms timed besides the prototype
-TEN_SECTIONS_TIME = 3.0             # s of the passive 10-section arm (issue 9's measurement)
+TEN_SECTIONS_TIME = 3.0             # s of the passive 10-section arm
 OUTPUT_INTERVAL = 1.0 / 30.0        # s, the FMU's communication step (Sec. 4.1: 30 Hz)
 
 
@@ -62,7 +62,7 @@ def kernel_figures(min_time: float, sizes) -> dict:
         row = {"n_dof": n,
                "rhs": per_call(alternate(lambda q: arm.forward_dynamics(q, dq, tau)), min_time),
                "jacobian": per_call(alternate(lambda q: arm.state_jacobian(q, dq, tau)), min_time)}
-        model = getattr(arm, "_model", None)   # the compiled kernel, as the solver calls it
+        model = getattr(arm, "kernel", None)   # the compiled kernel, as the solver calls it
         if model is not None:
             ddq, Jq, Jdq = np.empty(n), np.empty((n, n)), np.empty((n, n))
             dq_ptr, tau_ptr, ddq_ptr = (x.ctypes.data for x in (dq, tau, ddq))
@@ -81,9 +81,10 @@ def held_inputs(scenario, names, t):
     """The scenario's inputs sampled at t, each sample the value held from t on."""
     from continuum_arm.scenarios import runner
 
+    from continuum_arm.hosts import held_at
+
     table = runner.input_table(scenario, names, scenario.stop_time)
-    rows = np.searchsorted(table["time"], t, side="right") - 1
-    return np.stack([table[name][rows] for name in names], axis=1)
+    return held_at(table["time"], np.stack([table[name] for name in names], axis=1), t)
 
 
 def library_figures(method: str | None, sim_time: float) -> dict:

@@ -10,6 +10,7 @@ is the only thing that decides the trajectory, not how often it is sampled.
 """
 from __future__ import annotations
 
+from abc import ABC, abstractmethod
 from dataclasses import dataclass
 from typing import Callable
 
@@ -56,55 +57,100 @@ def _check_settings(rtol: float, atol: float, method: str) -> None:
             raise ValueError(f"{name} = {value}: expected a finite number > 0")
 
 
-class Integrator:
-    """Integrates x = [q, dq] of Eq. 58 with one of scipy's solvers under a force law tau(t) (a Python
-    callable), one solver per force law; the right-hand side is the compiled kernel."""
+class Integrator(ABC):
+    """The interface of the integrators of x = [q, dq] (Eq. 58) behind `ArmSimulator`: a state (t, x), a
+    force law that holds from the current time on (`set_force`; the solver restarts there), `advance`,
+    and `stats`, the counts since the start under the names of `native.STATS` (zeros where a solver
+    does not count that)."""
 
-    def __init__(self, arm: ContinuumArm, t0: float, q0, dq0, force: Force,
-                 rtol: float = DEFAULT_RTOL, atol: float = DEFAULT_ATOL, method: str = "LSODA"):
+    t: float
+
+    @property
+    @abstractmethod
+    def x(self) -> np.ndarray:
+        """The state [q, dq] at time t."""
+
+    @abstractmethod
+    def set_force(self, force: Force) -> None:
+        """Use this force law from the current time on; the solver restarts here."""
+
+    @abstractmethod
+    def restart(self) -> None:
+        """Drop the live solver run; the next advance starts a new one from the current state."""
+
+    @abstractmethod
+    def set_state(self, t: float, x: np.ndarray) -> None:
+        """Jump to the state x = [q, dq] at time t; the solver restarts there."""
+
+    @abstractmethod
+    def stats(self) -> dict[str, int]:
+        """The solver's counts since the start (`native.STATS`)."""
+
+    @abstractmethod
+    def advance(self, t1: float) -> np.ndarray:
+        """Integrate to t1 >= t and return x(t1); on failure (IntegrationError) the state stays at the
+        last good time."""
+
+
+class ScipyIntegrator(Integrator):
+    """One of scipy's solvers ("LSODA", "BDF", "Radau") under a force law tau(t) (a Python callable, or
+    held inputs), one solver run per force law; the right-hand side is the compiled kernel, called from
+    Python at every evaluation."""
+
+    def __init__(self, arm: ContinuumArm, t0: float, x0, force: Force, rtol: float = DEFAULT_RTOL,
+                 atol: float = DEFAULT_ATOL, method: str = "LSODA"):
         _check_settings(rtol, atol, method)
         if method == CVODE:
-            raise ValueError("method = 'CVODE' takes held inputs (ArmSimulator), not a Python force law")
+            raise ValueError("method = 'CVODE' takes held inputs (CvodeIntegrator), not a Python force law")
         self.arm, self.rtol, self.atol, self.method = arm, rtol, atol, method
-        self.t = float(t0)
-        self.x = np.concatenate([arm._vector(q0, "q0"), arm._vector(dq0, "dq0")])
-        self.nfev = 0
+        self._counts = dict.fromkeys(native.STATS, 0)
+        self._solver = None
+        self.set_state(t0, x0)
         self.set_force(force)
 
+    @property
+    def x(self) -> np.ndarray:
+        return self._x
+
     def set_force(self, force: Force) -> None:
-        """Use a new force law from the current time on (held inputs bring their forces at the section
-        tips; a plain callable has none); the solver restarts here."""
+        """Held inputs bring their forces at the section tips; a plain callable has none."""
         self.force = force
         self.tip_forces = force.tip_forces if isinstance(force, HeldInputs) else None
         self.restart()
 
     def restart(self) -> None:
-        """Drop the live solver; the next advance starts a new one from the current state."""
+        solver = self._solver
+        if solver is not None:   # the finished run's counts
+            for name, count in (("rhs_evaluations", solver.nfev), ("jacobians", solver.njev),
+                                ("linear_setups", solver.nlu)):
+                self._counts[name] += count
         self._solver = None
 
     def set_state(self, t: float, x: np.ndarray) -> None:
-        """Jump to the state x = [q, dq] at time t; the solver restarts there."""
-        self.t, self.x = float(t), np.array(x, dtype=float)
         self.restart()
+        self.t, self._x = float(t), np.array(x, dtype=float)
 
     def stats(self) -> dict[str, int]:
-        return {"rhs_evaluations": self.nfev}
+        counts = dict(self._counts)
+        if self._solver is not None:
+            for name, count in (("rhs_evaluations", self._solver.nfev), ("jacobians", self._solver.njev),
+                                ("linear_setups", self._solver.nlu)):
+                counts[name] += count
+        return counts
 
     def _rhs(self, t: float, x: np.ndarray) -> np.ndarray:
-        self.nfev += 1
         n = self.arm.n_dof
         x = np.ascontiguousarray(x)
-        return np.concatenate([x[n:], self.arm._model.forward_dynamics(x[:n], x[n:], self.force(t), self.tip_forces)])
+        return np.concatenate([x[n:], self.arm.kernel.forward_dynamics(x[:n], x[n:], self.force(t), self.tip_forces)])
 
     def _jac(self, t: float, x: np.ndarray) -> np.ndarray:
         n = self.arm.n_dof
         x = np.ascontiguousarray(x)
-        J_q, J_dq = self.arm._model.state_jacobian(x[:n], x[n:], np.asarray(self.force(t), dtype=float),
+        J_q, J_dq = self.arm.kernel.state_jacobian(x[:n], x[n:], np.asarray(self.force(t), dtype=float),
                                                    self.tip_forces, central=False)   # as CVODE's: 1/3 the cost
         return np.block([[np.zeros((n, n)), np.eye(n)], [J_q, J_dq]])
 
     def advance(self, t1: float) -> np.ndarray:
-        """Integrate to t1 >= t and return x(t1)."""
         if not t1 >= self.t:
             raise ValueError(f"t1 = {t1}: expected a time >= the current time {self.t}")
         if t1 == self.t:
@@ -112,27 +158,30 @@ class Integrator:
         if self._solver is None:
             self._solver = SOLVERS[self.method](self._rhs, self.t, self.x, HORIZON, rtol=self.rtol,
                                                 atol=self.atol, jac=self._jac, first_step=FIRST_STEP)
+            self._counts["runs"] += 1
         solver = self._solver
         while solver.t < t1:
             message = solver.step()
+            self._counts["steps"] += 1
             if solver.status == "failed" or not np.all(np.isfinite(solver.y)):
-                self._solver = None
+                self.restart()
                 raise IntegrationError(f"the {self.method} solver failed at t = {solver.t:.6g} s on the "
                                        f"way to {t1:.6g} s: {message or 'non-finite state'}")
         x = solver.y if solver.t == t1 else solver.dense_output()(t1)
-        self.t, self.x = float(t1), np.array(x)
+        self.t, self._x = float(t1), np.array(x)
         return self.x
 
 
-class CvodeIntegrator:
-    """SUNDIALS CVODE in compiled code (`native.Solver`) behind Integrator's interface. Its force law
-    runs in the compiled code too, so it must be held inputs (HeldInputs); each advance takes at most
-    max_steps steps (StepBudgetError past them, the state kept)."""
+class CvodeIntegrator(Integrator):
+    """SUNDIALS CVODE in compiled code (`native.Solver`). Its force law runs in the compiled code too, so
+    it must be held inputs (HeldInputs); each advance takes at most max_steps steps (StepBudgetError past
+    them, the state kept); its Jacobian: forward or central differences of the kernel."""
 
-    def __init__(self, arm: ContinuumArm, t0: float, x0: np.ndarray, force: HeldInputs, rtol: float,
-                 atol: float, jacobian: str, max_steps: int):
+    def __init__(self, arm: ContinuumArm, t0: float, x0, force: HeldInputs, rtol: float = DEFAULT_RTOL,
+                 atol: float = DEFAULT_ATOL, jacobian: str = "forward", max_steps: int = DEFAULT_MAX_STEPS):
+        _check_settings(rtol, atol, CVODE)
         self.max_steps = max_steps
-        self._solver = native.Solver(arm._model, arm.params.per_actuator("area"), arm.params.pressure_rate,
+        self._solver = native.Solver(arm.kernel, arm.params.per_actuator("area"), arm.params.pressure_rate,
                                      rtol, atol, FIRST_STEP, max_steps, jacobian)
         self.set_state(t0, x0)
         self.set_force(force)
@@ -142,7 +191,6 @@ class CvodeIntegrator:
         return self._solver.x
 
     def set_force(self, force: HeldInputs) -> None:
-        """Hold these inputs from the current time on; the solver restarts here."""
         if not isinstance(force, HeldInputs):
             raise TypeError(f"force: CVODE takes held inputs (HeldInputs), got {type(force).__name__}")
         self._solver.set_inputs(force.t_ref, force.tau_cmd, force.p_cmd, force.p_ref, force.tip_forces)
@@ -158,7 +206,6 @@ class CvodeIntegrator:
         return self._solver.stats()
 
     def advance(self, t1: float) -> np.ndarray:
-        """Integrate to t1 >= t and return x(t1); on failure the state stays at the last good time."""
         if not t1 >= self.t:
             raise ValueError(f"t1 = {t1}: expected a time >= the current time {self.t}")
         problem = self._solver.advance(float(t1))
@@ -217,12 +264,11 @@ class ArmSimulator:
         self.arm, self.method = arm, method
         zero = np.zeros(arm.n_dof)
         self.inputs = HeldInputs(arm, t0, zero, zero, zero)
-        x0 = np.concatenate([arm._vector(q0, "q0"), arm._vector(dq0, "dq0")])
+        x0 = np.concatenate([arm.as_vector(q0, "q0"), arm.as_vector(dq0, "dq0")])
         if method == CVODE:
             self.integrator = CvodeIntegrator(arm, t0, x0, self.inputs, rtol, atol, jacobian, max_steps)
         else:
-            self.integrator = Integrator(arm, t0, x0[:arm.n_dof], x0[arm.n_dof:], self.inputs, rtol=rtol,
-                                         atol=atol, method=method)
+            self.integrator = ScipyIntegrator(arm, t0, x0, self.inputs, rtol=rtol, atol=atol, method=method)
 
     @property
     def t(self) -> float:
@@ -254,9 +300,9 @@ class ArmSimulator:
     def set_inputs(self, tau, p, tip_forces=None) -> None:
         """Hold actuator forces tau (N), pressure commands p (bar) and forces at the section tips
         (N, 3) N (None: none) from now on."""
-        tau = self.arm._vector(tau, "tau")
-        p = self.arm._vector(p, "p")
-        F = self.arm._tip_forces(np.zeros((self.arm.n_sections, 3)) if tip_forces is None else tip_forces)
+        tau = self.arm.as_vector(tau, "tau")
+        p = self.arm.as_vector(p, "p")
+        F = self.arm.as_tip_forces(np.zeros((self.arm.n_sections, 3)) if tip_forces is None else tip_forces)
         held = self.inputs
         if np.array_equal(tau, held.tau_cmd) and np.array_equal(p, held.p_cmd) and np.array_equal(F, held.tip_forces):
             return
@@ -324,7 +370,7 @@ def simulate(arm: ContinuumArm, t_eval, q0, dq0, tau=None, p=None, rtol: float =
     else:
         sim = ArmSimulator(arm, t_eval[0], q0, dq0, rtol=rtol, atol=atol, method=method or DEFAULT_METHOD,
                            jacobian=jacobian)
-        samples = [_samples(x, name, s) for x, name, s in ((tau, "tau", shape), (p, "p", shape),
+        samples = [input_samples(x, name, s) for x, name, s in ((tau, "tau", shape), (p, "p", shape),
                                                            (tip_forces, "tip_forces", (*shape[:1], arm.n_sections, 3)))]
     xs = np.empty((t_eval.size, 2 * arm.n_dof))
     p_lim = np.zeros(shape)
@@ -338,7 +384,7 @@ def simulate(arm: ContinuumArm, t_eval, q0, dq0, tau=None, p=None, rtol: float =
                             p_limited=p_lim, nfev=sim.stats()["rhs_evaluations"], stats=sim.stats())
 
 
-def _samples(x, name: str, shape: tuple[int, ...]) -> np.ndarray:
+def input_samples(x, name: str, shape: tuple[int, ...]) -> np.ndarray:
     """Input samples of the given shape (zeros when x is None)."""
     if x is None:
         return np.zeros(shape)

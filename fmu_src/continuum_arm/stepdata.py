@@ -1,7 +1,8 @@
 """Recorded step responses: the CSV files that `continuum-arm identify` fits (Sec. 4.3).
 
 The paper gave each actuator a pressure step, filmed the section tips and tuned K_min and D until the
-simulation matched (Sec. 4.3). One such experiment is one CSV file in the layout of ``data/``:
+simulation matched (Sec. 4.3). One such experiment is one CSV file in the layout of the scenarios' cross-check
+files (``data/NAME_in.csv``, installed as continuum_arm.scenarios.references):
 
 - ``"time"`` (s), non-decreasing; the first row is the start of the experiment.
 - inputs ``p[k]`` (bar) and/or ``tau[k]`` (N), 1-based actuator numbers, and forces at the section tips
@@ -28,9 +29,10 @@ from pathlib import Path
 
 import numpy as np
 
+from .hosts import held_at
 from .parameters import N_ACTUATORS
 
-__all__ = ["AXES", "StepData", "StepDataError", "held_at", "read_step_data", "write_step_data"]
+__all__ = ["AXES", "StepData", "StepDataError", "read_step_data", "write_step_data"]
 
 AXES = "xyz"
 _INPUT = re.compile(r"^(p|tau)\[([1-9][0-9]*)\]$")
@@ -128,12 +130,6 @@ def _number(text: str) -> float:
     """A cell as a float; '' is NaN (empty); raises ValueError on anything else that is not a number."""
     text = text.strip()
     return math.nan if text == "" else float(text)
-
-
-def held_at(row_times: np.ndarray, row_values: np.ndarray, t: np.ndarray) -> np.ndarray:
-    """The input rows (non-decreasing times; a step is two rows at one time) held on the grid `t`:
-    at each t[k] the value of the last row with a time <= t[k], i.e. the value after a step at t[k]."""
-    return row_values[np.searchsorted(row_times, t, side="right") - 1]
 
 
 def read_step_data(path: str | PathLike) -> StepData:

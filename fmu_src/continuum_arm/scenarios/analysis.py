@@ -9,9 +9,10 @@ from typing import Any
 import numpy as np
 
 from .. import statics
+from ..hosts import held_at
 from ..parameters import ArmParameters
 from .definitions import TIME_EPS, Scenario
-from .runner import _fmu_sections
+from .runner import fmu_sections
 
 SETTLE_FRACTION = 0.02        # settled: every tip within 2 % of the step's tip travel of its place at rest (q*)
 
@@ -25,7 +26,7 @@ def arm_of(scenario: Scenario, fmu: Path):
     from ..fmu import variables as fmu_vars
 
     md = read_model_description(str(fmu))
-    n = _fmu_sections(md)
+    n = fmu_sections(md)
     values = {v.name: float(v.start) for v in md.modelVariables
               if v.causality in ("input", "parameter") and v.start is not None}
     values.update(scenario.start_values)
@@ -134,5 +135,5 @@ def compare_with_monolithic(scenario: Scenario, result: np.ndarray, inputs: np.n
 
 def held_inputs(inputs: np.ndarray, names: list[str], t: float) -> np.ndarray:
     """The inputs `names` held at time t (the value after any step at t; absent columns are 0)."""
-    row = inputs[np.flatnonzero(inputs["time"] <= t + TIME_EPS)[-1]]
+    row = held_at(inputs["time"], inputs, t + TIME_EPS)
     return np.array([row[name] if name in inputs.dtype.names else 0.0 for name in names])

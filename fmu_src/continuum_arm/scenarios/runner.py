@@ -105,7 +105,7 @@ def fmu_inputs(scenario: Scenario, model_description) -> list[str]:
     return [v.name for v in model_description.modelVariables if v.causality == "input" and v.name not in connected]
 
 
-def _fmu_sections(model_description) -> int:
+def fmu_sections(model_description) -> int:
     return sum(1 for v in model_description.modelVariables if re.fullmatch(r"q\[[0-9]+\]", v.name)) // N_ACTUATORS
 
 
@@ -155,7 +155,7 @@ class FMUSimulationError(RuntimeError):
 #   had imported continuum_arm, a later garbage collection crashed (SIGSEGV in visit_decref, in
 #   about half the runs, pythonfmu 0.7.0 / fmpy 0.3.32); not seen in a process without the package;
 # - the worker leaves with os._exit after writing its result, skipping the interpreter finalisation
-#   that pythonfmu FMUs are known to crash in (research/fmi_notes.md, section 0.6).
+#   that pythonfmu 0.7.0 FMUs are known to crash in (tests/conftest.py, where the suite does the same).
 # It reports every finished step on stdout ("t <time>") for the progress bar.
 _WORKER = r"""
 import json, os, sys
@@ -249,9 +249,9 @@ def extracted(fmu: Path) -> Path:
     return target
 
 
-def simulate(scenario: Scenario, fmu: Path, stop_time: float | None = None, inputs: np.ndarray | None = None,
-             start_values: Mapping[str, float] | None = None, progress: bool = True,
-             output_interval: float | None = None) -> np.ndarray:
+def run_fmu(scenario: Scenario, fmu: Path, stop_time: float | None = None, inputs: np.ndarray | None = None,
+            start_values: Mapping[str, float] | None = None, progress: bool = True,
+            output_interval: float | None = None) -> np.ndarray:
     """Simulate `scenario` with fmpy on `fmu` and return fmpy's result (structured array, every output)
     every `output_interval` (default: the scenario's).
 
@@ -267,7 +267,7 @@ def simulate(scenario: Scenario, fmu: Path, stop_time: float | None = None, inpu
 
     stop = scenario.stop_time if stop_time is None else float(stop_time)
     md = read_model_description(str(fmu))
-    n = _fmu_sections(md)
+    n = fmu_sections(md)
     if n != scenario.n_sections:
         raise ValueError(f"the FMU {fmu} models {n} sections; scenario {scenario.name!r} needs "
                          f"{scenario.n_sections}")
@@ -361,7 +361,7 @@ def simulate_system(scenario: Scenario, fmu: Path, stop: float, inputs: np.ndarr
     payload = ensure_payload_fmu(scenario, progress=progress)
     with tempfile.TemporaryDirectory(prefix="continuum_arm_system_") as tmp:
         events = [e for e in input_events(inputs) if e[0] < stop - TIME_EPS]   # the run's own, on its grid
-        job = {"arm": str(Path(fmu).resolve()), "payload": str(payload), "events": events,
+        job = {"arm": str(Path(fmu).resolve()), "payload": str(Path(payload).resolve()), "events": events,
                "stop_time": stop, "step_size": scenario.coupling_step, "section": scenario.coupled_section,
                "start_values": start_values, "fields": SYSTEM_FIELDS,
                "result": str(Path(tmp) / "result.npz"), "error": str(Path(tmp) / "error.txt")}

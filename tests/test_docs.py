@@ -41,11 +41,10 @@ TABLE_BEGIN, TABLE_END = "<!-- BEGIN markdown_table(3) -->", "<!-- END markdown_
 FAST = (r"cat > build/", r"ECOS_BIN=\$\(", r'chmod \+x "\$ECOS_BIN/', r'\(cd build && "\$ECOS_BIN/ecos" simulate ',
         r".venv/bin/python -c ", r"\S+ --help$")
 # Options whose value a command writes, not reads.
-OUTPUT_OPTIONS = {"-o", "--output", "--results", "--out", "--figure", "--cache-dir", "--site-dir"}
+OUTPUT_OPTIONS = {"-o", "--output", "--results", "--out", "--figure", "--cache-dir", "--site-dir", "--write"}
 # Files a page's commands read that the reader brings; the page must say how to make each (the text).
 USER_FILES = {
-    "lab/step_p*.csv": "python -m\ncontinuum_arm.identify_demo",
-    "my_arm.json": 'ArmParameters.prototype().save("my_arm.json")',
+    "lab/step_p*.csv": "`.venv/bin/continuum-arm identify-demo`",
 }
 OPTION = re.compile(r"^--?[A-Za-z][\w-]*")
 ISSUE = re.compile(r"\b(?:issues?|PR)\s*#?\d+", re.IGNORECASE)
@@ -267,7 +266,9 @@ def test_a_command_that_reads_a_file_nothing_makes_is_caught():
     page = "Nothing here says how to make it."
     with pytest.raises(AssertionError, match="lab/other.csv, which nothing shown before it makes"):
         check_command(".venv/bin/continuum-arm identify lab/other.csv --fit Kmin -o out.json", page, set())
-    with pytest.raises(AssertionError, match="does not say how to make my_arm.json"):
+    with pytest.raises(AssertionError, match="does not say how to make lab/step_p\\*.csv"):
+        check_command(".venv/bin/continuum-arm identify lab/step_p*.csv --fit Kmin -o out.json", page, set())
+    with pytest.raises(AssertionError, match="my_arm.json, which nothing shown before it makes"):
         check_command(".venv/bin/continuum-arm build --params my_arm.json", page, set())
     with pytest.raises(AssertionError, match="--no-such-option is not an option of continuum-arm build"):
         check_command(".venv/bin/continuum-arm build --no-such-option", page, set())

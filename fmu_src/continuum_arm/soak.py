@@ -453,7 +453,7 @@ def run(args: argparse.Namespace) -> int:
 
 def exit_without_finalizing(code: int) -> None:
     """Leave the process with `code`, flushing the output but skipping the interpreter's finalization:
-    pythonfmu 0.7.0 can corrupt the heap when a process that ran its FMUs finalizes (README, "Known
+    pythonfmu 0.7.0 can corrupt the heap when a process that ran its FMUs finalizes (docs/reliability.md, "Known
     issues"; tests/conftest.py)."""
     sys.stdout.flush()
     sys.stderr.flush()

@@ -3,7 +3,7 @@
 The builder writes the FMUs' variables from `variables(n_sections)` (in that order, so the table
 position is the value reference): the model file of the C slave (names, units, causality, start
 values; fmu/standalone.py), the pythonfmu slave's registration, the units and the UnitDefinitions of
-the modelDescription; `markdown_table` renders it for the README.
+the modelDescription; `markdown_table` renders it for docs/fmu.md.
 
 FMI names are 1-based: actuator k = 3(i-1)+j is actuator j of section i; Python indices
 (``q[3*i + j]``, ``sections[i]``) are 0-based.
@@ -20,7 +20,7 @@ Where a value lives is a *path* into one of two plain dicts:
 The tip ports couple the arm to other FMUs as mechanical ones are: a force in (``tip[i].Fx``..), the
 motion out (``tip[i].x``.., ``tip[i].vx``.., the frame ``tip[i].R11``..). No moment inputs: the truncated
 modal rotation is orthogonal only up to its series remainder, so it has no exact angular velocity whose
-Jacobian a moment's virtual work could use (README, "Where this departs").
+Jacobian a moment's virtual work could use (docs/model.md, "Where this departs").
 """
 from __future__ import annotations
 

@@ -65,6 +65,7 @@ nav:
   - Scenarios: scenarios.md
   - Coupling: coupling.md
   - Identification: identification.md
+  - Control: control.md
   - Design: design.md
   - Performance: performance.md
   - Reliability: reliability.md

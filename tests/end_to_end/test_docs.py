@@ -11,7 +11,7 @@
 - The variables table of docs/fmu.md is `markdown_table(3)`, the README stays a ten-minute read
   (MAX_README_BYTES), no page cites an issue number, and `mkdocs build --strict` builds the site.
 
-As a script, ``python tests/test_docs.py --write-tables`` rewrites the variables table of docs/fmu.md.
+As a script, ``python tests/end_to_end/test_docs.py --write-tables`` rewrites the variables table of docs/fmu.md.
 """
 from __future__ import annotations
 
@@ -31,7 +31,7 @@ from pathlib import Path
 
 import pytest
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 PAGES = [REPO / "README.md"] + sorted((REPO / "docs").glob("*.md"))
 MAX_README_BYTES = 10_000
 BLOCK_TIMEOUT = 120            # s, one block (the Ecos program's run is the slowest, a few seconds)
@@ -162,7 +162,7 @@ def program_of(words: list[str]) -> tuple[tuple[str, ...], list[str]]:
         assert (REPO / words[1]).is_file(), f"{words[1]}: no such script in the repository"
         return (sys.executable, str(REPO / words[1])), words[2:]
     raise AssertionError(f"{' '.join(words)}: a command of no program the docs test knows; add it to "
-                         "tests/test_docs.py (FAST, or program_of)")
+                         "tests/end_to_end/test_docs.py (FAST, or program_of)")
 
 
 def check_command(command: str, page_text: str, written: set[str], workdir: Path = REPO) -> None:
@@ -301,7 +301,7 @@ def test_the_fmu_pages_variables_table_is_the_generated_one():
     text = (REPO / "docs" / "fmu.md").read_text(encoding="utf-8")
     start, end = variables_table_region(text)
     assert text[start:end] == written_table(), \
-        "docs/fmu.md's variables table differs from markdown_table(3): python tests/test_docs.py --write-tables"
+        "docs/fmu.md's variables table differs from markdown_table(3): python tests/end_to_end/test_docs.py --write-tables"
 
 
 def test_the_readme_is_a_ten_minute_read():

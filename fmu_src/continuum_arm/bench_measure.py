@@ -81,10 +81,9 @@ def held_inputs(scenario, names, t):
     """The scenario's inputs sampled at t, each sample the value held from t on."""
     from continuum_arm.scenarios import runner
 
-    from continuum_arm.hosts import held_at
-
     table = runner.input_table(scenario, names, scenario.stop_time)
-    return held_at(table["time"], np.stack([table[name] for name in names], axis=1), t)
+    rows = np.searchsorted(table["time"], t, side="right") - 1   # hosts.held_at, which the baseline lacks
+    return np.stack([table[name][rows] for name in names], axis=1)
 
 
 def library_figures(method: str | None, sim_time: float) -> dict:

@@ -83,7 +83,7 @@ def test_seeds_are_pressures_held_by_the_elastic_law(prototype_arm):
     """Each start's actuator force K(q_k) q_k / A BAR lies in the window of the branch holding q_k."""
     branches = control._branches(prototype_arm, 9.0)
     problem = control._Problem(prototype_arm, {3: np.array([0.1, 0.0, 0.4])}, 9.0)
-    starts = control._seeds(prototype_arm, problem, branches, np.random.default_rng(3))
+    starts = control._seeds(prototype_arm, problem, branches, np.random.default_rng(3), 9)
     assert len(starts) == control.STARTS
     area = prototype_arm.params.per_actuator("area") * BAR
     for q in starts:

@@ -56,6 +56,7 @@ TIP_TOL = 1e-7             # m, a target is reached when its tip is this near
 SLSQP_ITER = 200           # iterations per stage
 WINDOW_TOL = 1e-3          # bar, the most a candidate's pressure may lie outside its window
 VERIFIED = 3               # stable candidates, nearest and least pressure first, simulated from straight
+FALLBACK = 4               # stage-1 poses simulated from straight when no least-pressure candidate reaches the targets
 REBRANCH = 3               # simulations per candidate, each after tracking the target from the last rest pose
 POSE_TOL = 1e-9            # m, a simulated rest pose this near the candidate's: tracking has nothing to correct
 LM_START = 1e-6            # (m/bar)^2, the first damping of `_track`
@@ -81,13 +82,14 @@ class Reach:
     reachable: bool
 
 
-def _branches(arm: ContinuumArm, p_max: float) -> list[list[tuple[float, float, float, float]]]:
+def _branches(arm: ContinuumArm, p_max: float, wide: bool = False) -> list[list[tuple[float, float, float, float]]]:
     """Per actuator, the branches a solution may use (module docstring), each (l_lo, l_hi, p_lo, p_hi):
     an interval of length where the elastic tangent stiffness d(K l)/dl is at least BRANCH_STIFFNESS *
     Kmin, ending where K(l) l is BELOW_FOLD short of the peak force of a fold after it (Sec. 4.3), and
     none where K(l) l is beyond what p_max holds; and the window of pressure that keeps an actuator on it
     when the pressures ramp up from straight: below the fold's peak pressure (its force / A BAR) by
-    BELOW_FOLD for an interval before a fold, above it by ABOVE_FOLD beyond one."""
+    BELOW_FOLD for an interval before a fold, above it by ABOVE_FOLD beyond one (wide: from 0 bar, where
+    gravity and the other actuators pull an actuator over its fold)."""
     Kmin, Kmax, mu, lmin, lmax = arm.stiffness_law
     area = arm.params.per_actuator("area") * BAR
     most = area * p_max
@@ -104,7 +106,8 @@ def _branches(arm: ContinuumArm, p_max: float) -> list[list[tuple[float, float, 
             peak = force[before[0]:before[1] + 1].max()
             before[1] = before[0] + int(np.flatnonzero(force[before[0]:before[1] + 1] <= peak / (1.0 + BELOW_FOLD))[-1])
             windows[j][1] = min(windows[j][1], peak / area[k] / (1.0 + BELOW_FOLD))
-            windows[j + 1][0] = max(windows[j + 1][0], peak / area[k] * (1.0 + ABOVE_FOLD))
+            if not wide:
+                windows[j + 1][0] = max(windows[j + 1][0], peak / area[k] * (1.0 + ABOVE_FOLD))
         out.append([(float(l[a]), float(l[b]), *w) for (a, b), w in zip(intervals, windows) if a < b and w[0] < w[1]])
     return out
 
@@ -196,9 +199,9 @@ class _Problem:
                         constraints=scaled, options=options).x * unit
 
 
-def _seeds(arm: ContinuumArm, problem: _Problem, branches, rng) -> list[np.ndarray]:
-    """STARTS poses whose tips are nearest the targets, each on other branches than the others up to the
-    last target's section, among SEEDS random pressure sets held by the elastic law alone (gravity left to
+def _seeds(arm: ContinuumArm, problem: _Problem, branches, rng, distinct: int) -> list[np.ndarray]:
+    """STARTS poses whose tips are nearest the targets, each on other branches than the others on the first
+    `distinct` actuators, among SEEDS random pressure sets held by the elastic law alone (gravity left to
     the polish): each pressure drawn within the window of a random branch of its actuator, its length
     where that branch's K(l) l equals A p BAR."""
     Kmin, Kmax, mu, lmin, lmax = arm.stiffness_law
@@ -214,7 +217,7 @@ def _seeds(arm: ContinuumArm, problem: _Problem, branches, rng) -> list[np.ndarr
     d = sum(np.linalg.norm(tips[:, i - 1] - x, axis=1) for i, x in problem.targets.items())
     starts, seen = [], set()
     for k in np.argsort(d):
-        key = tuple(pattern[k, :3 * max(problem.targets)])
+        key = tuple(pattern[k, :distinct])
         if key not in seen:
             starts.append(q[k])
             seen.add(key)
@@ -267,16 +270,45 @@ def pressures_for(arm: ContinuumArm, targets, p_max: float | None = None, q0=Non
     p_max = P_MAX_DEFAULT if p_max is None else float(p_max)
     if not (np.isfinite(p_max) and p_max > 0):
         raise ValueError(f"p_max = {p_max!r}: expected a finite pressure > 0 (bar)")
-    branches = _branches(arm, p_max)
     problem = _Problem(arm, goals, p_max)
-    starts = _seeds(arm, problem, branches, np.random.default_rng(seed))
-    if q0 is not None:
-        starts.insert(0, arm.as_vector(q0, "q0"))
+    rng, best = np.random.default_rng(seed), None
+    for wide in (False, True):   # the windows, then the upper ones down to 0 bar, distinct seeds on every actuator
+        branches = _branches(arm, p_max, wide)
+        starts = _seeds(arm, problem, branches, rng, arm.n_dof if wide else 3 * max(goals))
+        if q0 is not None:
+            starts.insert(0, arm.as_vector(q0, "q0"))
+        best = min(filter(None, [best, _search(arm, problem, starts, goals, branches)]), key=_rank, default=None)
+        if best is not None and best.reachable:
+            break
+    if best is None:   # no candidate: what the arm does from straight with the pressures off
+        best = _reach(arm, problem, rest_from_straight(arm, np.zeros(arm.n_dof)).q, goals, np.zeros(arm.n_dof))
+    return best
+
+
+def _search(arm: ContinuumArm, problem: _Problem, starts, goals, branches) -> Reach | None:
+    """The statics polished from each start (`_solve`), the stable candidates, those within their windows
+    first, then nearest and least pressure, simulated from straight (`_verified`: VERIFIED of them, one
+    where the target is out of reach); where none rests on the targets, the stage-1 poses that reach them
+    (FALLBACK of them, least pressure first), before stage 2 moved them to the windows' edges."""
     solved = [_solve(problem, start, branches) for start in starts]
-    candidates = [c for c, in_windows in sorted(((c, w) for c, w in solved if _stable(arm, c.q)),
+    candidates = [c for c, in_windows in sorted(((c, w) for c, _, w in solved if _stable(arm, c.q)),
                                                 key=lambda cw: (not cw[1], _rank(cw[0])))]
+    best = _verified(arm, problem, candidates[:VERIFIED if candidates and candidates[0].reachable else 1], goals,
+                     branches)
+    if best is None or not best.reachable:
+        nearest = sorted((c for _, c, _ in solved if c.reachable and _stable(arm, c.q)), key=_rank)
+        best = min(filter(None, [best, _verified(arm, problem, nearest[:FALLBACK], goals, branches)]), key=_rank,
+                   default=None)
+    return best
+
+
+def _verified(arm: ContinuumArm, problem: _Problem, candidates, goals, branches) -> Reach | None:
+    """What the arm does from straight under the candidates' pressures (`rest_from_straight`), the nearest
+    the targets and least pressure of them, stopping at the first that rests on its targets; where one comes
+    to rest elsewhere, its pressures are corrected on the branches it reached (`_track`) and simulated again
+    (REBRANCH simulations per candidate). None without candidates."""
     best = None
-    for candidate in candidates[:VERIFIED if candidates and candidates[0].reachable else 1]:
+    for candidate in candidates:
         goal = goals if candidate.reachable else {i: candidate.tips[i - 1] for i in goals}   # or its nearest tips
         for _ in range(REBRANCH):
             rest = rest_from_straight(arm, candidate.p)
@@ -288,8 +320,6 @@ def pressures_for(arm: ContinuumArm, targets, p_max: float | None = None, q0=Non
             candidate = _track(arm, problem, candidate.p, rest.q, goal, branches)
         if best.reachable:
             break
-    if best is None:   # no candidate: what the arm does from straight with the pressures off
-        best = _reach(arm, problem, rest_from_straight(arm, np.zeros(arm.n_dof)).q, goals, np.zeros(arm.n_dof))
     return best
 
 
@@ -347,13 +377,13 @@ def _solve(problem: _Problem, start, branches) -> tuple[Reach, bool]:
     """The statics on the branches holding `start`: the nearest tips (stage 1), then the least total
     pressure holding them (stage 2); and whether stage 2 ended with every pressure in its window."""
     problem.hold(np.array(branch_of(start, branches)))
-    q = problem.nearest(start)
-    tips = problem.arm.tip_positions(q)
+    nearest = problem.nearest(start)
+    tips = problem.arm.tip_positions(nearest)
     reached = all(np.linalg.norm(tips[i - 1] - x) <= TIP_TOL for i, x in problem.targets.items())
-    q = problem.least_pressure(q, problem.targets if reached else {i: tips[i - 1] for i in problem.targets})
+    q = problem.least_pressure(nearest, problem.targets if reached else {i: tips[i - 1] for i in problem.targets})
     p = problem.pressures(q)
     in_windows = bool(np.all((p >= problem.p_lo - WINDOW_TOL) & (p <= problem.p_hi + WINDOW_TOL)))
-    return _reach(problem.arm, problem, q, problem.targets), in_windows
+    return _reach(problem.arm, problem, q, problem.targets), _reach(problem.arm, problem, nearest, problem.targets), in_windows
 
 
 def _track(arm: ContinuumArm, problem: _Problem, p, q, goals, branches) -> Reach:

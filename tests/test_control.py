@@ -273,10 +273,10 @@ def test_workspace_command_refuses_a_section_beyond_the_arm(tmp_path, capsys):
     assert "--sections 4: expected section numbers in 1..3" in capsys.readouterr().err
 
 
-@pytest.mark.parametrize("reachable, status, word", [(True, 0, "reached"), (False, 1, "out of reach")])
+@pytest.mark.parametrize("reachable, status, word", [(True, 0, "reached"), (False, 1, "missed")])
 def test_reach_command_prints_the_pressures_and_pose(targets, reached, monkeypatch, capsys, reachable, status, word):
     """The command passes its target to `pressures_for` (the outcome for the section-1 target stands in
-    for it) and prints its pressures, pose and distance; exit 1 when the target is out of reach."""
+    for it) and prints its pressures, pose and distance; exit 1, saying so, when the target is missed."""
     calls = []
     outcome = dataclasses.replace(reached[1], reachable=reachable, distance={1: 2.5e-3})
 

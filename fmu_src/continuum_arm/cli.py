@@ -274,8 +274,11 @@ def _reach(args: argparse.Namespace) -> int:
     for i, tip in enumerate(result.tips, start=1):
         print(f"tip[{i}] (m): " + " ".join(f"{x:.6f}" for x in tip))
     distance = result.distance[args.section]
-    print(f"target of tip[{args.section}] {'reached' if result.reachable else 'out of reach'}: "
-          f"{distance * 1e3:.4f} mm from its tip")
+    if result.reachable:
+        print(f"target of tip[{args.section}] reached: {distance * 1e3:.4f} mm from its tip")
+    else:
+        print(f"target of tip[{args.section}] missed: {distance * 1e3:.4f} mm from its tip, the nearest rest pose "
+              f"the search found from straight (out of reach, or a rest pose the search did not find)")
     return 0 if result.reachable else 1
 
 
@@ -461,8 +464,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--baseline", default=bench.BASELINE, help="the commit to compare with, taken from git (a "
                                                               "source checkout only; default %(default)s)")
     p = _command(sub, "reach", "inverse statics: the least pressures holding a section tip at a point", _reach,
-                 description="Prints the pressures (bar), the rest pose and the tips; exit code 1 when the point "
-                             "is out of reach (then the nearest reachable one is given).")
+                 description="Prints the pressures (bar), the rest pose and the tips; exit code 1 when the target "
+                             "is missed (out of reach, or not found by the search: then the nearest rest pose "
+                             "found is given, and its distance).")
     for axis in "xyz":
         p.add_argument(axis, type=float, help=f"target {axis} (m, task frame)")
     p.add_argument("--section", type=int, default=3, help="the section whose tip goes there (1-based, default %(default)s)")

@@ -27,6 +27,9 @@ The windows are a rule of thumb: gravity and the dynamics of the snaps move the 
 `pressures_for` simulates its candidates from straight (`rest_from_straight`, the FMU's model) and
 returns what the arm does there; where it comes to rest elsewhere, the pressures are corrected on the
 branches it reached (`_track`: Levenberg-Marquardt through the linearized statics) and simulated again.
+Where no candidate rests on the targets, the poses of the first stage (which keep near their starts'
+pressures) are simulated too, and then the whole search is run again with the upper windows down to
+0 bar, for the actuators gravity and the others pull over their folds at low pressure.
 """
 from __future__ import annotations
 
@@ -261,11 +264,11 @@ def pressures_for(arm: ContinuumArm, targets, p_max: float | None = None, q0=Non
     reach (module docstring). q0: a rest pose to start the search from as well (default: only the random
     starts, drawn from `seed`).
 
-    The pose returned is always the one `rest_from_straight` reaches under the pressures returned: the
-    stable candidates of the statics, those within their windows first, then nearest and least pressure, are simulated from straight
-    (VERIFIED of them, one where the target is out of reach) until one comes to rest on its target;
-    where the arm comes to rest elsewhere, the pressures are corrected from that rest pose on the
-    branches it reached (`_track`) and simulated again (REBRANCH simulations per candidate)."""
+    The pose returned is always the one `rest_from_straight` reaches under the pressures returned
+    (`_search`). Where the search within the windows finds no pressures that rest on the targets, it is
+    run again with the upper windows reaching down to 0 bar (`_branches`, wide) and starts on distinct
+    branches of every actuator: the rest poses an actuator reaches only when gravity and the others pull
+    it over its fold."""
     goals = _targets(arm, targets)
     p_max = P_MAX_DEFAULT if p_max is None else float(p_max)
     if not (np.isfinite(p_max) and p_max > 0):
@@ -373,9 +376,9 @@ def pressures_along(arm: ContinuumArm, section: int, points, p_max: float | None
     return PathTable(*(np.array(column) for column in zip(*rows)))
 
 
-def _solve(problem: _Problem, start, branches) -> tuple[Reach, bool]:
-    """The statics on the branches holding `start`: the nearest tips (stage 1), then the least total
-    pressure holding them (stage 2); and whether stage 2 ended with every pressure in its window."""
+def _solve(problem: _Problem, start, branches) -> tuple[Reach, Reach, bool]:
+    """The statics on the branches holding `start`: the least total pressure (stage 2) holding the nearest
+    tips (stage 1), the stage-1 pose, and whether stage 2 ended with every pressure in its window."""
     problem.hold(np.array(branch_of(start, branches)))
     nearest = problem.nearest(start)
     tips = problem.arm.tip_positions(nearest)
@@ -383,7 +386,8 @@ def _solve(problem: _Problem, start, branches) -> tuple[Reach, bool]:
     q = problem.least_pressure(nearest, problem.targets if reached else {i: tips[i - 1] for i in problem.targets})
     p = problem.pressures(q)
     in_windows = bool(np.all((p >= problem.p_lo - WINDOW_TOL) & (p <= problem.p_hi + WINDOW_TOL)))
-    return _reach(problem.arm, problem, q, problem.targets), _reach(problem.arm, problem, nearest, problem.targets), in_windows
+    return (_reach(problem.arm, problem, q, problem.targets), _reach(problem.arm, problem, nearest, problem.targets),
+            in_windows)
 
 
 def _track(arm: ContinuumArm, problem: _Problem, p, q, goals, branches) -> Reach:

@@ -30,6 +30,11 @@ P_SAMPLE = np.array([6.22, 1.61, 3.57, 0.05, 2.36, 3.79, 0.95, 5.7, 3.42])
 # Per section, the pressure set whose rest pose's tip is the target of `pressures_for` here (section 1:
 # q = [63.3 41.6 62.9 4.9 63.3 63.4 63.4 63.4 63.3] mm, at rest in 4 s).
 TARGET_SETS = {1: np.array([8.05, 3.8, 5.31, 0.22, 6.06, 8.27, 7.44, 7.97, 5.94]), 3: P_SAMPLE}
+# (section, pressure set) of targets of `python -m continuum_arm.reach_check` that the search within the
+# windows alone missed by 0.21 m and 33 mm: rest poses with actuators on their upper branches below the
+# upper window's 2.76 bar (actuator 2 at 2.0 bar; actuators 2-5 and 9 at 0.31-2.6 bar).
+FORMERLY_MISSED = [(1, np.array([1.149, 2.003, 5.058, 3.49, 7.125, 5.446, 7.751, 6.591, 5.416])),
+                   (2, np.array([5.396, 2.343, 2.379, 2.595, 0.879, 6.669, 5.856, 5.459, 0.306]))]
 
 
 @pytest.fixture(scope="module")
@@ -157,12 +162,27 @@ def test_the_arm_held_at_the_pressures_rests_on_the_target(prototype_arm, target
     """The tip of a pressure set's rest pose as the target: the library's simulation held at the returned
     pressures from straight (independent of the check inside `pressures_for`) comes to rest within 0.1 mm
     of it, with no more total pressure than the sampled set; q is at rest under p."""
-    target, result = targets[section], reached[section]
+    assert_rests_on_target(prototype_arm, section, targets[section], reached[section], TARGET_SETS[section])
+
+
+@pytest.mark.parametrize("section, sampled", FORMERLY_MISSED, ids=["section1", "section2"])
+def test_targets_reached_only_over_a_fold_at_low_pressure_are_found(prototype_arm, section, sampled):
+    """Targets whose sampled rest pose holds actuators on their upper branches below the upper window:
+    found (on whichever branches) and held within 0.1 mm from straight, with no more total pressure."""
+    target = control.rest_from_straight(prototype_arm, sampled).tips[section - 1]
+    result = control.pressures_for(prototype_arm, {section: target})
+    assert_rests_on_target(prototype_arm, section, target, result, sampled)
+
+
+def assert_rests_on_target(arm, section, target, result, sampled):
+    """`result` reaches `target` with tip `section` within the solver's tolerance, its pressures in
+    [0, 9] bar and no more in total than the sampled set's, q at rest under p, and the library's
+    simulation held at p from straight comes to rest within TOLERANCE of the target."""
     assert result.reachable and result.distance[section] <= control.TIP_TOL
     assert np.all((result.p >= 0.0) & (result.p <= 9.0))
-    assert result.p.sum() <= TARGET_SETS[section].sum()
-    assert np.abs(statics.residual(prototype_arm, result.q, p=result.p)).max() < 1e-6
-    assert np.linalg.norm(held_tips(prototype_arm, result.p)[section - 1] - target) <= TOLERANCE
+    assert result.p.sum() <= sampled.sum()
+    assert np.abs(statics.residual(arm, result.q, p=result.p)).max() < 1e-6
+    assert np.linalg.norm(held_tips(arm, result.p)[section - 1] - target) <= TOLERANCE
 
 
 def test_an_unreachable_target_gets_the_nearest_point(prototype_arm):

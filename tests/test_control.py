@@ -197,6 +197,15 @@ def test_an_unreachable_target_gets_the_nearest_point(prototype_arm):
     assert np.all((result.p >= 0.0) & (result.p <= 9.0))
 
 
+def test_a_target_beyond_the_extended_arm_is_known_out_of_reach(prototype_arm):
+    """Section i's tip reaches no farther from the base than i x (0.158 m + lmax 0.065 m), the straight
+    arm fully extended; beyond that by BEYOND_SLACK the second search is skipped."""
+    for i, longest in ((1, 0.223), (3, 0.669)):
+        direction = np.array([0.6, 0.0, -0.8])
+        assert control._beyond_length(prototype_arm, {i: (longest + 1.1e-3) * direction})
+        assert not control._beyond_length(prototype_arm, {i: (longest + 0.9e-3) * direction})
+
+
 def test_the_fmu_held_at_the_pressures_rests_on_the_target(targets, reached, standalone_fmu):
     """The standalone FMU, the pressures held by fmpy from its default start (straight, limiter at 0)."""
     fmpy = pytest.importorskip("fmpy")

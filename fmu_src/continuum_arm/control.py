@@ -53,6 +53,7 @@ BELOW_FOLD = 0.5           # before a fold, K(l) l and A p BAR at most its peak 
 ABOVE_FOLD = 0.1           # beyond a fold, A p BAR at least its peak force * (1 + this)
 LENGTH_MARGIN = 3e-3       # m, beyond lmax that the grid covers (6/mu for the prototype's mu: 3e3 N on the stop)
 LOW_MARGIN = 1e-5          # m, below lmin that it covers (5 N against the stop: pressures are >= 0)
+BEYOND_SLACK = 1e-3        # m, beyond the fully extended straight arm's reach that `_beyond_length` allows
 SEEDS = 20000              # random pressure sets whose tips rank the starts
 STARTS = 8                 # starts polished by the optimisers
 TIP_TOL = 1e-7             # m, a target is reached when its tip is this near
@@ -281,11 +282,18 @@ def pressures_for(arm: ContinuumArm, targets, p_max: float | None = None, q0=Non
         if q0 is not None:
             starts.insert(0, arm.as_vector(q0, "q0"))
         best = min(filter(None, [best, _search(arm, problem, starts, goals, branches)]), key=_rank, default=None)
-        if best is not None and best.reachable:
+        if best is not None and (best.reachable or _beyond_length(arm, goals)):
             break
     if best is None:   # no candidate: what the arm does from straight with the pressures off
         best = _reach(arm, problem, rest_from_straight(arm, np.zeros(arm.n_dof)).q, goals, np.zeros(arm.n_dof))
     return best
+
+
+def _beyond_length(arm: ContinuumArm, goals) -> bool:
+    """Whether a target lies farther from the base than its section's tip on the straight arm with every
+    actuator at lmax, by more than BEYOND_SLACK: no pose reaches it (a chord is no longer than its arc)."""
+    longest = np.linalg.norm(arm.tip_positions(arm.stiffness_law[4] * np.ones(arm.n_dof)), axis=1)
+    return any(np.linalg.norm(x) > longest[i - 1] + BEYOND_SLACK for i, x in goals.items())
 
 
 def _search(arm: ContinuumArm, problem: _Problem, starts, goals, branches) -> Reach | None:

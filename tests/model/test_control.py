@@ -30,6 +30,11 @@ P_SAMPLE = np.array([6.22, 1.61, 3.57, 0.05, 2.36, 3.79, 0.95, 5.7, 3.42])
 # Per section, the pressure set whose rest pose's tip is the target of `pressures_for` here (section 1:
 # q = [63.3 41.6 62.9 4.9 63.3 63.4 63.4 63.4 63.3] mm, at rest in 4 s).
 TARGET_SETS = {1: np.array([8.05, 3.8, 5.31, 0.22, 6.06, 8.27, 7.44, 7.97, 5.94]), 3: P_SAMPLE}
+# (section, pressure set) of targets of `python -m continuum_arm.reach_check` that the search within the
+# windows alone missed by 0.21 m and 33 mm: rest poses with actuators on their upper branches below the
+# upper window's 2.76 bar (actuator 2 at 2.0 bar; actuators 2-5 and 9 at 0.31-2.6 bar).
+FORMERLY_MISSED = [(1, np.array([1.149, 2.003, 5.058, 3.49, 7.125, 5.446, 7.751, 6.591, 5.416])),
+                   (2, np.array([5.396, 2.343, 2.379, 2.595, 0.879, 6.669, 5.856, 5.459, 0.306]))]
 
 
 @pytest.fixture(scope="module")
@@ -83,7 +88,7 @@ def test_seeds_are_pressures_held_by_the_elastic_law(prototype_arm):
     """Each start's actuator force K(q_k) q_k / A BAR lies in the window of the branch holding q_k."""
     branches = control._branches(prototype_arm, 9.0)
     problem = control._Problem(prototype_arm, {3: np.array([0.1, 0.0, 0.4])}, 9.0)
-    starts = control._seeds(prototype_arm, problem, branches, np.random.default_rng(3))
+    starts = control._seeds(prototype_arm, problem, branches, np.random.default_rng(3), 9)
     assert len(starts) == control.STARTS
     area = prototype_arm.params.per_actuator("area") * BAR
     for q in starts:
@@ -157,12 +162,27 @@ def test_the_arm_held_at_the_pressures_rests_on_the_target(prototype_arm, target
     """The tip of a pressure set's rest pose as the target: the library's simulation held at the returned
     pressures from straight (independent of the check inside `pressures_for`) comes to rest within 0.1 mm
     of it, with no more total pressure than the sampled set; q is at rest under p."""
-    target, result = targets[section], reached[section]
+    assert_rests_on_target(prototype_arm, section, targets[section], reached[section], TARGET_SETS[section])
+
+
+@pytest.mark.parametrize("section, sampled", FORMERLY_MISSED, ids=["section1", "section2"])
+def test_targets_reached_only_over_a_fold_at_low_pressure_are_found(prototype_arm, section, sampled):
+    """Targets whose sampled rest pose holds actuators on their upper branches below the upper window:
+    found (on whichever branches) and held within 0.1 mm from straight, with no more total pressure."""
+    target = control.rest_from_straight(prototype_arm, sampled).tips[section - 1]
+    result = control.pressures_for(prototype_arm, {section: target})
+    assert_rests_on_target(prototype_arm, section, target, result, sampled)
+
+
+def assert_rests_on_target(arm, section, target, result, sampled):
+    """`result` reaches `target` with tip `section` within the solver's tolerance, its pressures in
+    [0, 9] bar and no more in total than the sampled set's, q at rest under p, and the library's
+    simulation held at p from straight comes to rest within TOLERANCE of the target."""
     assert result.reachable and result.distance[section] <= control.TIP_TOL
     assert np.all((result.p >= 0.0) & (result.p <= 9.0))
-    assert result.p.sum() <= TARGET_SETS[section].sum()
-    assert np.abs(statics.residual(prototype_arm, result.q, p=result.p)).max() < 1e-6
-    assert np.linalg.norm(held_tips(prototype_arm, result.p)[section - 1] - target) <= TOLERANCE
+    assert result.p.sum() <= sampled.sum()
+    assert np.abs(statics.residual(arm, result.q, p=result.p)).max() < 1e-6
+    assert np.linalg.norm(held_tips(arm, result.p)[section - 1] - target) <= TOLERANCE
 
 
 def test_an_unreachable_target_gets_the_nearest_point(prototype_arm):
@@ -175,6 +195,15 @@ def test_an_unreachable_target_gets_the_nearest_point(prototype_arm):
     assert result.distance[3] == pytest.approx(np.linalg.norm(result.tips[2] - target), abs=1e-12)
     assert result.distance[3] == pytest.approx(1.0 - 0.474 - 3 * 0.0634, abs=2e-3)
     assert np.all((result.p >= 0.0) & (result.p <= 9.0))
+
+
+def test_a_target_beyond_the_extended_arm_is_known_out_of_reach(prototype_arm):
+    """Section i's tip reaches no farther from the base than i x (0.158 m + lmax 0.065 m), the straight
+    arm fully extended; beyond that by BEYOND_SLACK the second search is skipped."""
+    for i, longest in ((1, 0.223), (3, 0.669)):
+        direction = np.array([0.6, 0.0, -0.8])
+        assert control._beyond_length(prototype_arm, {i: (longest + 1.1e-3) * direction})
+        assert not control._beyond_length(prototype_arm, {i: (longest + 0.9e-3) * direction})
 
 
 def test_the_fmu_held_at_the_pressures_rests_on_the_target(targets, reached, standalone_fmu):
@@ -273,10 +302,10 @@ def test_workspace_command_refuses_a_section_beyond_the_arm(tmp_path, capsys):
     assert "--sections 4: expected section numbers in 1..3" in capsys.readouterr().err
 
 
-@pytest.mark.parametrize("reachable, status, word", [(True, 0, "reached"), (False, 1, "out of reach")])
+@pytest.mark.parametrize("reachable, status, word", [(True, 0, "reached"), (False, 1, "missed")])
 def test_reach_command_prints_the_pressures_and_pose(targets, reached, monkeypatch, capsys, reachable, status, word):
     """The command passes its target to `pressures_for` (the outcome for the section-1 target stands in
-    for it) and prints its pressures, pose and distance; exit 1 when the target is out of reach."""
+    for it) and prints its pressures, pose and distance; exit 1, saying so, when the target is missed."""
     calls = []
     outcome = dataclasses.replace(reached[1], reachable=reachable, distance={1: 2.5e-3})
 

@@ -9,6 +9,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import threading
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -102,11 +103,17 @@ def load_tables(order: int = 11, cache_dir: Path | None = None, progress: bool =
     return tables
 
 
+# numpy parses every .npy header with ast.literal_eval, which this machine's CPython (3.11.7) cannot run
+# in two threads at once (SystemError: AST constructor recursion depth mismatch; CPython gh-106905):
+# the threads of a threaded Dask worker each build their arm at once. One table read at a time.
+_READ_LOCK = threading.Lock()
+
+
 def _read(path: Path, order: int) -> ModalTables | None:
     """Read a cached table, or None when it is missing or was generated from other inputs."""
     if not path.exists():
         return None
-    with np.load(path) as data:
+    with _READ_LOCK, np.load(path) as data:
         header = json.loads(str(data["header"]))
         if header.get("inputs_hash") != inputs_hash(order):
             return None

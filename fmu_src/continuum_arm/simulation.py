@@ -119,11 +119,7 @@ class ScipyIntegrator(Integrator):
         self.restart()
 
     def restart(self) -> None:
-        solver = self._solver
-        if solver is not None:   # the finished run's counts
-            for name, count in (("rhs_evaluations", solver.nfev), ("jacobians", solver.njev),
-                                ("linear_setups", solver.nlu)):
-                self._counts[name] += count
+        self._counts = self.stats()   # the finished run's counts kept
         self._solver = None
 
     def set_state(self, t: float, x: np.ndarray) -> None:
@@ -131,11 +127,12 @@ class ScipyIntegrator(Integrator):
         self.t, self._x = float(t), np.array(x, dtype=float)
 
     def stats(self) -> dict[str, int]:
+        """The finished runs' counts plus the live run's (scipy counts per solver object)."""
         counts = dict(self._counts)
         if self._solver is not None:
-            for name, count in (("rhs_evaluations", self._solver.nfev), ("jacobians", self._solver.njev),
-                                ("linear_setups", self._solver.nlu)):
-                counts[name] += count
+            counts["rhs_evaluations"] += self._solver.nfev
+            counts["jacobians"] += self._solver.njev
+            counts["linear_setups"] += self._solver.nlu
         return counts
 
     def _rhs(self, t: float, x: np.ndarray) -> np.ndarray:

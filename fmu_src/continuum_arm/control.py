@@ -17,7 +17,7 @@ Kmin l. Each actuator has a "lower" branch hugging lmin and an "upper" one, and 
 the arm at rest in several poses. Which one the arm reaches depends on its history; from the straight pose
 (the FMU's default start) with the pressures ramped up by the rate limiter, an actuator stays on its
 lower branch until its force passes the fold's peak and then snaps onto the upper one. So each branch
-carries a window of pressure (`_branches`): the lower branch below the peak pressure (force / A BAR) by
+carries a window of pressure (`branch_windows`): the lower branch below the peak pressure (force / A BAR) by
 BELOW_FOLD, the upper beyond it by ABOVE_FOLD, and the search keeps every actuator's pose and pressure
 in its branch: starts are drawn as random pressure sets within the windows of random branches, each
 held by the elastic law alone (`SEEDS`, batched kinematics), the nearest to the targets on distinct
@@ -86,7 +86,7 @@ class Reach:
     reachable: bool
 
 
-def _branches(arm: ContinuumArm, p_max: float, wide: bool = False) -> list[list[tuple[float, float, float, float]]]:
+def branch_windows(arm: ContinuumArm, p_max: float, wide: bool = False) -> list[list[tuple[float, float, float, float]]]:
     """Per actuator, the branches a solution may use (module docstring), each (l_lo, l_hi, p_lo, p_hi):
     an interval of length where the elastic tangent stiffness d(K l)/dl is at least BRANCH_STIFFNESS *
     Kmin, ending where K(l) l is BELOW_FOLD short of the peak force of a fold after it (Sec. 4.3), and
@@ -267,7 +267,7 @@ def pressures_for(arm: ContinuumArm, targets, p_max: float | None = None, q0=Non
 
     The pose returned is always the one `rest_from_straight` reaches under the pressures returned
     (`_search`). Where the search within the windows finds no pressures that rest on the targets, it is
-    run again with the upper windows reaching down to 0 bar (`_branches`, wide) and starts on distinct
+    run again with the upper windows reaching down to 0 bar (`branch_windows`, wide) and starts on distinct
     branches of every actuator: the rest poses an actuator reaches only when gravity and the others pull
     it over its fold."""
     goals = _targets(arm, targets)
@@ -277,7 +277,7 @@ def pressures_for(arm: ContinuumArm, targets, p_max: float | None = None, q0=Non
     problem = _Problem(arm, goals, p_max)
     rng, best = np.random.default_rng(seed), None
     for wide in (False, True):   # the windows, then the upper ones down to 0 bar, distinct seeds on every actuator
-        branches = _branches(arm, p_max, wide)
+        branches = branch_windows(arm, p_max, wide)
         starts = _seeds(arm, problem, branches, rng, arm.n_dof if wide else 3 * max(goals))
         if q0 is not None:
             starts.insert(0, arm.as_vector(q0, "q0"))
@@ -369,7 +369,7 @@ def pressures_along(arm: ContinuumArm, section: int, points, p_max: float | None
         start = (first.p, first.q)
     p, q = (arm.as_vector(x, name) for x, name in zip(start, ("p", "q")))
     problem = _Problem(arm, {section: points[0]}, p_max)
-    branches = _branches(arm, p_max)
+    branches = branch_windows(arm, p_max)
     rows = []
     for x in points:
         step = _track(arm, problem, p, q, {section: x}, branches)

@@ -448,10 +448,9 @@ def _title_verdict(result: FitResult) -> str:
 def plot_fit(data: list[StepData], result: FitResult, path: str | PathLike) -> Path:
     """Measured (dots) vs simulated tips before (dotted) and after (solid) the fit: one row per data
     file, one column per axis x, y, z, one colour per section."""
-    import matplotlib
+    from .plotting import pyplot, write_figure
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     n_sections = result.params.n_sections
     fig, axes = plt.subplots(len(data), 3, figsize=(12, 2.6 * len(data) + 0.6), squeeze=False, sharex="row")
@@ -481,11 +480,7 @@ def plot_fit(data: list[StepData], result: FitResult, path: str | PathLike) -> P
                  fontsize=10, color="black" if result.identifiable else "firebrick")
     height = fig.get_size_inches()[1]
     fig.tight_layout(rect=(0.0, 0.0, 1.0, 1.0 - TITLE_HEIGHT / height))  # room for the title
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return write_figure(fig, path)
 
 
 def report_paths(output: str | PathLike) -> dict[str, Path]:

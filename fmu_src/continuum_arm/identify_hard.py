@@ -178,11 +178,11 @@ def figure(case: HardCase, folder: Path, path: Path, client: Any = None) -> Path
 
 def _stack(panels: list[Path], path: Path) -> Path:
     """The panels, whole then jumps, one above the other with their labels, in one palette PNG."""
-    import matplotlib
-
-    matplotlib.use("Agg")
     import matplotlib.image as mpimg
-    import matplotlib.pyplot as plt
+
+    from .plotting import pyplot, write_figure
+
+    plt = pyplot()
 
     images = [mpimg.imread(p) for p in panels]
     height = sum(im.shape[0] for im in images) / 110
@@ -193,10 +193,7 @@ def _stack(panels: list[Path], path: Path) -> Path:
         ax.set_axis_off()
         ax.set_title(label, fontsize=11, loc="left")
     fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return _palette(path)
+    return _palette(write_figure(fig, path))
 
 
 def _palette(path: Path) -> Path:

@@ -36,7 +36,7 @@ def held_tips(arm: ContinuumArm, p, hold: float = HOLD) -> np.ndarray:
 
 
 def in_branches(arm: ContinuumArm, q) -> bool:
-    branches = control._branches(arm, P_MAX_DEFAULT)
+    branches = control.branch_windows(arm, P_MAX_DEFAULT)
     return all(any(b[0] <= x <= b[1] for b in intervals) for x, intervals in zip(q, branches))
 
 

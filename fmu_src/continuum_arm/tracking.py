@@ -199,10 +199,9 @@ def summary(run: TrackingRun, frequency: float, t_hold: float = T_HOLD) -> dict[
 
 def plot(run: TrackingRun, frequency: float, path: str | Path, t_hold: float = T_HOLD) -> Path:
     """The figure of a run: the target and actual paths seen from above and over time, the pressures."""
-    import matplotlib
+    from .plotting import pyplot, write_figure
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     s = summary(run, frequency, t_hold)
     fig = plt.figure(figsize=(13, 8.5))
@@ -237,11 +236,7 @@ def plot(run: TrackingRun, frequency: float, path: str | Path, t_hold: float = T
     ax.legend(fontsize=7, ncol=9, loc="upper center")
     fig.suptitle(f"tip 3 on a 50 mm circle at {frequency:g} Hz ({run.engine}, step {STEP} s, hold {t_hold:g} s)")
     fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return write_figure(fig, path)
 
 
 def main(argv: Sequence[str] | None = None) -> int:

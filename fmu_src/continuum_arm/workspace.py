@@ -78,13 +78,13 @@ def write_csv(cloud: dict[str, np.ndarray], path: str | PathLike) -> Path:
 def plot_workspace(cloud: dict[str, np.ndarray], path: str | PathLike, sections: list[int] | None = None) -> Path:
     """The tips of `sections` (1-based, default all) in 3D and projected on XY and XZ, one colour per
     section, equal axis scales."""
-    from .scenarios.figures import _matplotlib, _section_colors
+    from .plotting import pyplot, section_colors, write_figure
 
-    plt = _matplotlib()
+    plt = pyplot()
     tips = cloud["tips"]
     n = tips.shape[1]
     sections = list(range(1, n + 1)) if sections is None else sections
-    colors = _section_colors(plt, n)
+    colors = section_colors(plt, n)
     fig = plt.figure(figsize=(15, 5.2))
     ax3 = fig.add_subplot(1, 3, 1, projection="3d")
     axes = [fig.add_subplot(1, 3, 2), fig.add_subplot(1, 3, 3)]
@@ -106,8 +106,4 @@ def plot_workspace(cloud: dict[str, np.ndarray], path: str | PathLike, sections:
         ax.axvline(0.0, color="0.8", lw=0.5)
         ax.grid(alpha=0.3)
     fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return write_figure(fig, path)

@@ -67,7 +67,7 @@ def test_branches_stop_short_of_the_fold_and_carry_its_pressure_windows(prototyp
     ABOVE_FOLD and starts where d(K l)/dl is back to BRANCH_STIFFNESS Kmin (Sec. 4.3)."""
     Kmin, Kmax, mu, lmin, lmax = prototype_arm.stiffness_law
     area = prototype_arm.params.per_actuator("area") * BAR
-    for k, intervals in enumerate(control._branches(prototype_arm, 9.0)):
+    for k, intervals in enumerate(control.branch_windows(prototype_arm, 9.0)):
         assert len(intervals) == 2
         (lo1, hi1, p_lo1, p_hi1), (lo2, hi2, p_lo2, p_hi2) = intervals
         law = (Kmin[k], Kmax, mu, lmin[k], lmax[k])
@@ -86,7 +86,7 @@ def test_branches_stop_short_of_the_fold_and_carry_its_pressure_windows(prototyp
 
 def test_seeds_are_pressures_held_by_the_elastic_law(prototype_arm):
     """Each start's actuator force K(q_k) q_k / A BAR lies in the window of the branch holding q_k."""
-    branches = control._branches(prototype_arm, 9.0)
+    branches = control.branch_windows(prototype_arm, 9.0)
     problem = control._Problem(prototype_arm, {3: np.array([0.1, 0.0, 0.4])}, 9.0)
     starts = control._seeds(prototype_arm, problem, branches, np.random.default_rng(3), 9)
     assert len(starts) == control.STARTS
@@ -102,7 +102,7 @@ def test_tracking_brings_the_tip_to_a_nearby_target_on_the_same_branches(prototy
     """From the sample's rest pose, a target ~9 mm away (the tip of a nearby rest pose on the same
     branches): the pressures `_track` returns hold the arm there within TIP_TOL (Newton from q, an
     independent equilibrium), and no actuator left its branch."""
-    branches = control._branches(prototype_arm, 9.0)
+    branches = control.branch_windows(prototype_arm, 9.0)
     dp = np.array([0.0, 0.0, 0.0, 0.0, 0.1, -0.1, 0.0, 0.1, 0.0])
     near = statics.equilibrium(prototype_arm, p=P_SAMPLE + dp, q0=sample_rest.q)
     target = prototype_arm.tip_positions(near.q)[2]
@@ -120,7 +120,7 @@ def test_pressures_along_a_circle_hold_the_tip_on_each_point(prototype_arm, samp
     the correction stops at its damping's limit, ~1e-7 m),
     on the start's branches and within their pressure windows or no farther out than at the start
     (actuator 3 reaches its upper window's 2.76 bar edge at the 9th point, and the others take over)."""
-    branches = control._branches(prototype_arm, 9.0)
+    branches = control.branch_windows(prototype_arm, 9.0)
     angle = np.linspace(0.0, 2 * np.pi, 13)[:-1]
     centre = sample_rest.tips[2] - [0.005, 0.0, 0.0]
     points = centre + 0.005 * np.c_[np.cos(angle), np.sin(angle), np.zeros(12)]

@@ -8,6 +8,7 @@ from typing import Iterable
 import numpy as np
 
 from ..parameters import N_ACTUATORS
+from ..plotting import pyplot, section_colors, write_figure
 from .analysis import columns, tips_of
 from .definitions import _INPUT_NAME, TIME_EPS, Scenario
 
@@ -17,15 +18,6 @@ GIF_MAX_FRAMES = 450          # a longer run is played faster than real time (30
 GIF_DPI = 96                  # dots per inch of the animation frames (480 px square)
 GIF_MAX_BYTES = 5_000_000     # the animation is redrawn smaller (fewer dots) until it fits
 FIGURE_DPI = 120              # dots per inch of the PNG figures
-
-
-def _matplotlib():
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
 
 
 def _event_lines(ax, scenario: Scenario, stop: float, annotate: bool) -> None:
@@ -47,15 +39,13 @@ def _save_over_time(plt, fig, axes, scenario: Scenario, t: np.ndarray, path: Pat
     axes[-1].set_xlim(t[0], t[-1])
     fig.suptitle(f"{scenario.name}: {scenario.description}", fontsize=10)
     fig.tight_layout()
-    fig.savefig(path, dpi=FIGURE_DPI)
-    plt.close(fig)
-    return path
+    return write_figure(fig, path, FIGURE_DPI)
 
 
 def plot_tips(scenario: Scenario, result: np.ndarray, inputs: np.ndarray, path: Path) -> Path:
     """Section tips over time (Fig. 9, 12, 14): one subplot per section (x, y, z) for up to three
     sections, else one per coordinate (every section); the inputs in the bottom subplot."""
-    plt = _matplotlib()
+    plt = pyplot()
     t = np.asarray(result["time"], dtype=float)
     n = scenario.n_sections
     tips = tips_of(result, n)
@@ -158,14 +148,10 @@ def _draw_arm(ax, lines: list[np.ndarray], colors, centre: np.ndarray, half: flo
     return artists
 
 
-def _section_colors(plt, n: int):
-    return plt.get_cmap("tab10")(np.arange(n) % 10) if n <= 10 else plt.get_cmap("viridis")(np.linspace(0, 1, n))
-
-
 def plot_snapshots(scenario: Scenario, result: np.ndarray, arm, path: Path) -> Path:
     """The arm in 3D at the scenario's snapshot instants (Fig. 6, 10, 11, 13), one subplot per instant,
     the same cube for all (equal aspect, metres)."""
-    plt = _matplotlib()
+    plt = pyplot()
     t = np.asarray(result["time"], dtype=float)
     q = columns(result, "q[{}]", scenario.n_dof)
     instants = [s for s in (scenario.snapshots or (0.0, t[-1])) if s <= t[-1] + TIME_EPS] or [t[-1]]
@@ -175,7 +161,7 @@ def plot_snapshots(scenario: Scenario, result: np.ndarray, arm, path: Path) -> P
     cols = min(len(frames), 3)
     rows = math.ceil(len(frames) / cols)
     fig = plt.figure(figsize=(4.0 * cols, 4.0 * rows + 0.5))
-    colors = _section_colors(plt, scenario.n_sections)
+    colors = section_colors(plt, scenario.n_sections)
     for m, (k, ls) in enumerate(zip(frames, lines)):
         ax = fig.add_subplot(rows, cols, m + 1, projection="3d")
         _draw_arm(ax, ls, colors, centre, half, legend=(m == 0), view=scenario.view)
@@ -187,15 +173,13 @@ def plot_snapshots(scenario: Scenario, result: np.ndarray, arm, path: Path) -> P
     fig.legend(handles, labels, loc="lower center", ncol=min(len(labels), 11), fontsize=8, frameon=False)
     fig.tight_layout(rect=(0.0, 0.04, 1.0, 0.97))
     fig.subplots_adjust(hspace=0.18)  # room for the titles below the x labels of the row above
-    fig.savefig(path, dpi=FIGURE_DPI)
-    plt.close(fig)
-    return path
+    return write_figure(fig, path, FIGURE_DPI)
 
 
 def animate(scenario: Scenario, result: np.ndarray, arm, path: Path, progress: bool = True) -> Path:
     """A GIF of the arm, GIF_FPS frames per second (PillowWriter), at most GIF_MAX_BYTES: at real time, or
     as many times faster as keeps it to GIF_MAX_FRAMES frames (a run of minutes)."""
-    plt = _matplotlib()
+    plt = pyplot()
     from matplotlib.animation import FuncAnimation, PillowWriter
     from tqdm import tqdm
 
@@ -208,7 +192,7 @@ def animate(scenario: Scenario, result: np.ndarray, arm, path: Path, progress: b
     lines = [backbone(arm, q[k]) for k in tqdm(frames, desc=f"{scenario.name} frames", disable=not progress,
                                                 leave=False)]
     centre, half = _limits(lines)
-    colors = _section_colors(plt, scenario.n_sections)
+    colors = section_colors(plt, scenario.n_sections)
     dpi = GIF_DPI
     while True:
         fig = plt.figure(figsize=(5.0, 5.0))
@@ -242,7 +226,7 @@ def plot_coupling(scenario: Scenario, result: np.ndarray, comparison: dict, path
     """A two-FMU run against the monolithic simulation (`analysis.compare_with_monolithic`): the payload
     tip and the mass in the motion's plane (x, z), both runs, and the tip's deviation with its
     first-order bound for the coupling step (log scale)."""
-    plt = _matplotlib()
+    plt = pyplot()
     t = np.asarray(result["time"], dtype=float)
     s = scenario.coupled_section
     mono = comparison["monolithic"]

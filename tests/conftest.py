@@ -291,7 +291,7 @@ def pythonfmu_fmu(build_arm_fmu) -> Path:
 
 @pytest.fixture(scope="session")
 def standalone_fmu(build_arm_fmu) -> Path:
-    """The prototype's standalone FMU (native/fmi2.c over the C slave), built once for the session."""
+    """The prototype's standalone FMU (kernel/fmi2.c over the C slave), built once for the session."""
     return build_arm_fmu("standalone")
 
 

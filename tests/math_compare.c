@@ -1,4 +1,4 @@
-/* native/platform_win_math.c (compiled for Linux with -DCA_MATH_TEST) against the GNU C library, for
+/* kernel/platform_win_math.c (compiled for Linux with -DCA_MATH_TEST) against the GNU C library, for
  * tests/fmu/test_windows.py:
  *
  *   math_compare plain|fused|dispatch N

@@ -34,7 +34,7 @@ BAR = 1e5  # Pa per bar; the FMU's pressure inputs are gauge pressures in bar, S
 
 def stiffness_law(l: ArrayLike, Kmin: ArrayLike, Kmax: ArrayLike, mu: ArrayLike, lmin: ArrayLike,
                   lmax: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
-    """(K(l), dK/dl) per actuator, Sec. 4.3 (vectorised; the compiled kernel, native/kernel.c, evaluates
+    """(K(l), dK/dl) per actuator, Sec. 4.3 (vectorised; the compiled kernel, kernel/kernel.c, evaluates
     the same expression).
 
     K(l) = Kmin + Kmax/2 * (2 + tanh(mu (l - lmax)) - tanh(mu (l - lmin))), evaluated through

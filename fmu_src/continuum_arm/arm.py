@@ -6,7 +6,8 @@ from pathlib import Path
 import numpy as np
 from scipy.integrate import quad
 
-from . import actuation, kinematics, native
+from . import actuation, kinematics
+from .kernel import binding
 from .modal import load_tables
 from .parameters import ArmParameters, check_order
 
@@ -19,7 +20,7 @@ class ContinuumArm:
 
     q holds the actuator length changes, q[3*i + j] for actuator j of section i (0-based).
     An arm serves one thread at a time: a call while another thread is inside one of its compiled
-    calls raises `native.ConcurrentUseError` (threads at once need an arm each).
+    calls raises `binding.ConcurrentUseError` (threads at once need an arm each).
     """
 
     def __init__(self, params: ArmParameters, order: int = 11, cache_dir: Path | None = None,
@@ -39,8 +40,8 @@ class ContinuumArm:
         self.stiffness_law = (params.per_actuator("Kmin"), params.Kmax, params.mu,
                               params.per_actuator("lmin"), params.per_actuator("lmax"))
         self._D = params.per_actuator("D")
-        # the compiled kernel (native.Model): what simulation, statics and the coupled model evaluate
-        self.kernel = native.Model(self.tables, params, self._B, self._c, self._RJ, self._pJ, owner=repr(self))
+        # the compiled kernel (binding.Model): what simulation, statics and the coupled model evaluate
+        self.kernel = binding.Model(self.tables, params, self._B, self._c, self._RJ, self._pJ, owner=repr(self))
 
     def __repr__(self) -> str:
         s = "s" if self.n_sections > 1 else ""
@@ -131,7 +132,7 @@ class ContinuumArm:
         return self.kernel.terms(q, F=self.as_tip_forces(tip_forces))["tau_ext"]
 
     # -- dynamics ----------------------------------------------------------------------------
-    # The compiled kernel (`native`) runs the recursion in the section coordinates w = (u, v, s), which are
+    # The compiled kernel (`kernel.binding`) runs the recursion in the section coordinates w = (u, v, s), which are
     # affine in q (w_i = B_i q_i + c_i), and maps M, G and C dq to q: exact, and the tables need no r or L0.
     def _terms(self, q, dq=None) -> dict:
         q = np.ascontiguousarray(self.as_vector(q, "q"))
@@ -189,7 +190,7 @@ class ContinuumArm:
     def state_jacobian(self, q, dq, tau, tip_forces=None) -> tuple[np.ndarray, np.ndarray]:
         """(d ddq/dq, d ddq/d dq) of Eq. 58, every term included, by central differences of the compiled
         ddq (fourth order in q, step 1e-5 m; in dq, where ddq is quadratic, exact; about 1e-7 relative).
-        CVODE gets the forward-difference one (`native/solver.c`), a third of the cost; `make bench`
+        CVODE gets the forward-difference one (`kernel/solver.c`), a third of the cost; `make bench`
         shows the solver's counts with both."""
         return self.kernel.state_jacobian(*self._state(q, dq, tau, tip_forces))
 

@@ -14,7 +14,7 @@ same result wherever it runs; tests/end_to_end/test_batch.py checks that for a l
 with threaded workers, a thread pool and this process.
 A job builds its `ContinuumArm` in the worker from plain data (a parameter dict), so nothing compiled or
 unpicklable travels; each thread of a worker keeps the arms of its last few parameter sets
-(`cached_arm`): an arm serves one thread at a time (`native`), and threads that share a worker
+(`cached_arm`): an arm serves one thread at a time (`kernel.binding`), and threads that share a worker
 (a Dask worker runs one per core) would otherwise share one. An arm per thread costs a build per
 thread and parameter set (about 20 ms, under 1 MB); one arm shared behind a lock would cost none but
 run the jobs of a parameter set one after the other (`python -m continuum_arm.bench_threads` times both).

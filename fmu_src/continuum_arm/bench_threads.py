@@ -6,8 +6,8 @@ thread safety costs, each figure beside its baseline measured in the same run.
    batch layer does) and with one arm per parameter set shared by the threads behind a lock (the
    alternative), the first batch on fresh threads (arms built) and the next one (arms kept). Baseline:
    the same batch on one thread. Both must give bitwise the results of the baseline (exit status 1 if not).
-2. The guard that every compiled call passes (`native.Model.run`), against the forward dynamics it
-   guards (`native.Model.forward_dynamics`, as the scipy integrators call it; CVODE's own calls inside
+2. The guard that every compiled call passes (`binding.Model.run`), against the forward dynamics it
+   guards (`binding.Model.forward_dynamics`, as the scipy integrators call it; CVODE's own calls inside
    an advance pass it once per advance).
 """
 from __future__ import annotations
@@ -142,8 +142,8 @@ def guard_figures() -> None:
 
     guard = per_call(lambda: model.run(int), MIN_TIME) - per_call(lambda: int(), MIN_TIME)
     dynamics_time = per_call(dynamics, MIN_TIME)
-    print(f"the guard of a compiled call (native.Model.run): {guard * 1e9:.0f} ns per call, "
-          f"{100 * guard / dynamics_time:.1f} % of the prototype's forward dynamics through native.Model "
+    print(f"the guard of a compiled call (binding.Model.run): {guard * 1e9:.0f} ns per call, "
+          f"{100 * guard / dynamics_time:.1f} % of the prototype's forward dynamics through binding.Model "
           f"({dynamics_time * 1e6:.1f} us per call)")
 
 

@@ -345,7 +345,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("-o", "--output", type=Path, help=f"FMU path (default: {DEFAULT_FMU} for the prototype at order "
                                                      f"{DEFAULT_ORDER}, else a name of its own, see above)")
     p.add_argument("--standalone", action="store_true",
-                   help="the FMU in C (native/slave.c, fmi2.c): no Python at run time, any Linux x86-64 machine; "
+                   help="the FMU in C (kernel/slave.c, fmi2.c): no Python at run time, any Linux x86-64 machine; "
                         f"its default name ends in {STANDALONE_SUFFIX}")
     p.add_argument("--platforms", default=",".join(DEFAULT_PLATFORMS),
                    help=f"with --standalone: the binaries, a comma-separated list of {', '.join(PLATFORMS)} (win64 "
@@ -373,7 +373,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("-o", "--output", type=Path, help=f"FMU path (default {DEFAULT_PAYLOAD_FMU}, with --standalone "
                                                      f"{DEFAULT_PAYLOAD_FMU.with_stem('Payload' + STANDALONE_SUFFIX)})")
     p.add_argument("--standalone", action="store_true",
-                   help="the FMU in C (native/payload_slave.c, fmi2.c): no Python at run time, any Linux x86-64 "
+                   help="the FMU in C (kernel/payload_slave.c, fmi2.c): no Python at run time, any Linux x86-64 "
                         "machine")
     p.add_argument("--python", help="the Python that native FMI hosts run the FMU in (as for build; default: this "
                                     "Python)")

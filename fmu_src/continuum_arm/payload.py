@@ -1,7 +1,7 @@
 """A point mass hanging from the arm's tip on a linear spring-damper: parameters and equations.
 
 The payload's equations: a monolithic simulation (arm and mass in one ODE) uses `tip_force` and
-`mass_acceleration`; `step_held` is the exact step of the payload FMUs, whose slave (native/payload_slave.c)
+`mass_acceleration`; `step_held` is the exact step of the payload FMUs, whose slave (kernel/payload_slave.c)
 takes it in C with the same propagator. Everything is in the arm's task frame {O}, SI units.
 
 With the tip at x_tip (velocity v_tip) and the mass at x_m (velocity v_m), the spring of rest length
@@ -21,7 +21,7 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
-from . import native
+from .kernel import binding
 
 __all__ = ["PayloadParameters", "mass_acceleration", "rest_position", "spring_offset", "step_held",
            "tip_force"]
@@ -101,12 +101,12 @@ def step_held(params: PayloadParameters, x_tip, v_tip, x_m, v_m, h: float) -> tu
     constant velocity is followed exactly whatever the step. Over the step the deviation from the
     moving rest position, e = x_m - rest_position(x_tip + v_tip t), obeys the homogeneous
     e'' = -(k/m) e - (c/m) e' (the tip's acceleration is zero), solved with the matrix exponential in
-    closed form (`native.payload_propagator`: the C function the payload FMUs step with).
+    closed form (`binding.payload_propagator`: the C function the payload FMUs step with).
     """
     x_tip, v_tip, x_m, v_m = (np.asarray(a, dtype=float) for a in (x_tip, v_tip, x_m, v_m))
     if not (math.isfinite(h) and h >= 0.0):
         raise ValueError(f"h = {h!r}: expected a finite number >= 0 (s)")
-    phi = native.payload_propagator(params.k / params.m, params.c / params.m, float(h))
+    phi = binding.payload_propagator(params.k / params.m, params.c / params.m, float(h))
     e, de = x_m - rest_position(params, x_tip), v_m - v_tip
     e_h = phi[0, 0] * e + phi[0, 1] * de
     de_h = phi[1, 0] * e + phi[1, 1] * de

@@ -2,7 +2,7 @@
 
 The tanh length limits (K up to 1e6 N/m) and the damping make Eq. 58 stiff.  The paper used ode15s; the
 default here is SUNDIALS CVODE, the same kind of variable-order BDF method, running in compiled code with
-the compiled kernel as its right-hand side and Jacobian (`native`): no Python call inside a step.  scipy's
+the compiled kernel as its right-hand side and Jacobian (`kernel.binding`): no Python call inside a step.  scipy's
 "LSODA", "BDF" and "Radau" remain available (the right-hand side then goes through Python at every
 evaluation), and are what a force law given as a Python callable uses.  One solver run lasts as long as
 the force law stays the same; states at any time come from its interpolant, so where the inputs change
@@ -18,7 +18,8 @@ import numpy as np
 from scipy.integrate import BDF, LSODA, Radau
 from tqdm import tqdm
 
-from . import actuation, native
+from . import actuation
+from .kernel import binding
 from .arm import ContinuumArm
 
 CVODE = "CVODE"
@@ -60,7 +61,7 @@ def _check_settings(rtol: float, atol: float, method: str) -> None:
 class Integrator(ABC):
     """The interface of the integrators of x = [q, dq] (Eq. 58) behind `ArmSimulator`: a state (t, x), a
     force law that holds from the current time on (`set_force`; the solver restarts there), `advance`,
-    and `stats`, the counts since the start under the names of `native.STATS` (zeros where a solver
+    and `stats`, the counts since the start under the names of `binding.STATS` (zeros where a solver
     does not count that)."""
 
     t: float
@@ -84,7 +85,7 @@ class Integrator(ABC):
 
     @abstractmethod
     def stats(self) -> dict[str, int]:
-        """The solver's counts since the start (`native.STATS`)."""
+        """The solver's counts since the start (`binding.STATS`)."""
 
     @abstractmethod
     def advance(self, t1: float) -> np.ndarray:
@@ -103,7 +104,7 @@ class ScipyIntegrator(Integrator):
         if method == CVODE:
             raise ValueError("method = 'CVODE' takes held inputs (CvodeIntegrator), not a Python force law")
         self.arm, self.rtol, self.atol, self.method = arm, rtol, atol, method
-        self._counts = dict.fromkeys(native.STATS, 0)
+        self._counts = dict.fromkeys(binding.STATS, 0)
         self._solver = None
         self.set_state(t0, x0)
         self.set_force(force)
@@ -170,7 +171,7 @@ class ScipyIntegrator(Integrator):
 
 
 class CvodeIntegrator(Integrator):
-    """SUNDIALS CVODE in compiled code (`native.Solver`). Its force law runs in the compiled code too, so
+    """SUNDIALS CVODE in compiled code (`binding.Solver`). Its force law runs in the compiled code too, so
     it must be held inputs (HeldInputs); each advance takes at most max_steps steps (StepBudgetError past
     them, the state kept); its Jacobian: forward or central differences of the kernel."""
 
@@ -178,7 +179,7 @@ class CvodeIntegrator(Integrator):
                  atol: float = DEFAULT_ATOL, jacobian: str = "forward", max_steps: int = DEFAULT_MAX_STEPS):
         _check_settings(rtol, atol, CVODE)
         self.max_steps = max_steps
-        self._solver = native.Solver(arm.kernel, arm.params.per_actuator("area"), arm.params.pressure_rate,
+        self._solver = binding.Solver(arm.kernel, arm.params.per_actuator("area"), arm.params.pressure_rate,
                                      rtol, atol, FIRST_STEP, max_steps, jacobian)
         self.set_state(t0, x0)
         self.set_force(force)
@@ -291,7 +292,7 @@ class ArmSimulator:
 
     def stats(self) -> dict[str, int]:
         """Counts since the start: right-hand-side evaluations, and with CVODE its steps, Jacobians,
-        Newton iterations and failures (`native.STATS`)."""
+        Newton iterations and failures (`binding.STATS`)."""
         return self.integrator.stats()
 
     def set_inputs(self, tau, p, tip_forces=None) -> None:

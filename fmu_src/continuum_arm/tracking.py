@@ -20,7 +20,7 @@ and there the tip moves by ~0.1 m per bar: the pressures the circle needs vary b
 - the commands are clipped to [0, p_max] and rate-limited as the arm's are (from 0, 12.5 bar/s), with
   the integral held while either binds (anti-windup), each episode logged once by the controller.
 
-The controller is native/controller_slave.c (its law is stated there), built as a standalone FMU
+The controller is kernel/controller_slave.c (its law is stated there), built as a standalone FMU
 (`build_controller_fmu`) whose model file carries the path table and the gain (`design` computes them).
 The circle: diameter 5 cm (radius RADIUS = 25 mm) in the horizontal plane of its first point, which is
 tip 3 at rest from straight under P_START (so the start is where the arm goes by itself: the branches
@@ -139,7 +139,7 @@ def design(arm: ContinuumArm, p_start=P_START, radius: float = RADIUS, points: i
 
 
 def build_controller_fmu(output: str | Path, d: Design, settings: dict[str, float] | None = None) -> Path:
-    """The standalone controller FMU of the design `d` (native/controller_slave.c over fmi2.c, no Python at
+    """The standalone controller FMU of the design `d` (kernel/controller_slave.c over fmi2.c, no Python at
     run time) at `output`; `settings` overrides the parameters' start values (fmu/controller_slave.py
     PARAMETERS). Needs a C compiler and fmpy (its FMI 2.0 headers) at build time."""
     from .fmu.builder import controller_recipe

@@ -1,8 +1,8 @@
 """Tests of the FMI 2.0 co-simulation FMUs, built once per session (tests/conftest.py) and driven through
 fmpy only.
 
-Both kinds run the arm's slave in C (native/slave.c): the pythonfmu FMU (`continuum-arm build`) through
-fmu/slave.py, the standalone FMU (`--standalone`) through native/fmi2.c. The tests of what the FMU does
+Both kinds run the arm's slave in C (kernel/slave.c): the pythonfmu FMU (`continuum-arm build`) through
+fmu/slave.py, the standalone FMU (`--standalone`) through kernel/fmi2.c. The tests of what the FMU does
 at its interface (variables, validation, refusals, state, instances, reset) run on both (`arm_fmu`);
 the longer physics runs, which exercise the C slave both share, on the standalone FMU.
 
@@ -224,7 +224,7 @@ def test_trajectory_does_not_depend_on_the_communication_step(standalone_fmu):
     Pressure steps p[9] (l33) 6 bar at 0 s, p[5] (l22) 5 bar at 3.2 s, p[1] (l11) 5 bar at 7.55 s
     (not a multiple of 1/30 s: fmpy splits the step there), 12.5 bar/s rate limit (the default), the
     paper's 12 s. fmpy interpolates the input table, so a constant input comes with a last-bit jitter
-    from step to step; the FMU must not restart its solver for that (INPUT_RTOL of native/slave.c).
+    from step to step; the FMU must not restart its solver for that (INPUT_RTOL of kernel/slave.c).
     """
     stop = 12.0
     inputs = _input_signal([0.0, 3.2, 3.2, 7.55, 7.55, stop],

@@ -80,7 +80,7 @@ from fmpy.simulation import instantiate_fmu
 
 OK, WARNING, DISCARD, ERROR, FATAL = 0, 1, 2, 3, 4
 fmu, sequences, calls, kind = sys.argv[1], int(sys.argv[2]), int(sys.argv[3]), sys.argv[4]
-# The standalone FMU's FMI layer (native/fmi2.c) checks the FMI 2.0 state machine: these calls outside
+# The standalone FMU's FMI layer (kernel/fmi2.c) checks the FMI 2.0 state machine: these calls outside
 # these modes get fmi2Error, the mode unchanged. pythonfmu leaves the order of calls to the slave.
 ALLOWED = {"setup": ("instantiated",), "enter": ("instantiated",), "exit": ("initialization",),
            "step": ("stepping",), "terminate": ("stepping",),

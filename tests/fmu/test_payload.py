@@ -1,5 +1,5 @@
 """The payload (a mass on a spring-damper at the arm's tip): the model (continuum_arm.payload) and its FMUs, both over the payload's C slave
-(native/payload_slave.c): the pythonfmu FMU of `build-payload`, the standalone FMU of `build-payload --standalone`.
+(kernel/payload_slave.c): the pythonfmu FMU of `build-payload`, the standalone FMU of `build-payload --standalone`.
 
 The model's exact step is checked against a tight numerical solution of its own acceleration, and
 against physics: rest is an equilibrium, the energy decays with damping and is conserved without.

@@ -1,5 +1,5 @@
-"""The standalone payload FMU (`continuum-arm build-payload --standalone`: native/payload_slave.c under
-native/fmi2.c, no Python at run time) against the pythonfmu payload FMU, through fmpy.
+"""The standalone payload FMU (`continuum-arm build-payload --standalone`: kernel/payload_slave.c under
+kernel/fmi2.c, no Python at run time) against the pythonfmu payload FMU, through fmpy.
 
 What tests/fmu/test_payload.py runs on both FMUs (validation, the released mass against a tight numerical
 solution, refusals naming the variable, the Compliance Checker) is not repeated here. Here: the two FMUs

@@ -1,5 +1,5 @@
 """The standalone FMU (`continuum-arm build --standalone`, fmu/standalone.py): FMI 2.0 co-simulation in C
-(native/slave.c over the kernel and CVODE, native/fmi2.c), with no Python at run time.
+(kernel/slave.c over the kernel and CVODE, kernel/fmi2.c), with no Python at run time.
 
 Each FMU is built once for the module, beside the pythonfmu FMU of the same arm, and compared with it
 through fmpy: the same modelDescription, the same outputs (the same kernel, tables and CVODE run),
@@ -27,7 +27,8 @@ from sanitized_fmu import unpack  # noqa: E402
 from fmi_helpers import (CHECKER, CLEAN_ENV, FMI2_DISCARD, FMI2_ERROR, FMI2_OK, FMI2_WARNING, H,  # noqa: E402
                          HIDE_PYTHON, TESTS_DIR, Instance)
 
-from continuum_arm import ArmParameters, native  # noqa: E402
+from continuum_arm import ArmParameters  # noqa: E402
+from continuum_arm.kernel import binding  # noqa: E402
 from continuum_arm.fmu import builder, standalone  # noqa: E402
 from continuum_arm.scenarios import definitions, runner  # noqa: E402
 
@@ -76,7 +77,7 @@ def test_the_binary_needs_no_python_and_ships_its_sundials(fmus, tmp_path):
         assert set(libraries) <= system | shipped, (name, set(libraries) - system - shipped)
     main = needed["ContinuumArm.so"]
     assert {lib.split("-")[0] for lib in main if lib.startswith("libsundials")} == {
-        f"lib{name}" for name in native.SUNDIALS_LIBRARIES}
+        f"lib{name}" for name in binding.SUNDIALS_LIBRARIES}
     assert "RUNPATH" in subprocess.run(["readelf", "-d", str(binaries / "ContinuumArm.so")], capture_output=True,
                                        text=True).stdout
     exported = subprocess.run(["nm", "-D", "--defined-only", str(binaries / "ContinuumArm.so")],
@@ -90,11 +91,11 @@ def test_the_binary_needs_no_python_and_ships_its_sundials(fmus, tmp_path):
 
 def test_the_model_file_is_refused_when_damaged_or_truncated(fmus):
     good = standalone.model_file(ArmParameters.prototype())
-    assert native.Slave(good).vr["max_steps"] == 165
+    assert binding.Slave(good).vr["max_steps"] == 165
     for bad, text in ((good[:-100], "damaged"), (good[:10], "not a model file"),
                       (good[:200] + bytes([good[200] ^ 1]) + good[201:], "damaged"), (b"", "not a model file")):
         with pytest.raises(ValueError, match=text):
-            native.Slave(bad)
+            binding.Slave(bad)
 
 
 # ------------------------------------------------------------------------------ the C model
@@ -111,7 +112,7 @@ def test_the_c_slave_builds_the_model_python_builds(changes, make_arm):
     params = dataclasses.replace(base, sections=[dataclasses.replace(base.sections[0], **changes),
                                                  *base.sections[1:]])
     arm = make_arm(params)
-    slave = native.Slave(standalone.model_file(base))
+    slave = binding.Slave(standalone.model_file(base))
     fields = {"m": "m", "Ixx": "Ixx", "r": "r", "L0": "L0"}
     values = {f"section[1].{fields[k]}": v for k, v in changes.items() if k in fields}
     values.update({f"joint[1].{k.split('_')[1]}": v for k, v in changes.items() if k.startswith("joint")})
@@ -208,8 +209,8 @@ def test_a_damaged_state_buffer_is_refused_with_a_message(fmus, damage, text):
 
 
 def test_a_state_of_another_fmu_is_refused():
-    a = native.Slave(standalone.model_file(ArmParameters.prototype()))
-    b = native.Slave(standalone.model_file(ArmParameters.uniform(3)))
+    a = binding.Slave(standalone.model_file(ArmParameters.prototype()))
+    b = binding.Slave(standalone.model_file(ArmParameters.uniform(3)))
     assert a.set_state(b.get_state()) == FMI2_ERROR
     assert "setFMUstate: the state belongs to another FMU" in a.logs[-1][1]
     assert a.set_state(a.get_state()) == FMI2_OK
@@ -321,7 +322,7 @@ def test_the_checker_and_the_c_host_run_it_where_no_python_is_reachable(checker,
     host = tmp_path / "fmi2_host"
     subprocess.run([builder.c_compiler(), "-O1", "-o", str(host), str(TESTS_DIR / "fmi2_host.c"), "-ldl"], check=True)
     unpacked = unpack(fmus["standalone"], tmp_path / "unpacked")
-    vr = native.Slave(standalone.model_file(ArmParameters.prototype())).vr
+    vr = binding.Slave(standalone.model_file(ArmParameters.prototype())).vr
     args = [str(host), str(unpacked), "ContinuumArm", "3", "30", repr(H), str(vr["p[9]"]), "6.0", str(vr["tip[3].x"])]
     run = subprocess.run([*prefix, *args], cwd=tmp_path, env=CLEAN_ENV, capture_output=True, text=True, timeout=300)
     assert run.returncode == 0, run.stdout[-3000:] + run.stderr[-3000:]

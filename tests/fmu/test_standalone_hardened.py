@@ -1,4 +1,4 @@
-"""The standalone FMU's C code (native/slave.c, fmi2.c over the kernel and CVODE) against bad hosts, under
+"""The standalone FMU's C code (kernel/slave.c, fmi2.c over the kernel and CVODE) against bad hosts, under
 AddressSanitizer and UndefinedBehaviorSanitizer: tests/fmi2_fuzz_host.c, a C host compiled with
 -fsanitize=address,undefined -fno-sanitize-recover=all, loads the FMU's binary compiled the same way
 (`standalone.compile_binary`, its sources and flags and the sanitizers') and runs one of its parts per

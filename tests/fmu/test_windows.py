@@ -1,5 +1,5 @@
 """The standalone FMU for Windows (`continuum-arm build --standalone --platforms linux64,win64`;
-fmu/platforms.py, native/platform.h): binaries/win64 cross-compiled with MinGW-w64 and run under Wine as
+fmu/platforms.py, kernel/platform.h): binaries/win64 cross-compiled with MinGW-w64 and run under Wine as
 a Windows host loads it. One script of FMI calls is replayed by the suite's replay host
 (tests/fmi2_replay.c) compiled for Linux on binaries/linux64 and cross-compiled for Windows on
 binaries/win64 under wine64; the two transcripts give the same statuses and messages, word for word, and
@@ -28,7 +28,8 @@ fmpy = pytest.importorskip("fmpy")
 
 from fmpy.validation import validate_fmu  # noqa: E402
 
-from continuum_arm import ArmParameters, cli, native  # noqa: E402
+from continuum_arm import ArmParameters, cli  # noqa: E402
+from continuum_arm.kernel import binding  # noqa: E402
 from continuum_arm.fmu import builder, platforms, standalone  # noqa: E402
 from continuum_arm.scenarios import definitions  # noqa: E402
 
@@ -165,7 +166,7 @@ def both(hosts, unpacked, wine, script, **kw) -> tuple[list[str], list[str], flo
 
 
 def _vr() -> dict[str, int]:
-    return native.Slave(standalone.model_file(ArmParameters.prototype())).vr
+    return binding.Slave(standalone.model_file(ArmParameters.prototype())).vr
 
 
 def _outputs(n_sections: int) -> list[int]:
@@ -224,7 +225,7 @@ def test_the_dll_needs_only_windows_and_ships_its_sundials(unpacked):
     assert exported and all(name.startswith("fmi2") for name in exported), exported
     assert {"fmi2DoStep", "fmi2Instantiate", "fmi2DeSerializeFMUstate", "fmi2GetTypesPlatform"} <= set(exported)
     shipped = {p.name.split("-")[0] for p in folder.glob("sundials_*.dll")}
-    assert shipped == set(native.SUNDIALS_LIBRARIES)
+    assert shipped == set(binding.SUNDIALS_LIBRARIES)
     unshipped = platforms.unshipped_imports(folder)
     runtime = {name for name in unshipped if platforms.MSVC_RUNTIME.match(name)}
     assert {name.lower() for name in unshipped - runtime} <= platforms.SYSTEM_DLLS, unshipped

@@ -360,7 +360,7 @@ def test_without_it_ecos_runs_the_fmu(venv_without, fmu, tmp_path):
 
 
 def test_without_it_fmpy_runs_the_payload_fmu_as_here(venv_without, payload_fmu, tmp_path):
-    """The payload FMU runs its slave in C too (native/payload_slave.c): no scipy, no scikit-sundae."""
+    """The payload FMU runs its slave in C too (kernel/payload_slave.c): no scipy, no scikit-sundae."""
     python, _ = venv_without
     script = MISSING_FMPY.replace("q[9]", "F.z").replace('"p[9]": 6.0', '"tip.vz": -0.01')
     code, out = _run_in(python, script, payload_fmu, tmp_path)

@@ -1,5 +1,5 @@
 """Closed-loop tip tracking (continuum_arm.tracking): the design's tables, the controller FMU
-(native/controller_slave.c under fmi2.c) against an independent statement of its law, its refusals and
+(kernel/controller_slave.c under fmi2.c) against an independent statement of its law, its refusals and
 its episode warnings, and the loop of the controller and arm FMUs connected by OSP libcosim and by Ecos.
 
 The loop runs once per engine, each in a Python process of its own (as in tests/hosts/test_system.py): 0.2 Hz,

@@ -4,7 +4,7 @@ Oracles: `continuum_arm.brute_force` (quadrature of the kinetic energy and the p
 forward kinematics, complex-step Jacobians), finite differences, energy conservation, the symmetry of
 the straight pose, and Fig. 15b (the curve-parametric inertia of Eq. 59, computed here).
 The model's kinetic energy is 1/2 int [m |dPsi/dt|^2 + Ixx T2(dTheta/dt^T dTheta/dt)] dxi
-(native/kernel.c header), which is exactly what brute_force integrates.
+(kernel/kernel.c header), which is exactly what brute_force integrates.
 """
 from __future__ import annotations
 

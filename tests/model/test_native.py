@@ -1,4 +1,4 @@
-"""The compiled pipeline (continuum_arm/native): portable machine code, nothing compiled at load, and
+"""The compiled pipeline (continuum_arm/kernel): portable machine code, nothing compiled at load, and
 CVODE's failures reported with the state kept. Its numbers are tested against brute force in
 test_eq58_terms.py and test_dynamics.py, its integration in test_simulation.py."""
 from __future__ import annotations
@@ -13,7 +13,8 @@ import zipfile
 import numpy as np
 import pytest
 
-from continuum_arm import ArmParameters, ContinuumArm, native
+from continuum_arm import ArmParameters, ContinuumArm
+from continuum_arm.kernel import binding
 from continuum_arm.simulation import FIRST_STEP
 
 # Instructions beyond the baseline x86-64 set (SSE2): any VEX/EVEX-encoded one uses a v-mnemonic or
@@ -26,7 +27,7 @@ BEYOND_BASELINE = re.compile(r"\t(v[a-z0-9]+|pshufb|ptest|pmulld|pminsd|pmaxsd|r
 @pytest.mark.skipif(shutil.which("objdump") is None, reason="objdump (binutils) is not installed")
 def test_the_kernel_uses_only_the_baseline_x86_64_instructions():
     """The library runs on every x86-64 CPU as it is: compiled for -march=x86-64, no dispatch needed."""
-    path = native.library()._name
+    path = binding.library()._name
     listing = subprocess.run(["objdump", "-d", "--no-show-raw-insn", path], capture_output=True, text=True,
                              check=True).stdout
     assert "ca_forward_dynamics" in listing
@@ -71,7 +72,7 @@ def test_cvode_failure_is_reported_and_the_state_kept():
     """Past its step budget CVODE stops; the message names the time and the cause, the state stays at the
     last good time, and a later advance from there works."""
     arm = ContinuumArm(ArmParameters.prototype(), progress=False)
-    solver = native.Solver(arm.kernel, arm.params.per_actuator("area"), arm.params.pressure_rate,
+    solver = binding.Solver(arm.kernel, arm.params.per_actuator("area"), arm.params.pressure_rate,
                            1e-6, 1e-9, FIRST_STEP, max_steps=20)
     x0 = np.zeros(18)
     solver.set_state(0.0, x0)
@@ -87,6 +88,6 @@ def test_cvode_failure_is_reported_and_the_state_kept():
 def test_solver_settings_are_checked():
     arm = ContinuumArm(ArmParameters.uniform(1), progress=False)
     with pytest.raises(ValueError, match=r"jacobian = 'exact': expected one of \['forward', 'central'\]"):
-        native.Solver(arm.kernel, np.zeros(3), 0.0, 1e-6, 1e-9, FIRST_STEP, 100, jacobian="exact")
+        binding.Solver(arm.kernel, np.zeros(3), 0.0, 1e-6, 1e-9, FIRST_STEP, 100, jacobian="exact")
     with pytest.raises(ValueError, match="expected a contiguous float64 array of 3 entries"):
         arm.kernel.forward_dynamics(np.zeros(4), np.zeros(3), np.zeros(3))

@@ -1,5 +1,5 @@
 """A ContinuumArm used from two threads at once: the second thread is refused with an error naming the arm,
-the thread inside and what to do (native.ConcurrentUseError), never given numbers from a workspace that
+the thread inside and what to do (binding.ConcurrentUseError), never given numbers from a workspace that
 the other thread is writing; one thread after another is fine. (The batch layer gives each thread an arm
 of its own: tests/end_to_end/test_batch.py.)"""
 from __future__ import annotations
@@ -10,7 +10,7 @@ import time
 import numpy as np
 import pytest
 
-from continuum_arm.native import ConcurrentUseError
+from continuum_arm.kernel.binding import ConcurrentUseError
 from continuum_arm.simulation import simulate
 
 DEADLINE = 20.0   # s, at most this long for two threads to meet inside the arm

@@ -98,7 +98,7 @@ def build_fmu(output: Path, params: ArmParameters, order: int = 11, python: str 
 
 def build_payload_fmu(output: Path, payload_params: PayloadParameters = PayloadParameters(),
                       python: str | os.PathLike | None = None, arm: ArmParameters | None = None) -> Path:
-    """Build the payload FMU (fmu/slave.py over native/payload_slave.c) of `payload_params` into `output`.
+    """Build the payload FMU (fmu/slave.py over kernel/payload_slave.c) of `payload_params` into `output`.
 
     Its tip inputs start at the straight tip of `arm` (default: the prototype, (0, 0, 0.474) m) at rest,
     the mass at rest below it, so that nothing jumps when it is connected to that arm at rest. `python`
@@ -119,7 +119,7 @@ def arm_recipe(params: ArmParameters, order: int, model_identifier: str) -> Reci
 
 
 def payload_recipe(payload_params: PayloadParameters, arm: ArmParameters) -> Recipe:
-    """The recipe of the payload's FMU (native/payload_slave.c), its tip at `arm`'s straight tip."""
+    """The recipe of the payload's FMU (kernel/payload_slave.c), its tip at `arm`'s straight tip."""
     if not isinstance(payload_params, PayloadParameters):
         raise TypeError(f"payload_params: expected PayloadParameters, got {type(payload_params).__name__}")
     tip0 = curve_parametric_tip_positions(arm, np.zeros(arm.n_dof))[-1]
@@ -131,7 +131,7 @@ def payload_recipe(payload_params: PayloadParameters, arm: ArmParameters) -> Rec
 
 
 def controller_recipe(model: bytes, n: int) -> Recipe:
-    """The recipe of the tracking controller's FMU of n pressures (native/controller_slave.c) whose model
+    """The recipe of the tracking controller's FMU of n pressures (kernel/controller_slave.c) whose model
     file is `model` (standalone.controller_model_file)."""
     table = controller_slave.variables(n)
     return Recipe(CONTROLLER_MODEL_IDENTIFIER, CONTROLLER_ENTRY_MODULE, CONTROLLER_SLAVE, "tracking",

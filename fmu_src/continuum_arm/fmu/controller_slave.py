@@ -1,8 +1,8 @@
 """The tracking controller FMU's interface: tip position in, the arm's pressure commands out, FMI 2.0 CS.
 
-Its slave is native/controller_slave.c (the law, the path table it reads from its model file, the
+Its slave is kernel/controller_slave.c (the law, the path table it reads from its model file, the
 validation, the refusals, the episode warnings and the FMU state), run by the standalone FMU under
-native/fmi2.c. This module is what the builder needs of it: the variables of a controller of n
+kernel/fmi2.c. This module is what the builder needs of it: the variables of a controller of n
 pressures, in value-reference order, and their start values (written into the slave's model file by
 `continuum_arm.tracking.controller_model_file`).
 """

@@ -47,7 +47,7 @@
  *   reference, a variable of another type, setting an output, or a fixed parameter after initialization,
  *   parameters refused at the end of initialization, a state buffer that is not one of this FMU), and the
  *   loader returns fmi2Error for such a call during which an error was logged, as the standalone FMU
- *   (native/fmi2.c) does.
+ *   (kernel/fmi2.c) does.
  *
  * The recorded interpreter is in resources/python_env.txt (key=value lines, written by the builder).
  * Every fmi2 function is forwarded to pythonfmu's binary; the component is a small wrapper. */

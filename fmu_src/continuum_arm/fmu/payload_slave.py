@@ -1,9 +1,9 @@
 """The payload FMU's interface: a point mass on a spring-damper below the arm's tip, FMI 2.0 CS.
 
 Connected to the arm FMU by a co-simulation master: the arm's tip position and velocity in, the force
-on the tip out. Both payload FMUs run the payload's slave in C (native/payload_slave.h: the held tip
+on the tip out. Both payload FMUs run the payload's slave in C (kernel/payload_slave.h: the held tip
 inputs, the exact step of `continuum_arm.payload.step_held`, the validation, the refusals, the outputs
-and the FMU state): the standalone FMU under native/fmi2.c, the pythonfmu FMU through
+and the FMU state): the standalone FMU under kernel/fmi2.c, the pythonfmu FMU through
 `fmu.slave.PayloadSlave`. This module is what the builder needs of it: the variables, in
 value-reference order, and their start values (written into the C slave's model file,
 `standalone.payload_model_file`).

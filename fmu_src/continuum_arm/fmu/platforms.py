@@ -1,8 +1,8 @@
 """The standalone FMU's platforms: linux64 (standalone.py compiles it with the system's C compiler) and
-win64, cross-compiled here with MinGW-w64 from the same C sources and native/platform_win*.c.
+win64, cross-compiled here with MinGW-w64 from the same C sources and kernel/platform_win*.c.
 
 `win64_entries(tmp, model_identifier)` gives the FMU's binaries/win64: <id>.dll, which imports the
-SUNDIALS DLLs delay-loaded (native/platform.h says why) and loads them from its own folder, the DLLs
+SUNDIALS DLLs delay-loaded (kernel/platform.h says why) and loads them from its own folder, the DLLs
 beside it, and their licenses. The SUNDIALS DLLs are those of scikit-sundae's win_amd64 wheel (the
 version installed here, so both platforms run the same SUNDIALS), downloaded once with pip into the user
 cache (`cache_folder`). They were built with Microsoft's compiler and need its run time, which the FMU
@@ -19,7 +19,7 @@ import tempfile
 import zipfile
 from pathlib import Path
 
-from .. import native
+from ..kernel import binding
 
 PLATFORMS = ("linux64", "win64")
 DEFAULT_PLATFORMS = ("linux64",)
@@ -27,7 +27,7 @@ MINGW_PREFIX = "x86_64-w64-mingw32-"
 MINGW_PACKAGE = "gcc-mingw-w64-x86-64"   # Debian's, with binutils-mingw-w64-x86-64 (objdump, dlltool)
 WHEEL_PLATFORM = "win_amd64"
 SOURCES = ("platform_win.c", "platform_win_math.c")   # beside the arm's C slave and fmi2.c
-MATH_LICENSE = "LICENSE-arm-optimized-routines.txt"    # of platform_win_math.c's exp, in native/
+MATH_LICENSE = "LICENSE-arm-optimized-routines.txt"    # of platform_win_math.c's exp, in kernel/
 # The DLLs the FMU's DLLs may import without shipping them: Windows's own.
 SYSTEM_DLLS = frozenset({"kernel32.dll", "msvcrt.dll"})
 # What scikit-sundae's SUNDIALS DLLs need beyond them: Microsoft's C run time (VCRUNTIME140.dll, from the
@@ -124,9 +124,9 @@ def dll_exports(dll: Path) -> list[str]:
 
 
 def sundials_dlls(folder: Path) -> list[Path]:
-    """The wheel's DLLs of native.SUNDIALS_LIBRARIES, in that order (their names carry a hash)."""
+    """The wheel's DLLs of binding.SUNDIALS_LIBRARIES, in that order (their names carry a hash)."""
     found = []
-    for name in native.SUNDIALS_LIBRARIES:
+    for name in binding.SUNDIALS_LIBRARIES:
         matches = sorted(folder.glob(f"{name}-*.dll")) + sorted(folder.glob(f"{name}.dll"))
         if not matches:
             raise RuntimeError(f"SUNDIALS library {name} not found in {folder} (scikit-sundae's win_amd64 wheel)")

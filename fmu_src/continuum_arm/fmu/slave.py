@@ -1,5 +1,5 @@
 """The pythonfmu slaves of the arm's FMU and of the payload's: every FMI callback forwarded, one ctypes
-call each, to the slave in C (native/slave.h, the arm's; native/payload_slave.h, the payload's: the ones
+call each, to the slave in C (kernel/slave.h, the arm's; kernel/payload_slave.h, the payload's: the ones
 the standalone FMUs run), so that the two FMUs of each kind cannot drift apart. The held inputs, the
 rate limiter, the step budget, the range guards, the refusals and their messages, the payload's exact
 step, the outputs and the FMU state are all the C slave's; its log lines reach the host through

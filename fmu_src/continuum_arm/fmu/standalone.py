@@ -1,5 +1,5 @@
-"""The standalone FMU: FMI 2.0 co-simulation in C (native/slave.c over the kernel and the CVODE driver,
-native/fmi2.c the FMI layer), with no Python, numpy or libpython at run time.
+"""The standalone FMU: FMI 2.0 co-simulation in C (kernel/slave.c over the kernel and the CVODE driver,
+kernel/fmi2.c the FMI layer), with no Python, numpy or libpython at run time.
 
 `build_standalone_fmu(output, params, order)` writes an FMU whose binaries/linux64/<id>.so is compiled
 from kernel.c, solver.c, slave.c and fmi2.c, with SUNDIALS's libraries beside it (found through the
@@ -26,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .. import native
+from ..kernel import binding
 from ..modal import load_tables
 from ..parameters import ArmParameters, check_order
 from . import variables as fmu_vars
@@ -37,7 +37,7 @@ MODEL_MAGIC = b"CAMODEL\0"               # CA_MODEL_MAGIC
 MODEL_FORMAT = 1                         # CA_MODEL_FORMAT
 CAUSALITY = {fmu_vars.INPUT: 0, fmu_vars.OUTPUT: 1, fmu_vars.PARAMETER: 2}   # CA_INPUT, CA_OUTPUT, CA_PARAMETER
 DEFAULT_MODEL_IDENTIFIER = "ContinuumArm"
-NATIVE_DIR = Path(__file__).resolve().parents[1] / "native"
+NATIVE_DIR = Path(__file__).resolve().parents[1] / "kernel"
 COMPILE_TIMEOUT = 300                     # s
 LICENSE_DIR = "documentation/licenses"
 
@@ -58,12 +58,12 @@ def model_file(params: ArmParameters, order: int = 11, tables=None) -> bytes:
     N = params.n_sections
     table = fmu_vars.variables(N)
     starts = fmu_vars.start_values(fmu_vars.default_settings(params), N)
-    exponents, sets = native.affine_tables(tables)
+    exponents, sets = binding.affine_tables(tables)
     out = [MODEL_MAGIC, struct.pack("<5I", MODEL_FORMAT, N, order, len(table), exponents.shape[0]),
            variable_records(table, starts), exponents.astype("<i4").tobytes()]
     for R in sets:
-        if R.shape[0] != native.REDUCED_ROWS:
-            raise RuntimeError(f"a reduced table has {R.shape[0]} rows; slave.c reads {native.REDUCED_ROWS}")
+        if R.shape[0] != binding.REDUCED_ROWS:
+            raise RuntimeError(f"a reduced table has {R.shape[0]} rows; slave.c reads {binding.REDUCED_ROWS}")
         out += [R.indptr.astype("<i4").tobytes(), R.indices.astype("<i4").tobytes(), R.data.astype("<f8").tobytes()]
     return sealed(b"".join(out))
 
@@ -106,7 +106,7 @@ class CSlave:
     binaries/linux64/<id>.so (`compile_binary`); alone, the pythonfmu FMU's slave library
     (`slave_library`), which fmu/slave.py drives."""
 
-    sources: tuple[str, ...]   # the slave's, in native/
+    sources: tuple[str, ...]   # the slave's, in kernel/
     fmi2_model: str            # its model table for fmi2.c (-DCA_FMI2_MODEL)
     prefix: str                # of the functions the slave library exports and fmu/slave.py calls
     library: str               # the slave library, in the pythonfmu FMU's resources/linux64/
@@ -135,7 +135,7 @@ def package_standalone_fmu(output: Path, recipe, platforms: Sequence[str] = DEFA
     with tempfile.TemporaryDirectory(prefix="continuum_arm_standalone_") as tmp:
         root = model_description(stage_slave(recipe, Path(tmp) / "stage"), recipe)
         sources = ", ".join((*c_slave.sources, "fmi2.c"))
-        root.set("generationTool", f"continuum_arm standalone FMU (C: native/{sources}; no Python)")
+        root.set("generationTool", f"continuum_arm standalone FMU (C: kernel/{sources}; no Python)")
         root.set("guid", "{" + str(uuid.uuid4()) + "}")
         root.set("generationDateAndTime", time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()))
         entries = [_entry(f"resources/{c_slave.model_file}", recipe.model)]
@@ -172,11 +172,11 @@ def _needed(library: Path) -> list[str]:
 
 
 def sundials_libraries() -> list[Path]:
-    """scikit-sundae's SUNDIALS libraries the binary is linked against (native.SUNDIALS_LIBRARIES; the
+    """scikit-sundae's SUNDIALS libraries the binary is linked against (binding.SUNDIALS_LIBRARIES; the
     linker keeps those it needs: scikit-sundae's CVODE library holds the serial vector and the dense
     matrix and solver itself)."""
-    folder = native._sundials_folder()
-    return [native._find(folder, name) for name in native.SUNDIALS_LIBRARIES]
+    folder = binding._sundials_folder()
+    return [binding._find(folder, name) for name in binding.SUNDIALS_LIBRARIES]
 
 
 def bundled_libraries(binary: Path, folder: Path, needed=None) -> list[Path]:
@@ -287,7 +287,7 @@ def payload_model_file(starts: dict[str, float]) -> bytes:
 def build_payload_standalone_fmu(output: Path, payload_params=None, arm: ArmParameters | None = None) -> Path:
     """Build the standalone payload FMU of `payload_params` (default: PayloadParameters()) into `output`:
     the interface and start values of `builder.build_payload_fmu`'s (its tip inputs at `arm`'s straight
-    tip, default the prototype's), run by native/payload_slave.c and fmi2.c alone (no SUNDIALS, no
+    tip, default the prototype's), run by kernel/payload_slave.c and fmi2.c alone (no SUNDIALS, no
     Python). Needs a C compiler and fmpy (its FMI 2.0 headers) at build time. Returns `output`."""
     from ..payload import PayloadParameters
     from .builder import payload_recipe

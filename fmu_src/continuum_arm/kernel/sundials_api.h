@@ -1,6 +1,6 @@
 /* The part of the SUNDIALS 7 C API (CVODE, serial N_Vector, dense matrix and linear solver) that
  * solver.c calls, declared from the SUNDIALS documentation. The libraries are those that scikit-sundae
- * ships (continuum_arm/native.py loads them, globally, before this project's library).
+ * ships (continuum_arm/kernel/binding.py loads them, globally, before this project's library).
  *
  * sunindextype is a build option of SUNDIALS (32 or 64 bits; scikit-sundae 1.2.0 uses 32). Indices are
  * passed here as int64_t, which is right for either on x86-64 and arm64: the callee reads the low half

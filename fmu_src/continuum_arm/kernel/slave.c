@@ -650,7 +650,7 @@ static void sync_solver(ca_slave *s)
     ca_solver_set_inputs(s->solver, s->sim.t_ref, s->sim.tau_cmd, s->sim.p_cmd, s->sim.p_ref, s->sim.F);
 }
 
-/* CVODE steps allowed between two Jacobians (native.jacobian_interval). */
+/* CVODE steps allowed between two Jacobians (binding.jacobian_interval). */
 static long jacobian_interval(int n) { return (long)fmax(51.0, nearbyint(51.0 * pow(n / 9.0, 2.0))); }
 
 /* A new solver for the model and the parameters `key`, at the sim state; NULL if CVODE cannot be made. */

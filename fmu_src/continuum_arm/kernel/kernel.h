@@ -1,7 +1,7 @@
 /* The compiled kernel of Eq. 58: the recursive dynamics of Algorithm 1 for an arm of N sections.
  *
- * Written code, built by setup.py into continuum_arm/_native*.so and driven from Python through ctypes
- * (continuum_arm/native.py), and by the CVODE driver (solver.c) without Python in between.
+ * Written code, built by setup.py into continuum_arm/kernel/_native*.so and driven from Python through ctypes
+ * (continuum_arm/kernel/binding.py), and by the CVODE driver (solver.c) without Python in between.
  * Everything is in SI units; q[3 i + j] is actuator j of section i (0-based). Matrices are row-major.
  */
 #ifndef CONTINUUM_ARM_KERNEL_H
@@ -9,7 +9,7 @@
 
 #include <stdint.h>
 
-/* Rows of a section's reduced table (native.py builds them in this order; ca_model_new checks the count):
+/* Rows of a section's reduced table (binding.py builds them in this order; ca_model_new checks the count):
  * Ip 3, Ipk 9, Ipks 18, X 6, Y 27, Yks 81, Z 36, Zs 108, Rt 9, Rtk 27, Rtks 54, pt 3, ptk 9, ptks 18. */
 #define CA_REDUCED_ROWS 408
 

@@ -1,5 +1,5 @@
 /* Makes the compiled library an importable extension module (setuptools builds it as one); its
- * functions are called through ctypes (continuum_arm/native.py), so the module itself is empty. */
+ * functions are called through ctypes (continuum_arm/kernel/binding.py), so the module itself is empty. */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
 

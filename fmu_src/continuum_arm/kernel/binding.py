@@ -1,6 +1,6 @@
-"""The compiled kernel (`native/kernel.c`) and its CVODE driver (`native/solver.c`), through ctypes.
+"""The compiled kernel (`kernel/kernel.c`) and its CVODE driver (`kernel/solver.c`), through ctypes.
 
-`setup.py` compiles both into the extension `continuum_arm._native` when the package is installed
+`setup.py` compiles both into the extension `continuum_arm.kernel._native` when the package is installed
 (a C compiler is needed then, not at run time; the code targets the baseline x86-64 instruction set, so
 it runs on any x86-64 CPU, with nothing compiled at load). SUNDIALS comes from the libraries that
 scikit-sundae ships; they are loaded globally first, so the kernel library resolves CVODE against them.
@@ -85,7 +85,7 @@ def library() -> ctypes.CDLL:
     candidates = [here / f"_native{suffix}" for suffix in importlib.machinery.EXTENSION_SUFFIXES]
     path = next((p for p in candidates if p.exists()), None)
     if path is None:
-        raise NativeError(f"the compiled kernel continuum_arm/_native is missing from {here}: install the "
+        raise NativeError(f"the compiled kernel continuum_arm/kernel/_native is missing from {here}: install the "
                           "package with a C compiler present (`pip install -e .`, which runs setup.py)")
     lib = ctypes.CDLL(str(path))
     lib.ca_model_new.restype = ctypes.c_void_p
@@ -130,7 +130,7 @@ _u32_p = np.ctypeslib.ndpointer(dtype=np.uint32, flags="C_CONTIGUOUS")
 
 
 def _declare_slave(lib: ctypes.CDLL) -> None:
-    """The signatures of the C slave (native/slave.h)."""
+    """The signatures of the C slave (kernel/slave.h)."""
     vp, size, status = ctypes.c_void_p, ctypes.c_size_t, ctypes.c_int
     for name, restype, argtypes in (
             ("ca_slave_new", vp, [ctypes.c_char_p, size, LOG_FN, vp]),
@@ -264,7 +264,7 @@ def affine_tables(tables) -> tuple[np.ndarray, tuple[sparse.csr_matrix, ...]]:
 
 def section_table(sets: tuple[sparse.csr_matrix, ...], m: float, Ixx: float) -> sparse.csr_matrix:
     """R1 + m Rm + Ixx RI, exact zeros dropped: the reduced table of a section at v = 0 (`affine_tables`),
-    each entry (r1 + m rm) + Ixx ri, as native/slave.c `combine` computes it."""
+    each entry (r1 + m rm) + Ixx ri, as kernel/slave.c `combine` computes it."""
     R1, Rm, RI = sets
     table = (R1 + m * Rm + Ixx * RI).tocsr()
     table.eliminate_zeros()
@@ -277,7 +277,7 @@ class Model:
     docstring); `owner` names it in the error a second thread gets."""
 
     def __init__(self, tables, params, B: np.ndarray, c: np.ndarray, RJ: np.ndarray, pJ: np.ndarray,
-                 owner: str = "a native.Model"):
+                 owner: str = "a binding.Model"):
         self._lib = library()
         self.owner = owner
         self._lock = threading.Lock()
@@ -400,7 +400,7 @@ class Model:
 
 
 class Slave:
-    """The arm's FMU slave in C (native/slave.h) on the bytes of a model file (fmu.standalone.model_file):
+    """The arm's FMU slave in C (kernel/slave.h) on the bytes of a model file (fmu.standalone.model_file):
     the calls of an FMI host, each returning its status (0 OK ... 4 fatal); the log in `logs`, a list of
     (status, message). Not for concurrent use."""
 
@@ -453,7 +453,7 @@ class Slave:
 
 def payload_propagator(stiffness: float, damping: float, h: float) -> np.ndarray:
     """exp(A h) of e'' = -stiffness e - damping e' as the 2x2 matrix acting on (e, e'), in closed form
-    (native/payload_slave.h `ca_payload_propagator`, the payload FMUs' step)."""
+    (kernel/payload_slave.h `ca_payload_propagator`, the payload FMUs' step)."""
     phi = np.empty(4)
     library().ca_payload_propagator(float(stiffness), float(damping), float(h), phi)
     return phi.reshape(2, 2)
@@ -468,7 +468,7 @@ def jacobian_interval(n: int) -> int:
 
 
 class Solver:
-    """SUNDIALS CVODE (BDF) on Eq. 58 with inputs held between calls (`native/solver.c`); its calls go
+    """SUNDIALS CVODE (BDF) on Eq. 58 with inputs held between calls (`kernel/solver.c`); its calls go
     through its model's `Model.run` (an advance works in the model's workspace): one thread at a time."""
 
     def __init__(self, model: Model, area: np.ndarray, rate: float, rtol: float, atol: float,

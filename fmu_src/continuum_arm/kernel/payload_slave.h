@@ -15,7 +15,7 @@
  * held inputs put it at t.
  *
  * No FMI header is needed: fmi2.c (compiled with -DCA_FMI2_MODEL=ca_payload_fmi2_model) and Python
- * (ctypes, continuum_arm.native) drive an instance through these functions. An instance holds
+ * (ctypes, continuum_arm.kernel.binding) drive an instance through these functions. An instance holds
  * everything that changes; nothing is global.
  *
  * The model file: the payload's values are not compiled in; an instance is made from the bytes of the

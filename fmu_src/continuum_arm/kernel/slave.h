@@ -3,7 +3,7 @@
  * guards and the domain refusal, the call-sequence rules of a doStep, the outputs and the FMU state.
  *
  * No FMI header is needed: fmi2.c (the FMI layer of the standalone FMU) and Python (ctypes, through
- * continuum_arm._native) both drive an instance through these functions. An instance holds everything
+ * continuum_arm.kernel._native) both drive an instance through these functions. An instance holds everything
  * that changes; nothing is global, so instances on different threads never meet (one instance is not
  * for concurrent use).
  *
@@ -20,8 +20,8 @@
  * The variables are those of continuum_arm/fmu/variables.py, `variables(n_sections)`, in value-reference
  * order; the slave reads the layout of that table (inputs, outputs, parameters, block by block) from
  * n_sections and takes the names and units of its messages from the file. R1 + m Rm + Ixx RI is the
- * reduced table of a section of mass m and slice inertia Ixx (native.reduced_tables at v = 0,
- * native.at_v_zero, is affine in them), over the monomials `exponents`.
+ * reduced table of a section of mass m and slice inertia Ixx (binding.reduced_tables at v = 0,
+ * binding.at_v_zero, is affine in them), over the monomials `exponents`.
  *
  * Statuses are those of fmi2Status: CA_OK 0, CA_WARNING 1, CA_DISCARD 2, CA_ERROR 3, CA_FATAL 4.
  * Every message goes through the log callback given at creation, one call per message; every refusal

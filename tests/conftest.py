@@ -19,7 +19,8 @@ import pytest
 import sympy as sp
 
 import ten_sections_rest
-from continuum_arm import ArmParameters, ContinuumArm, SectionParameters, modal, symbolic
+from continuum_arm import ArmParameters, ContinuumArm, SectionParameters
+from continuum_arm.tables import cache, symbolic
 
 A1, A2, A3, A4, R_SYM = sp.symbols("A1 A2 A3 A4 r", positive=True)
 XI = symbolic.xi
@@ -118,7 +119,7 @@ def printed_a2_numeric(printed_a2):
 def table_cache(tmp_path_factory):
     """A temporary table cache holding a copy of the shipped order-11 table (if there is one)."""
     folder = tmp_path_factory.mktemp("modal_tables")
-    shipped = modal.table_path(11, modal.GENERATED_DIR)
+    shipped = cache.table_path(11, cache.GENERATED_DIR)
     if shipped.exists():
         shutil.copy(shipped, folder / shipped.name)
     return folder
@@ -264,7 +265,7 @@ def build_arm_fmu(tmp_path_factory, table_cache):
             params = ArmParameters.prototype() if n_sections == 3 else ArmParameters.uniform(n_sections)
             make = {"pythonfmu": build_fmu, "standalone": build_standalone_fmu}[kind]
             with pytest.MonkeyPatch.context() as mp:
-                mp.setenv(modal.CACHE_ENV, str(table_cache))  # a missing table is derived there, not in fmu_src/
+                mp.setenv(cache.CACHE_ENV, str(table_cache))  # a missing table is derived there, not in fmu_src/
                 suffix = "" if n_sections == 3 else str(n_sections)
                 built[kind, n_sections] = make(folder / kind / f"ContinuumArm{suffix}.fmu", params)
         return built[kind, n_sections]

@@ -8,8 +8,8 @@ from scipy.integrate import quad
 
 from . import actuation, kinematics
 from .kernel import binding
-from .modal import load_tables
-from .parameters import ArmParameters, check_order
+from .tables.cache import check_order, load_tables
+from .parameters import ArmParameters
 
 
 DM_STEP = 1e-5  # m, step of the central differences of M in mass_matrix_derivatives

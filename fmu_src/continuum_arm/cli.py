@@ -137,8 +137,8 @@ def _build_payload(args: argparse.Namespace) -> int:
 
 
 def _derive(args: argparse.Namespace) -> int:
-    from . import symbolic
-    from .modal import table_path
+    from .tables import symbolic
+    from .tables.cache import table_path
 
     path = table_path(args.order, args.cache_dir)
     symbolic.write_tables(symbolic.derive_tables(args.order, progress=True), path)
@@ -378,7 +378,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--python", help="the Python that native FMI hosts run the FMU in (as for build; default: this "
                                     "Python)")
 
-    from .modal import user_cache_dir
+    from .tables.cache import user_cache_dir
 
     p = _command(sub, "derive", "derive and cache the modal tables of an order (sympy)", _derive,
                  description=f"Derive the modal tables of an order with sympy (the tables of order {DEFAULT_ORDER} "

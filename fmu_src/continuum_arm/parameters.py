@@ -33,11 +33,8 @@ import numpy as np
 __all__ = [
     "A_DEFAULT",
     "ArmParameters",
-    "DEFAULT_ORDER",
-    "MIN_ORDER",
     "ParameterError",
     "SectionParameters",
-    "check_order",
 ]
 
 # ASSUMPTION: the paper gives no effective area for its pneumatic muscle actuators (PMAs). With the
@@ -49,8 +46,6 @@ __all__ = [
 # (`SectionParameters.area`), to be identified for a real arm.
 A_DEFAULT = 2.8e-4  # m^2, effective area of one actuator (assumption, see above)
 
-MIN_ORDER = 3  # Lowest modal order: keeps the first bending terms (cos x to x^2, sin x to x).
-DEFAULT_ORDER = 11  # Sec. 4.3: order 11 gives a 0.0043 m maximum tip error on the prototype.
 
 # The paper's prototype arm; the source of each value is given at its right.
 PROTOTYPE_N_SECTIONS = 3  # Sec. 4.1: three sections (Fig. 1c)
@@ -457,13 +452,3 @@ def _arm_problems(arm: Any, problems: list[str]) -> dict[str, Any]:
         values[name] = _check_number(name, getattr(arm, name), rule, unit, problems)
     return values
 
-
-def check_order(order: Any) -> int:
-    """Return the modal order as an int; raise ValueError unless it is an integer >= MIN_ORDER.
-
-    The order n keeps every Taylor term of degree < n in the bending angle x = xi phi (Sec. 4.3); order
-    11 reproduces Appendix A.2 term for term.
-    """
-    if isinstance(order, (bool, np.bool_)) or not isinstance(order, (int, np.integer)) or order < MIN_ORDER:
-        raise ValueError(f"order = {_show(order)}: expected an integer >= {MIN_ORDER}")
-    return int(order)

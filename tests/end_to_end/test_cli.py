@@ -10,7 +10,8 @@ from pathlib import Path
 
 import pytest
 
-from continuum_arm import ArmParameters, checkout, cli, modal
+from continuum_arm import ArmParameters, checkout, cli
+from continuum_arm.tables import cache
 from continuum_arm.scenarios import crosscheck, definitions, scenario_names
 
 USER_COMMANDS = {"demo", "build", "params", "build-payload", "derive", "scenario", "check", "identify",
@@ -110,12 +111,12 @@ def test_build_keeps_other_arms_and_orders_out_of_the_scenarios_fmu(built, tmp_p
 
 
 def test_derive_writes_to_the_user_cache_not_the_package(tmp_path, monkeypatch, capsys):
-    monkeypatch.delenv(modal.CACHE_ENV, raising=False)
+    monkeypatch.delenv(cache.CACHE_ENV, raising=False)
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
-    shipped = sorted(modal.GENERATED_DIR.iterdir())
+    shipped = sorted(cache.GENERATED_DIR.iterdir())
     assert cli.main(["derive", "--order", "3"]) == 0
     assert (tmp_path / "continuum-arm" / "modal_order3.npz").is_file()
-    assert sorted(modal.GENERATED_DIR.iterdir()) == shipped
+    assert sorted(cache.GENERATED_DIR.iterdir()) == shipped
     assert str(tmp_path / "continuum-arm" / "modal_order3.npz") in capsys.readouterr().out
 
 

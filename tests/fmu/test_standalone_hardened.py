@@ -22,7 +22,8 @@ pytest.importorskip("fmpy")   # its FMI 2.0 headers
 from sanitized_fmu import ADDRESS, HERE, SANITIZER_ENV, binary, compile_host, interface, sanitized_binary  # noqa: E402
 from sanitized_fmu import sanitizer_reports, unpack  # noqa: E402
 
-from continuum_arm import ArmParameters, modal  # noqa: E402
+from continuum_arm import ArmParameters  # noqa: E402
+from continuum_arm.tables import cache  # noqa: E402
 from continuum_arm.fmu import builder, standalone  # noqa: E402
 
 SEQUENCES = 300      # random call sequences, as the pythonfmu FMU's test makes
@@ -41,7 +42,7 @@ def built(tmp_path_factory, table_cache, standalone_fmu) -> dict[str, Path]:
     other = root / "other_resources"
     other.mkdir()
     with pytest.MonkeyPatch.context() as mp:
-        mp.setenv(modal.CACHE_ENV, str(table_cache))
+        mp.setenv(cache.CACHE_ENV, str(table_cache))
         (other / standalone.MODEL_FILE).write_bytes(standalone.model_file(ArmParameters.uniform(2)))
     unpacked = unpack(fmu, root / "unpacked")
     return {"fmu": fmu, "unpacked": unpacked, "other": other, "root": root,

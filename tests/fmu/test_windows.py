@@ -93,9 +93,9 @@ def fmu(tmp_path_factory, table_cache, request) -> Path:
     if WINE is not None:
         request.getfixturevalue("wine")
     with pytest.MonkeyPatch.context() as mp:
-        from continuum_arm import modal
+        from continuum_arm.tables import cache
 
-        mp.setenv(modal.CACHE_ENV, str(table_cache))
+        mp.setenv(cache.CACHE_ENV, str(table_cache))
         return standalone.build_standalone_fmu(tmp_path_factory.mktemp("win64") / "ContinuumArm.fmu",
                                                ArmParameters.prototype(), platforms=("linux64", "win64"))
 
@@ -267,9 +267,9 @@ def test_planar_bending_under_wine_gives_the_linux_outputs(hosts, unpacked, wine
 
 def test_ten_sections_under_wine_gives_the_linux_outputs(hosts, unpacked, wine, tmp_path, table_cache, monkeypatch):
     """The 10-section arm from its start pose: the same binary with that arm's model file."""
-    from continuum_arm import modal
+    from continuum_arm.tables import cache
 
-    monkeypatch.setenv(modal.CACHE_ENV, str(table_cache))
+    monkeypatch.setenv(cache.CACHE_ENV, str(table_cache))
     scenario = definitions.load_scenario("ten_sections")
     resources = tmp_path / "resources"
     resources.mkdir()

@@ -35,7 +35,8 @@ if not (sys.platform.startswith("linux") and os.uname().machine == "x86_64"):
 
 from fmpy import simulate_fmu  # noqa: E402
 
-from continuum_arm import hosts, modal  # noqa: E402
+from continuum_arm import hosts  # noqa: E402
+from continuum_arm.tables import cache  # noqa: E402
 from continuum_arm.cli import main as cli_main  # noqa: E402
 from continuum_arm.fmu import builder  # noqa: E402
 from fmi_helpers import CHECKER, CLEAN_ENV, TESTS_DIR, H  # noqa: E402
@@ -348,7 +349,7 @@ def test_a_fatal_call_then_free_releases_nothing_twice(fmus, tmp_path):
 
 def test_build_python_option_records_that_python_and_native_hosts_run_in_it(debian_venv, c_host, tmp_path,
                                                                             table_cache, monkeypatch):
-    monkeypatch.setenv(modal.CACHE_ENV, str(table_cache))
+    monkeypatch.setenv(cache.CACHE_ENV, str(table_cache))
     fmu = tmp_path / "ContinuumArm.fmu"
     assert cli_main(["build", "--python", str(debian_venv), "-o", str(fmu)]) == 0
     with zipfile.ZipFile(fmu) as z:

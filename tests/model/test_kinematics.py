@@ -12,7 +12,8 @@ import numpy as np
 import pytest
 import sympy as sp
 
-from continuum_arm import ArmParameters, kinematics, symbolic
+from continuum_arm import ArmParameters, kinematics
+from continuum_arm.tables import symbolic
 
 L_TOTAL = 0.474            # m, straight prototype length 3 (0.15 + 0.008): sections and connectors
 ONE_PERCENT = 0.01 * L_TOTAL

@@ -1,4 +1,4 @@
-"""Tests of continuum_arm.parameters: the prototype (Sec. 4.1, 4.3, 5.1), JSON, validation, check_order."""
+"""Tests of continuum_arm.parameters: the prototype (Sec. 4.1, 4.3, 5.1), JSON, validation."""
 
 import dataclasses
 import json
@@ -12,7 +12,6 @@ from continuum_arm.parameters import (
     ArmParameters,
     ParameterError,
     SectionParameters,
-    check_order,
 )
 
 NAN = float("nan")
@@ -321,28 +320,6 @@ def test_several_section_problems_in_one_constructor_call():
     for needle in ("L0 = nan", "r = 0.0", "m = -1.0", "Kmin = inf", "D = -1.0", "lmin = 1.0", "area = (0, 0)"):
         assert needle in message
     assert len(info.value.problems) == 7
-
-
-# ---------------------------------------------------------------------------------------------- order
-
-
-@pytest.mark.parametrize("order", [3, 11, 15, np.int64(7)])
-def test_check_order_accepts_integers_from_3(order):
-    result = check_order(order)
-    assert result == int(order)
-    assert type(result) is int
-
-
-def test_check_order_message():
-    with pytest.raises(ValueError, match=r"^order = 2: expected an integer >= 3$"):
-        check_order(2)
-
-
-@pytest.mark.parametrize("order, shown", [(0, "0"), (-11, "-11"), (11.0, "11.0"), (True, "True"),
-                                          ("11", "'11'"), (None, "None"), (NAN, "nan")])
-def test_check_order_refuses(order, shown):
-    with pytest.raises(ValueError, match=f"order = {shown}: expected an integer >= 3"):
-        check_order(order)
 
 
 def test_section_dict_round_trip_and_bad_entries():

@@ -1,4 +1,4 @@
-"""Tests of continuum_arm.symbolic and the table cache of continuum_arm.modal.
+"""Tests of continuum_arm.tables.symbolic and the table cache of continuum_arm.tables.cache.
 
 Paper: Appendix A.2 (the order-11 modal HTM, transcribed independently in conftest.printed_a2_entries),
 Appendix A.1 (the curve it is expanded from); the modal order n keeps every term of degree < n of the
@@ -12,7 +12,8 @@ import numpy as np
 import pytest
 import sympy as sp
 
-from continuum_arm import kinematics, modal, symbolic
+from continuum_arm import kinematics
+from continuum_arm.tables import cache, symbolic
 
 A1, A2, A3, A4, r = sp.symbols("A1 A2 A3 A4 r", positive=True)
 xi = symbolic.xi
@@ -162,11 +163,11 @@ def _header(path):
 
 
 def test_deriving_into_a_cache_dir_writes_a_table_with_the_inputs_hash(tmp_path):
-    tables = modal.load_tables(ORDER, cache_dir=tmp_path, progress=False)
+    tables = cache.load_tables(ORDER, cache_dir=tmp_path, progress=False)
     path = tmp_path / f"modal_order{ORDER}.npz"
     assert path.exists()
     header = _header(path)
-    assert header["inputs_hash"] == modal.inputs_hash(ORDER)
+    assert header["inputs_hash"] == cache.inputs_hash(ORDER)
     assert header["order"] == ORDER
     assert tables.order == ORDER
     # The derived slice table evaluates to the sympy HTM of that order.
@@ -180,20 +181,20 @@ def test_deriving_into_a_cache_dir_writes_a_table_with_the_inputs_hash(tmp_path)
 
 
 def test_a_cached_table_is_read_without_deriving(tmp_path, monkeypatch):
-    first = modal.load_tables(ORDER, cache_dir=tmp_path, progress=False)
+    first = cache.load_tables(ORDER, cache_dir=tmp_path, progress=False)
 
     def refuse(*args, **kwargs):
         raise AssertionError("derive_tables was called although a current table is cached")
 
     monkeypatch.setattr(symbolic, "derive_tables", refuse)
-    second = modal.load_tables(ORDER, cache_dir=tmp_path, progress=False)
+    second = cache.load_tables(ORDER, cache_dir=tmp_path, progress=False)
     assert second.header == first.header
     assert (second.coeffs != first.coeffs).nnz == 0
     np.testing.assert_array_equal(second.slice_coeffs, first.slice_coeffs)
 
 
 def test_a_stale_header_triggers_rederivation(tmp_path, monkeypatch):
-    modal.load_tables(ORDER, cache_dir=tmp_path, progress=False)
+    cache.load_tables(ORDER, cache_dir=tmp_path, progress=False)
     path = tmp_path / f"modal_order{ORDER}.npz"
     with np.load(path) as data:
         arrays = {k: data[k] for k in data.files}
@@ -211,18 +212,18 @@ def test_a_stale_header_triggers_rederivation(tmp_path, monkeypatch):
         return original(order, *args, **kwargs)
 
     monkeypatch.setattr(symbolic, "derive_tables", counting)
-    tables = modal.load_tables(ORDER, cache_dir=tmp_path, progress=False)
+    tables = cache.load_tables(ORDER, cache_dir=tmp_path, progress=False)
     assert calls == [ORDER]
-    assert _header(path)["inputs_hash"] == modal.inputs_hash(ORDER)
-    assert tables.header["inputs_hash"] == modal.inputs_hash(ORDER)
+    assert _header(path)["inputs_hash"] == cache.inputs_hash(ORDER)
+    assert tables.header["inputs_hash"] == cache.inputs_hash(ORDER)
 
 
 def test_derived_tables_go_to_the_user_cache_not_the_package(tmp_path, monkeypatch):
-    monkeypatch.delenv(modal.CACHE_ENV, raising=False)
+    monkeypatch.delenv(cache.CACHE_ENV, raising=False)
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "xdg"))
-    assert modal.table_path(9) == tmp_path / "xdg" / "continuum-arm" / "modal_order9.npz"
-    monkeypatch.setenv(modal.CACHE_ENV, str(tmp_path / "mine"))
-    assert modal.table_path(9) == tmp_path / "mine" / "modal_order9.npz"
+    assert cache.table_path(9) == tmp_path / "xdg" / "continuum-arm" / "modal_order9.npz"
+    monkeypatch.setenv(cache.CACHE_ENV, str(tmp_path / "mine"))
+    assert cache.table_path(9) == tmp_path / "mine" / "modal_order9.npz"
 
 
 def test_the_shipped_table_is_read_without_a_cached_copy(tmp_path, monkeypatch):
@@ -230,12 +231,35 @@ def test_the_shipped_table_is_read_without_a_cached_copy(tmp_path, monkeypatch):
         raise AssertionError("derive_tables was called although the package ships a current table")
 
     monkeypatch.setattr(symbolic, "derive_tables", refuse)
-    assert modal.load_tables(11, cache_dir=tmp_path, progress=False).order == 11
+    assert cache.load_tables(11, cache_dir=tmp_path, progress=False).order == 11
     assert not list(tmp_path.iterdir())
 
 
 def test_the_shipped_order_11_table_is_current():
     """The table in the package matches symbolic.py; otherwise the first arm would re-derive it there."""
-    path = modal.table_path(11, modal.GENERATED_DIR)
+    path = cache.table_path(11, cache.GENERATED_DIR)
     assert path.exists(), path
-    assert _header(path)["inputs_hash"] == modal.inputs_hash(11)
+    assert _header(path)["inputs_hash"] == cache.inputs_hash(11)
+
+
+# ---------------------------------------------------------------------------------------- modal order
+
+
+@pytest.mark.parametrize("order", [3, 11, 15, np.int64(7)])
+def test_check_order_accepts_integers_from_3(order):
+    result = cache.check_order(order)
+    assert result == int(order)
+    assert type(result) is int
+
+
+def test_check_order_message():
+    with pytest.raises(ValueError, match=r"^order = 2: expected an integer >= 3$"):
+        cache.check_order(2)
+
+
+@pytest.mark.parametrize("order, shown", [(0, "0"), (-11, "-11"), (11.0, "11.0"), (True, "True"),
+                                          ("11", "'11'"), (None, "None"), (float("nan"), "nan"),
+                                          (np.float64(2.5), "2.5")])
+def test_check_order_refuses(order, shown):
+    with pytest.raises(ValueError, match=f"order = {shown}: expected an integer >= 3"):
+        cache.check_order(order)

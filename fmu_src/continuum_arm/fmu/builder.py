@@ -42,8 +42,8 @@ from xml.etree import ElementTree as ET
 import numpy as np
 
 from ..kinematics import curve_parametric_tip_positions
-from ..modal import load_tables
-from ..parameters import ArmParameters, check_order
+from ..tables.cache import check_order, load_tables
+from ..parameters import ArmParameters
 from ..payload import PayloadParameters
 from . import controller_slave, payload_slave, slave
 from . import variables as fmu_vars

@@ -27,8 +27,8 @@ from pathlib import Path
 import numpy as np
 
 from ..kernel import binding
-from ..modal import load_tables
-from ..parameters import ArmParameters, check_order
+from ..tables.cache import check_order, load_tables
+from ..parameters import ArmParameters
 from . import variables as fmu_vars
 from .platforms import DEFAULT_PLATFORMS, mingw_tool, parse_platforms, win64_entries
 

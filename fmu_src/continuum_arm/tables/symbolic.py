@@ -23,7 +23,7 @@ with F1 = (1 - C(x)) / x^2 and F2 = S(x) / x, both polynomials in x^2.
 The integrals and their derivatives in (u, v, s) are exact polynomials.  They are stored in the
 variables (u, v, kappa, s) with kappa = phi^2 = u^2 + v^2 kept whole (the series are polynomials in
 kappa), as a sparse matrix of coefficients over a shared monomial basis: about 4 times fewer terms
-than fully expanded in (u, v, s); `continuum_arm.modal` evaluates them without sympy.
+than fully expanded in (u, v, s); `continuum_arm.tables.cache` evaluates them without sympy.
 Run `continuum-arm derive --order N` to regenerate a table.
 """
 from __future__ import annotations
@@ -35,7 +35,7 @@ import numpy as np
 import sympy as sp
 from tqdm import tqdm
 
-from .modal import TABLE_FORMAT, inputs_hash
+from .cache import TABLE_FORMAT, inputs_hash
 
 xi, u, v, s = sp.symbols("xi u v s", real=True)
 kappa = sp.Symbol("kappa", nonnegative=True)   # phi^2 = u^2 + v^2, kept whole in the tables
@@ -52,7 +52,7 @@ INTRINSIC_DERIVATIVES = {"Ip": 0, "Ipp": 0, "Ippk": 1, "Iqq": 2, "IRR": 0, "IRRk
 
 # Table name -> (base quantity, number of further derivatives).  Every derivative axis, intrinsic
 # or further, comes before the matrix axes, in that order: Iqqs[j, k, s] = d/ds int p_,j p_,k^T.
-# `modal.py` maps the derivative axes from w to q by the chain rule.
+# The compiled kernel (kernel/kernel.c) maps the derivative axes from w to q by the chain rule.
 TABLES = {
     "Ip": ("Ip", 0), "Ipk": ("Ip", 1), "Ipks": ("Ip", 2),
     "Ipp": ("Ipp", 0),
@@ -199,7 +199,7 @@ def derive_tables(order: int, progress: bool = True) -> dict:
             vals.append(float(coeff))
     return {
         "header": {
-            "generator": "continuum_arm.symbolic",
+            "generator": "continuum_arm.tables.symbolic",
             "table_format": TABLE_FORMAT,
             "sympy": sp.__version__,
             "order": order,

@@ -1,8 +1,8 @@
-"""Run-time side of the symbolic layer: load (or derive once) and evaluate the generated tables.
+"""The table cache, the run-time side of `symbolic`: load (or derive once) and evaluate the generated tables.
 
 The tables hold the modal HTM (Appendix A.2) and the xi-integrals of Sec. 3.2-3.4 as polynomials in
 the section coordinates w = (u, v, s) (see `symbolic`).  This module never imports sympy unless a
-table is missing and has to be derived.
+table is missing and has to be derived. `check_order` validates a modal order, for every layer above.
 """
 from __future__ import annotations
 
@@ -12,16 +12,17 @@ import os
 import threading
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import scipy.sparse as sparse
-
-from .parameters import check_order
 
 #: Bumped whenever the layout of the generated tables changes (part of the inputs hash).
 TABLE_FORMAT = 1
 GENERATED_DIR = Path(__file__).with_name("generated")  # the tables shipped with the package (read only)
 CACHE_ENV = "CONTINUUM_ARM_CACHE"
+MIN_ORDER = 3  # Lowest modal order: keeps the first bending terms (cos x to x^2, sin x to x).
+DEFAULT_ORDER = 11  # Sec. 4.3: order 11 gives a 0.0043 m maximum tip error on the prototype.
 
 
 # The generator's source, read once, when this module is imported. Inside an FMU this package is
@@ -34,6 +35,18 @@ _GENERATOR_SOURCE = Path(__file__).with_name("symbolic.py").read_text(encoding="
 def inputs_hash(order: int) -> str:
     """Hash of what a table is generated from: the generator's source, the table format, the order."""
     return hashlib.sha256(f"{TABLE_FORMAT}|{order}|{_GENERATOR_SOURCE}".encode()).hexdigest()[:16]
+
+
+def check_order(order: Any) -> int:
+    """Return the modal order as an int; raise ValueError unless it is an integer >= MIN_ORDER.
+
+    The order n keeps every Taylor term of degree < n in the bending angle x = xi phi (Sec. 4.3); order
+    11 reproduces Appendix A.2 term for term.
+    """
+    shown = repr(order.item() if isinstance(order, np.generic) else order)
+    if isinstance(order, (bool, np.bool_)) or not isinstance(order, (int, np.integer)) or order < MIN_ORDER:
+        raise ValueError(f"order = {shown}: expected an integer >= {MIN_ORDER}")
+    return int(order)
 
 
 def user_cache_dir() -> Path:

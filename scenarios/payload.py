@@ -1,12 +1,12 @@
 """The arm lifting a 50 g mass with the pressures of Sec. 5.4, as a system of two FMUs.
 
-The payload FMU (a point mass on a spring-damper, `continuum_arm.payload`) hangs from tip 3; OSP
+The payload FMU (a point mass on a spring-damper, `continuum_arm.model.payload`) hangs from tip 3; OSP
 libcosim connects the two (tip position and velocity to the payload, its force back to tip[3].Fx..) and
 steps both at 2^-9 s. The pressure steps of planar_bending (l33 6 bar, l22 5 bar, l11 5 bar), their times
 put on the coupling grid (3.25 s and 7.5 s for the paper's 3.2 s and 7.55 s). Run:
 ``continuum-arm scenario payload`` or ``python -m continuum_arm.scenarios.catalog.payload``.
 """
-from continuum_arm.payload import PayloadParameters
+from continuum_arm.model.payload import PayloadParameters
 from continuum_arm.scenarios import InputEvent, Scenario, main
 
 SCENARIO = Scenario(

@@ -3,7 +3,7 @@
 The public API: `ArmParameters` and `SectionParameters` (parameters), `ContinuumArm` (kinematics and
 dynamics, Eq. 2-58) and `simulate` (time integration of Eq. 58).
 """
-from .arm import ContinuumArm
-from .parameters import ArmParameters, SectionParameters
+from .model.arm import ContinuumArm
+from .model.parameters import ArmParameters, SectionParameters
 
 __all__ = ["ArmParameters", "ContinuumArm", "SectionParameters"]

@@ -70,8 +70,8 @@ def cached_arm(params_json: str, order: int):
 def _build_arm(params_json: str, order: int):
     import json
 
-    from .arm import ContinuumArm
-    from .parameters import ArmParameters
+    from .model.arm import ContinuumArm
+    from .model.parameters import ArmParameters
 
     return ContinuumArm(ArmParameters.from_dict(json.loads(params_json)), order=order, progress=False)
 

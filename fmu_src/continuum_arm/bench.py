@@ -22,10 +22,11 @@ from pathlib import Path
 
 import numpy as np
 
-from . import bench_fmus, bench_measure, brute_force
-from .arm import ContinuumArm
+from . import bench_fmus, bench_measure
+from .model import brute_force
+from .model.arm import ContinuumArm
 from .checkout import extract_commit
-from .parameters import ArmParameters
+from .model.parameters import ArmParameters
 from .scenarios import definitions
 from .simulation import DEFAULT_ATOL, DEFAULT_RTOL, simulate
 

@@ -29,7 +29,7 @@ import numpy as np
 from .checkout import extract_commit
 from .fmu import standalone
 from .fmu.builder import build_fmu, c_compiler
-from .parameters import ArmParameters
+from .model.parameters import ArmParameters
 from .scenarios import definitions
 
 BASELINE = "0e4941f"                        # main before the C slave: the pythonfmu FMU's Python slave
@@ -76,7 +76,7 @@ def events_of(scenario, stop: float):
 
 def library_run(stop: float, h: float) -> float:
     """Seconds for `ArmSimulator` to advance through the scenario's inputs every h up to stop."""
-    from .arm import ContinuumArm
+    from .model.arm import ContinuumArm
     from .simulation import ArmSimulator
 
     scenario = definitions.load_scenario(SCENARIO)

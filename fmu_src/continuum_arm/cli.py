@@ -47,7 +47,7 @@ def _no_python(args: argparse.Namespace) -> None:
 
 def _arm_parameters(args: argparse.Namespace):
     """The ArmParameters of --params or --sections (default: the prototype)."""
-    from .parameters import ArmParameters
+    from .model.parameters import ArmParameters
 
     if args.params and args.sections:
         raise ValueError("--sections and --params: give one of them (the file sets the sections)")
@@ -118,7 +118,7 @@ def _params(args: argparse.Namespace) -> int:
 
 def _build_payload(args: argparse.Namespace) -> int:
     from .fmu.builder import build_payload_fmu
-    from .payload import PayloadParameters
+    from .model.payload import PayloadParameters
 
     params = PayloadParameters(m=args.m, k=args.k, c=args.c, rest_length=args.rest_length)
     if args.standalone:
@@ -217,7 +217,7 @@ def _identify_demo(args: argparse.Namespace) -> int:
 
 def _sweep(args: argparse.Namespace) -> int:
     from .batch import BatchError
-    from .parameters import ArmParameters
+    from .model.parameters import ArmParameters
     from .scenarios import load_scenario
     from .sweep import check_table_path, parse_variation, sweep, write_table
 
@@ -262,9 +262,9 @@ def _add_arm_options(p: argparse.ArgumentParser) -> None:
 
 
 def _reach(args: argparse.Namespace) -> int:
-    from .arm import ContinuumArm
+    from .model.arm import ContinuumArm
     from .control import pressures_for
-    from .parameters import ArmParameters
+    from .model.parameters import ArmParameters
 
     params = ArmParameters.load_json(args.params) if args.params else ArmParameters.prototype()
     arm = ContinuumArm(params, order=args.order)
@@ -283,7 +283,7 @@ def _reach(args: argparse.Namespace) -> int:
 
 
 def _workspace(args: argparse.Namespace) -> int:
-    from .parameters import ArmParameters
+    from .model.parameters import ArmParameters
     from .workspace import plot_workspace, sample_workspace, write_csv
 
     params = ArmParameters.load_json(args.params) if args.params else ArmParameters.prototype()
@@ -320,7 +320,7 @@ def _command(sub, name: str, summary: str, func, description: str | None = None,
 def build_parser() -> argparse.ArgumentParser:
     """The parser of every subcommand (their options, help texts and defaults)."""
     from .fmu.platforms import DEFAULT_PLATFORMS, PLATFORMS
-    from .payload import PayloadParameters
+    from .model.payload import PayloadParameters
     from .scenarios.runs import add_run_options  # the options a scenario file takes too
 
     parser = argparse.ArgumentParser(prog="continuum-arm", description=__doc__,

@@ -38,9 +38,9 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import lsq_linear, minimize
 
-from . import statics
-from .actuation import BAR, elastic_force, elastic_stiffness
-from .arm import ContinuumArm
+from .model import statics
+from .model.actuation import BAR, elastic_force, elastic_stiffness
+from .model.arm import ContinuumArm
 from .fmu.variables import P_MAX_DEFAULT
 from .simulation import ArmSimulator
 

@@ -1,6 +1,6 @@
 """The arm and a payload in one ODE: the monolithic reference of the two-FMU system.
 
-The payload (`continuum_arm.payload`: a point mass on a spring-damper hanging from a section tip) pushes
+The payload (`continuum_arm.model.payload`: a point mass on a spring-damper hanging from a section tip) pushes
 on that tip with F(q, dq, x_m, v_m); the arm takes it as a tip force (Eq. 58 with tau_ext = J_i^T F),
 the mass the opposite force. The state is [q, dq, x_m, v_m]; the inputs (tau, p) are held between
 sample times as in `simulation.simulate`, pressures through the rate limiter. scipy's LSODA integrates
@@ -15,8 +15,8 @@ import numpy as np
 from scipy.integrate import solve_ivp
 from tqdm import tqdm
 
-from . import payload as payload_model
-from .arm import ContinuumArm
+from .model import payload as payload_model
+from .model.arm import ContinuumArm
 from .simulation import FIRST_STEP, HeldInputs, IntegrationError, input_samples
 
 DEFAULT_RTOL = 1e-9    # the reference of the co-simulation: well below its coupling error

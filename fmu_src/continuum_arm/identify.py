@@ -43,7 +43,7 @@ import numpy as np
 from scipy import optimize, stats
 
 from . import batch, fit_verdict, tunable
-from .parameters import ArmParameters
+from .model.parameters import ArmParameters
 from .stepdata import AXES, StepData, read_step_data
 
 __all__ = ["FitResult", "identify", "plot_fit", "run_identify"]

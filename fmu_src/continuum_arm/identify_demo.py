@@ -18,8 +18,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .arm import ContinuumArm
-from .parameters import N_ACTUATORS, ArmParameters
+from .model.arm import ContinuumArm
+from .model.parameters import N_ACTUATORS, ArmParameters
 from .simulation import simulate
 from .stepdata import write_step_data
 

@@ -33,8 +33,8 @@ from typing import Any
 import numpy as np
 
 from . import tunable
-from .arm import ContinuumArm
-from .parameters import N_ACTUATORS, PROTOTYPE_D, PROTOTYPE_KMIN, ArmParameters
+from .model.arm import ContinuumArm
+from .model.parameters import N_ACTUATORS, PROTOTYPE_D, PROTOTYPE_KMIN, ArmParameters
 
 __all__ = ["HardCase", "LOCAL_MINIMUM_CASE", "STRATEGIES", "TOLERANCE", "check_case", "hard_cases", "record", "run_case",
            "small_case"]

@@ -19,9 +19,9 @@ import numpy as np
 from tqdm import tqdm
 
 from . import control
-from .arm import ContinuumArm
+from .model.arm import ContinuumArm
 from .fmu.variables import P_MAX_DEFAULT
-from .parameters import ArmParameters
+from .model.parameters import ArmParameters
 from .simulation import simulate
 
 TOLERANCE = 1e-4   # m, the tip's largest distance from its target at rest

@@ -421,7 +421,7 @@ def run(args: argparse.Namespace) -> int:
         path = args.fmu
         if path is None:
             from .fmu.builder import build_fmu
-            from .parameters import ArmParameters
+            from .model.parameters import ArmParameters
 
             path = build_fmu(Path(tmp) / "ContinuumArm.fmu", ArmParameters.prototype())
         figures.fmu = str(path) if args.fmu else "the prototype's, built into a temporary folder"

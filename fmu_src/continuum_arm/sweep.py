@@ -31,7 +31,7 @@ from typing import Any
 import numpy as np
 
 from . import batch, tunable
-from .parameters import ArmParameters
+from .model.parameters import ArmParameters
 from .scenarios.definitions import TIME_EPS, Scenario
 from .hosts import held_at
 from .stepdata import AXES

@@ -45,8 +45,8 @@ from pathlib import Path
 import numpy as np
 
 from . import control, hosts
-from .actuation import BAR
-from .arm import ContinuumArm
+from .model.actuation import BAR
+from .model.arm import ContinuumArm
 from .fmu.controller_slave import start_values
 from .fmu.standalone import controller_model_file, package_standalone_fmu
 from .system import connected_ecos, connected_libcosim
@@ -268,7 +268,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def run_command(args: argparse.Namespace) -> int:
     from .fmu.standalone import build_standalone_fmu
-    from .parameters import ArmParameters
+    from .model.parameters import ArmParameters
 
     if args.laps < 2:
         raise ValueError(f"--laps {args.laps}: expected 2 or more (the first lap is not summarised)")

@@ -22,7 +22,7 @@ import re
 from collections.abc import Iterable, Mapping
 
 from .fmu import variables as fmu_vars
-from .parameters import ArmParameters
+from .model.parameters import ArmParameters
 
 __all__ = ["ARM_NAMES", "ACTUATOR_NAMES", "SECTION_NAMES", "expand", "get", "unit", "with_values"]
 

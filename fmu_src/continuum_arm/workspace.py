@@ -19,7 +19,7 @@ import numpy as np
 
 from . import batch
 from .fmu.variables import P_MAX_DEFAULT
-from .parameters import ArmParameters
+from .model.parameters import ArmParameters
 from .stepdata import AXES
 
 __all__ = ["RestJob", "plot_workspace", "sample_workspace", "write_csv"]

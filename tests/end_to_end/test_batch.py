@@ -16,7 +16,7 @@ import pytest
 
 from continuum_arm import batch, identify_demo, tunable
 from continuum_arm.identify import identify
-from continuum_arm.parameters import ArmParameters
+from continuum_arm.model.parameters import ArmParameters
 from continuum_arm.stepdata import read_step_data
 
 distributed = pytest.importorskip("dask.distributed")

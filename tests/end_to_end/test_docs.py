@@ -332,7 +332,7 @@ def test_the_site_builds_strictly(tmp_path):
                          capture_output=True, text=True, timeout=300, env=dict(os.environ, NO_MKDOCS_2_WARNING="1"))
     assert run.returncode == 0, f"mkdocs build --strict failed:\n{run.stderr[-6000:]}"
     fmu_page = (tmp_path / "site" / "fmu.html").read_text(encoding="utf-8")
-    assert "<code>section[3].lmax</code>" in fmu_page and "continuum_arm.arm.ContinuumArm" in \
+    assert "<code>section[3].lmax</code>" in fmu_page and "continuum_arm.model.arm.ContinuumArm" in \
         (tmp_path / "site" / "api" / "model.html").read_text(encoding="utf-8")
     for page in (tmp_path / "site").rglob("*.html"):   # the API pages too: the docstrings cite none either
         text = page.read_text(encoding="utf-8")

@@ -17,9 +17,9 @@ import numpy as np
 import pytest
 
 from continuum_arm import cli, fit_verdict, identify_demo, tunable
-from continuum_arm.arm import ContinuumArm
+from continuum_arm.model.arm import ContinuumArm
 from continuum_arm.identify import identify, report_paths
-from continuum_arm.parameters import ArmParameters, ParameterError
+from continuum_arm.model.parameters import ArmParameters, ParameterError
 from continuum_arm.simulation import simulate
 from continuum_arm.stepdata import StepDataError, read_step_data, write_step_data
 

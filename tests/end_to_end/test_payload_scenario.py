@@ -12,9 +12,10 @@ import dataclasses
 import numpy as np
 import pytest
 
-from continuum_arm import ArmParameters, ContinuumArm, coupled, statics
+from continuum_arm import ArmParameters, ContinuumArm, coupled
+from continuum_arm.model import statics
 from continuum_arm.coupled import coupling_error_bound, simulate_with_payload
-from continuum_arm.payload import PayloadParameters, rest_position
+from continuum_arm.model.payload import PayloadParameters, rest_position
 from continuum_arm.scenarios import check_scenario, definitions, runner
 from continuum_arm.simulation import HeldInputs
 

@@ -22,7 +22,7 @@ import numpy as np
 import pytest
 import ten_sections_rest
 
-from continuum_arm import statics
+from continuum_arm.model import statics
 from continuum_arm.fmu import variables as fmu_vars
 from continuum_arm.scenarios import analysis, crosscheck, definitions, figures, runner, runs
 

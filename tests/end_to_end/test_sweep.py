@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from continuum_arm import cli, simulation, sweep, tunable
-from continuum_arm.arm import ContinuumArm
-from continuum_arm.parameters import ArmParameters
+from continuum_arm.model.arm import ContinuumArm
+from continuum_arm.model.parameters import ArmParameters
 from continuum_arm.scenarios import load_scenario
 from continuum_arm.simulation import IntegrationError, simulate
 

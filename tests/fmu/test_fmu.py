@@ -33,7 +33,8 @@ from fmpy.fmi1 import FMICallException  # noqa: E402
 from fmpy.validation import validate_fmu  # noqa: E402
 
 import continuum_arm  # noqa: E402
-from continuum_arm import ArmParameters, statics  # noqa: E402
+from continuum_arm import ArmParameters
+from continuum_arm.model import statics  # noqa: E402
 from continuum_arm.fmu import slave, standalone  # noqa: E402
 from continuum_arm.fmu import variables as fmu_vars  # noqa: E402
 from continuum_arm.simulation import DEFAULT_ATOL, DEFAULT_RTOL, simulate  # noqa: E402

@@ -1,4 +1,4 @@
-"""The payload (a mass on a spring-damper at the arm's tip): the model (continuum_arm.payload) and its FMUs, both over the payload's C slave
+"""The payload (a mass on a spring-damper at the arm's tip): the model (continuum_arm.model.payload) and its FMUs, both over the payload's C slave
 (kernel/payload_slave.c): the pythonfmu FMU of `build-payload`, the standalone FMU of `build-payload --standalone`.
 
 The model's exact step is checked against a tight numerical solution of its own acceleration, and
@@ -18,8 +18,8 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from continuum_arm import payload
-from continuum_arm.payload import PayloadParameters
+from continuum_arm.model import payload
+from continuum_arm.model.payload import PayloadParameters
 from fmi_helpers import CHECKER, PAYLOAD_STEP as H, PAYLOAD_WEIGHT_Z as WEIGHT_Z
 
 SOLVER_RTOL = 1e-12   # of the reference solve_ivp

@@ -32,7 +32,7 @@ from fmi_helpers import (CHECKER, CLEAN_ENV, FMI2_DISCARD, FMI2_ERROR, FMI2_OK, 
 from sanitized_fmu import unpack  # noqa: E402
 
 from continuum_arm.fmu import builder, payload_slave, standalone  # noqa: E402
-from continuum_arm.payload import PayloadParameters  # noqa: E402
+from continuum_arm.model.payload import PayloadParameters  # noqa: E402
 
 RELEASED = {"mass0_at_rest": 0.0, "mass0.x": 0.004, "mass0.y": -0.002, "mass0.z": 0.43, "mass0.vy": 0.05}
 # Tip inputs that move (set before the step at that index): a master feeding the arm's tip in.

@@ -23,8 +23,9 @@ import numpy as np
 import pytest
 from fmi_helpers import finish_host
 
-from continuum_arm import hosts, payload, statics, system
-from continuum_arm.payload import PayloadParameters
+from continuum_arm import hosts, system
+from continuum_arm.model import payload, statics
+from continuum_arm.model.payload import PayloadParameters
 from requirements_of_hosts import ECOS_MISSING
 
 STEP = 1.0 / 256.0   # s, communication step (a power of two: exact times in both engines)

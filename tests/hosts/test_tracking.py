@@ -22,8 +22,9 @@ from fmpy.fmi1 import FMICallException  # noqa: E402
 from requirements_of_hosts import ECOS_MISSING  # noqa: E402
 from fmi_helpers import CHECKER, FMI2_DISCARD, FMI2_ERROR, FMI2_OK, FMI2_WARNING, Instance  # noqa: E402
 
-from continuum_arm import control, statics, tracking  # noqa: E402
-from continuum_arm.actuation import BAR  # noqa: E402
+from continuum_arm import control, tracking
+from continuum_arm.model import statics  # noqa: E402
+from continuum_arm.model.actuation import BAR  # noqa: E402
 from continuum_arm.cli import main  # noqa: E402
 from continuum_arm.fmu import controller_slave  # noqa: E402
 

@@ -1,9 +1,9 @@
-"""Tests of continuum_arm.actuation: stiffness law (Sec. 4.3), Eq. 56, pressure to force, rate limiter (Sec. 5.1)."""
+"""Tests of continuum_arm.model.actuation: stiffness law (Sec. 4.3), Eq. 56, pressure to force, rate limiter (Sec. 5.1)."""
 
 import numpy as np
 import pytest
 
-from continuum_arm.actuation import (
+from continuum_arm.model.actuation import (
     BAR,
     elastic_force,
     limited_pressure,
@@ -11,7 +11,7 @@ from continuum_arm.actuation import (
     ramp_end,
     stiffness,
 )
-from continuum_arm.parameters import A_DEFAULT, ArmParameters
+from continuum_arm.model.parameters import A_DEFAULT, ArmParameters
 
 KMAX = 1e6  # N/m, Sec. 4.3
 MU = 2000.0  # 1/m, Sec. 4.3
@@ -190,7 +190,7 @@ def test_limiter_refuses_negative_time_or_rate(dt, rate, name):
 
 
 def test_elastic_stiffness_is_the_derivative_of_the_elastic_force():
-    from continuum_arm.actuation import elastic_stiffness
+    from continuum_arm.model.actuation import elastic_stiffness
 
     l = np.linspace(-0.003, 0.068, 4001)
     h = 1e-8

@@ -16,8 +16,9 @@ import pytest
 from scipy.linalg import expm
 from scipy.optimize import curve_fit
 
-from continuum_arm import ArmParameters, control, statics, workspace
-from continuum_arm.actuation import BAR, elastic_force, elastic_stiffness
+from continuum_arm import ArmParameters, control, workspace
+from continuum_arm.model import statics
+from continuum_arm.model.actuation import BAR, elastic_force, elastic_stiffness
 from continuum_arm.cli import main
 from continuum_arm.reach_check import TOLERANCE, held_tips
 from continuum_arm.simulation import simulate

@@ -1,6 +1,6 @@
 """Tests of the recursive dynamics (Algorithm 1, Eq. 9, 39-56, 58) against independent oracles.
 
-Oracles: `continuum_arm.brute_force` (quadrature of the kinetic energy and the potential over the
+Oracles: `continuum_arm.model.brute_force` (quadrature of the kinetic energy and the potential over the
 forward kinematics, complex-step Jacobians), finite differences, energy conservation, the symmetry of
 the straight pose, and Fig. 15b (the curve-parametric inertia of Eq. 59, computed here).
 The model's kinetic energy is 1/2 int [m |dPsi/dt|^2 + Ixx T2(dTheta/dt^T dTheta/dt)] dxi
@@ -13,7 +13,8 @@ import dataclasses
 import numpy as np
 import pytest
 
-from continuum_arm import ArmParameters, brute_force, kinematics
+from continuum_arm import ArmParameters
+from continuum_arm.model import brute_force, kinematics
 from continuum_arm.simulation import simulate
 
 SEED = 58

@@ -30,7 +30,8 @@ from functools import cached_property
 import numpy as np
 import pytest
 
-from continuum_arm import ArmParameters, brute_force
+from continuum_arm import ArmParameters
+from continuum_arm.model import brute_force
 
 SEED = 5806
 DQ_MAX = 0.2                   # m/s, bound of each random actuator rate

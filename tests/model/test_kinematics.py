@@ -12,7 +12,8 @@ import numpy as np
 import pytest
 import sympy as sp
 
-from continuum_arm import ArmParameters, kinematics
+from continuum_arm import ArmParameters
+from continuum_arm.model import kinematics
 from continuum_arm.tables import symbolic
 
 L_TOTAL = 0.474            # m, straight prototype length 3 (0.15 + 0.008): sections and connectors

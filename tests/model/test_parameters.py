@@ -1,4 +1,4 @@
-"""Tests of continuum_arm.parameters: the prototype (Sec. 4.1, 4.3, 5.1), JSON, validation."""
+"""Tests of continuum_arm.model.parameters: the prototype (Sec. 4.1, 4.3, 5.1), JSON, validation."""
 
 import dataclasses
 import json
@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from continuum_arm.parameters import (
+from continuum_arm.model.parameters import (
     A_DEFAULT,
     ArmParameters,
     ParameterError,
@@ -51,7 +51,7 @@ def test_prototype_values_match_the_paper():
 def test_default_area_lets_the_smallest_experimental_step_extend_an_actuator():
     # The elastic force K(l) l peaks just above lmin = 0 (K = Kmin + Kmax/2 there, Sec. 4.3); the
     # 3 bar steps of Sec. 5.5-5.6 must pass that peak for the actuator to extend at all.
-    from continuum_arm.actuation import elastic_force, pressure_to_force
+    from continuum_arm.model.actuation import elastic_force, pressure_to_force
 
     arm = ArmParameters.prototype()
     l = np.linspace(0.0, 0.01, 200_001)

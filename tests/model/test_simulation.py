@@ -60,9 +60,9 @@ def test_held_constant_force_reaches_static_equilibrium(one_section):
 def test_an_input_step_from_an_exact_rest_integrates(prototype_arm):
     """At an exact rest f(x) = 0, and LSODA left to size its first step from |f| takes ~1e6 s and fails
     its convergence tests (seen after a long hold). The step must integrate and move the arm."""
-    from continuum_arm.actuation import pressure_to_force
+    from continuum_arm.model.actuation import pressure_to_force
     from continuum_arm.simulation import ArmSimulator
-    from continuum_arm.statics import equilibrium
+    from continuum_arm.model.statics import equilibrium
 
     arm, n = prototype_arm, prototype_arm.n_dof
     p = np.zeros(n)

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 import sympy as sp
 
-from continuum_arm import kinematics
+from continuum_arm.model import kinematics
 from continuum_arm.tables import cache, symbolic
 
 A1, A2, A3, A4, r = sp.symbols("A1 A2 A3 A4 r", positive=True)

@@ -12,7 +12,7 @@ import dataclasses
 import numpy as np
 import pytest
 
-from continuum_arm import brute_force, kinematics, statics
+from continuum_arm.model import brute_force, kinematics, statics
 from continuum_arm.simulation import ArmSimulator, simulate
 
 SEED = 12

@@ -41,10 +41,10 @@ from xml.etree import ElementTree as ET
 
 import numpy as np
 
-from ..kinematics import curve_parametric_tip_positions
+from ..model.kinematics import curve_parametric_tip_positions
 from ..tables.cache import check_order, load_tables
-from ..parameters import ArmParameters
-from ..payload import PayloadParameters
+from ..model.parameters import ArmParameters
+from ..model.payload import PayloadParameters
 from . import controller_slave, payload_slave, slave
 from . import variables as fmu_vars
 from .standalone import (ARM_SLAVE, CONTROLLER_SLAVE, PAYLOAD_SLAVE, CSlave, bundled_libraries, license_entries,

@@ -2,7 +2,7 @@
 
 Connected to the arm FMU by a co-simulation master: the arm's tip position and velocity in, the force
 on the tip out. Both payload FMUs run the payload's slave in C (kernel/payload_slave.h: the held tip
-inputs, the exact step of `continuum_arm.payload.step_held`, the validation, the refusals, the outputs
+inputs, the exact step of `continuum_arm.model.payload.step_held`, the validation, the refusals, the outputs
 and the FMU state): the standalone FMU under kernel/fmi2.c, the pythonfmu FMU through
 `fmu.slave.PayloadSlave`. This module is what the builder needs of it: the variables, in
 value-reference order, and their start values (written into the C slave's model file,
@@ -15,8 +15,8 @@ in which it reads outputs and sets inputs.
 """
 from __future__ import annotations
 
-from .. import payload
-from ..payload import PayloadParameters
+from ..model import payload
+from ..model.payload import PayloadParameters
 from .variables import CONTINUOUS, FIXED, INPUT, OUTPUT, PARAMETER, Variable
 
 AXES = ("x", "y", "z")

@@ -28,7 +28,7 @@ import numpy as np
 
 from ..kernel import binding
 from ..tables.cache import check_order, load_tables
-from ..parameters import ArmParameters
+from ..model.parameters import ArmParameters
 from . import variables as fmu_vars
 from .platforms import DEFAULT_PLATFORMS, mingw_tool, parse_platforms, win64_entries
 
@@ -289,7 +289,7 @@ def build_payload_standalone_fmu(output: Path, payload_params=None, arm: ArmPara
     the interface and start values of `builder.build_payload_fmu`'s (its tip inputs at `arm`'s straight
     tip, default the prototype's), run by kernel/payload_slave.c and fmi2.c alone (no SUNDIALS, no
     Python). Needs a C compiler and fmpy (its FMI 2.0 headers) at build time. Returns `output`."""
-    from ..payload import PayloadParameters
+    from ..model.payload import PayloadParameters
     from .builder import payload_recipe
 
     return package_standalone_fmu(Path(output), payload_recipe(

@@ -28,7 +28,7 @@ import copy
 from dataclasses import dataclass
 from typing import Any
 
-from ..parameters import N_ACTUATORS, ArmParameters
+from ..model.parameters import N_ACTUATORS, ArmParameters
 
 __all__ = [
     "AXES",

@@ -8,9 +8,9 @@ from typing import Any
 
 import numpy as np
 
-from .. import statics
+from ..model import statics
 from ..hosts import held_at
-from ..parameters import ArmParameters
+from ..model.parameters import ArmParameters
 from .definitions import TIME_EPS, Scenario
 from .runner import fmu_sections
 
@@ -22,7 +22,7 @@ def arm_of(scenario: Scenario, fmu: Path):
     for post-processing its results (kinematics, statics). Modal order 11 (the builder's default)."""
     from fmpy import read_model_description
 
-    from ..arm import ContinuumArm
+    from ..model.arm import ContinuumArm
     from ..fmu import variables as fmu_vars
 
     md = read_model_description(str(fmu))

@@ -7,7 +7,7 @@ from typing import Iterable
 
 import numpy as np
 
-from ..parameters import N_ACTUATORS
+from ..model.parameters import N_ACTUATORS
 from ..plotting import pyplot, section_colors, write_figure
 from .analysis import columns, tips_of
 from .definitions import _INPUT_NAME, TIME_EPS, Scenario

@@ -15,23 +15,24 @@ import numpy as np
 
 import continuum_arm
 
-from ..parameters import N_ACTUATORS
+from ..model.parameters import N_ACTUATORS
 from .definitions import PAYLOAD_FMU, TIME_EPS, Scenario
 
 PACKAGE_DIR = Path(continuum_arm.__file__).resolve().parent
 
 STALE_EXTRACTION_AGE = 3600.0 # s, age after which the unpacked folder of an older build is removed
 
-# Modules (and this subpackage) of the package that an FMU ships but never runs: editing them does not
-# make an FMU stale.
-NOT_RUN_BY_FMU = ("scenarios", "cli.py", "bench.py", "statics.py", "coupled.py", "system.py", "identify.py",
+# Files and folders of the package (paths relative to it) that an FMU ships but never runs: editing them
+# does not make an FMU stale.
+NOT_RUN_BY_FMU = ("scenarios/", "cli.py", "bench.py", "model/statics.py", "coupled.py", "system.py", "identify.py",
                   "identify_demo.py", "sweep.py", "batch.py", "stepdata.py", "tunable.py")
 
 
 def _newest_source() -> float:
     """Modification time of the newest file of the package that goes into an FMU and runs there."""
     files = [p for p in PACKAGE_DIR.rglob("*") if p.suffix in (".py", ".npz", ".json")
-             and "__pycache__" not in p.parts and p.relative_to(PACKAGE_DIR).parts[0] not in NOT_RUN_BY_FMU]
+             and "__pycache__" not in p.parts
+             and not p.relative_to(PACKAGE_DIR).as_posix().startswith(NOT_RUN_BY_FMU)]
     return max(p.stat().st_mtime for p in files)
 
 

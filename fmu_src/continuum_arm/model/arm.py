@@ -7,8 +7,8 @@ import numpy as np
 from scipy.integrate import quad
 
 from . import actuation, kinematics
-from .kernel import binding
-from .tables.cache import check_order, load_tables
+from ..kernel import binding
+from ..tables.cache import check_order, load_tables
 from .parameters import ArmParameters
 
 

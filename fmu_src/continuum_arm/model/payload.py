@@ -21,7 +21,7 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
-from .kernel import binding
+from ..kernel import binding
 
 __all__ = ["PayloadParameters", "mass_acceleration", "rest_position", "spring_offset", "step_held",
            "tip_force"]

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .tables.cache import ModalTables
+from ..tables.cache import ModalTables
 from .parameters import ArmParameters
 
 SQRT3 = np.sqrt(3.0)

@@ -228,7 +228,7 @@ _EXIT_STATUS = pytest.StashKey[int]()
 def local_workers():
     """Stop the local worker processes a module's batches started, at the module's end
     (`batch.shutdown_local`); modules that run batches use it (their `pytestmark`)."""
-    from continuum_arm import batch
+    from continuum_arm.simulation import batch
 
     yield
     batch.shutdown_local()

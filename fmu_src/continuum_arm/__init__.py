@@ -5,5 +5,6 @@ dynamics, Eq. 2-58) and `simulate` (time integration of Eq. 58).
 """
 from .model.arm import ContinuumArm
 from .model.parameters import ArmParameters, SectionParameters
+from .simulation.integration import simulate
 
-__all__ = ["ArmParameters", "ContinuumArm", "SectionParameters"]
+__all__ = ["ArmParameters", "ContinuumArm", "SectionParameters", "simulate"]

@@ -28,7 +28,7 @@ from .model.arm import ContinuumArm
 from .checkout import extract_commit
 from .model.parameters import ArmParameters
 from .scenarios import definitions
-from .simulation import DEFAULT_ATOL, DEFAULT_RTOL, simulate
+from .simulation.integration import DEFAULT_ATOL, DEFAULT_RTOL, simulate
 
 BASELINE = "229cf5d"          # main before the compiled pipeline: numba kernel, LSODA through scipy
 TIGHT = (1e-9, 1e-12)         # (rtol, atol) of the reference run for the tips' deviation

@@ -77,7 +77,7 @@ def events_of(scenario, stop: float):
 def library_run(stop: float, h: float) -> float:
     """Seconds for `ArmSimulator` to advance through the scenario's inputs every h up to stop."""
     from .model.arm import ContinuumArm
-    from .simulation import ArmSimulator
+    from .simulation.integration import ArmSimulator
 
     scenario = definitions.load_scenario(SCENARIO)
     arm = ContinuumArm(ArmParameters.prototype(), progress=False)

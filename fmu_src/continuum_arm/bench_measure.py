@@ -91,7 +91,7 @@ def library_figures(method: str | None, sim_time: float) -> dict:
     10-section arm; with `method` None the package's default solver."""
     from continuum_arm import ArmParameters, ContinuumArm
     from continuum_arm.scenarios import definitions
-    from continuum_arm.simulation import simulate
+    from continuum_arm.simulation.integration import simulate
 
     kwargs = {} if method is None else {"method": method}
     out = {}

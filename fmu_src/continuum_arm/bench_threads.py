@@ -24,7 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import batch
+from .simulation import batch
 from .bench_measure import OUTPUT_INTERVAL, per_call
 from .model.parameters import ArmParameters
 

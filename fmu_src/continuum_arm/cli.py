@@ -197,7 +197,7 @@ When {v.EXIT_NOT_CONVERGED} or {v.EXIT_NOT_EXPLAINED} is set, the standard error
 
 
 def _identify(args: argparse.Namespace) -> int:
-    from .batch import BatchError
+    from .simulation.batch import BatchError
     from .identify import run_identify
 
     try:
@@ -216,7 +216,7 @@ def _identify_demo(args: argparse.Namespace) -> int:
 
 
 def _sweep(args: argparse.Namespace) -> int:
-    from .batch import BatchError
+    from .simulation.batch import BatchError
     from .model.parameters import ArmParameters
     from .scenarios import load_scenario
     from .sweep import check_table_path, parse_variation, sweep, write_table

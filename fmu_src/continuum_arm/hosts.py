@@ -7,7 +7,7 @@ t_0 = 0, ..., t_n = stop_time with q, p_limited and the section tips at each of 
 
 An event ``InputEvent(t, "p[9]", 6.0)`` sets the input from t on (zero-order hold, as the FMU holds its
 inputs over a step); t must be a communication point.  `zero_order_hold` turns events into the input
-samples that `continuum_arm.simulation.simulate` takes, so the library and the hosts run the same inputs.
+samples that `continuum_arm.simulation.integration.simulate` takes, so the library and the hosts run the same inputs.
 
 How each host is driven, and why (ecospy 0.7.2 and libcosimpy 0.0.6, measured):
 

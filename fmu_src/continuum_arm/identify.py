@@ -42,7 +42,8 @@ from typing import Any
 import numpy as np
 from scipy import optimize, stats
 
-from . import batch, fit_verdict, tunable
+from . import fit_verdict, tunable
+from .simulation import batch
 from .model.parameters import ArmParameters
 from .stepdata import AXES, StepData, read_step_data
 

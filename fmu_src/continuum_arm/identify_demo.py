@@ -20,7 +20,7 @@ import numpy as np
 
 from .model.arm import ContinuumArm
 from .model.parameters import N_ACTUATORS, ArmParameters
-from .simulation import simulate
+from .simulation.integration import simulate
 from .stepdata import write_step_data
 
 __all__ = ["TRUTH_D", "TRUTH_KMIN", "TRUTH_AREA", "step_experiment", "truth"]

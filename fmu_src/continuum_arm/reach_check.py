@@ -22,7 +22,7 @@ from . import control
 from .model.arm import ContinuumArm
 from .fmu.variables import P_MAX_DEFAULT
 from .model.parameters import ArmParameters
-from .simulation import simulate
+from .simulation.integration import simulate
 
 TOLERANCE = 1e-4   # m, the tip's largest distance from its target at rest
 HOLD = 40.0        # s, simulated with the pressures held

@@ -30,7 +30,8 @@ from typing import Any
 
 import numpy as np
 
-from . import batch, tunable
+from . import tunable
+from .simulation import batch
 from .model.parameters import ArmParameters
 from .scenarios.definitions import TIME_EPS, Scenario
 from .hosts import held_at
@@ -131,7 +132,7 @@ class SweepJob:
     def __call__(self) -> dict[str, Any]:
         from .scenarios import analysis
         from .scenarios.runner import input_table
-        from .simulation import IntegrationError, simulate
+        from .simulation.integration import IntegrationError, simulate
 
         arm = batch.cached_arm(self.params_json, self.order)
         scenario, params = self.scenario, arm.params

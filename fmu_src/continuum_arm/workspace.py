@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from . import batch
+from .simulation import batch
 from .fmu.variables import P_MAX_DEFAULT
 from .model.parameters import ArmParameters
 from .stepdata import AXES

@@ -1,4 +1,4 @@
-"""The batch layer (continuum_arm.batch.run_many): local worker processes, a Dask cluster (of single-threaded
+"""The batch layer (continuum_arm.simulation.batch.run_many): local worker processes, a Dask cluster (of single-threaded
 and of threaded workers) and a thread pool give bitwise the same results as running the jobs in this
 process, in job order; failures name the job; the fit of `identify` is the same on every engine."""
 from __future__ import annotations
@@ -14,7 +14,8 @@ from concurrent.futures import ThreadPoolExecutor
 import numpy as np
 import pytest
 
-from continuum_arm import batch, identify_demo, tunable
+from continuum_arm import identify_demo, tunable
+from continuum_arm.simulation import batch
 from continuum_arm.identify import identify
 from continuum_arm.model.parameters import ArmParameters
 from continuum_arm.stepdata import read_step_data

@@ -20,7 +20,7 @@ from continuum_arm import cli, fit_verdict, identify_demo, tunable
 from continuum_arm.model.arm import ContinuumArm
 from continuum_arm.identify import identify, report_paths
 from continuum_arm.model.parameters import ArmParameters, ParameterError
-from continuum_arm.simulation import simulate
+from continuum_arm.simulation.integration import simulate
 from continuum_arm.stepdata import StepDataError, read_step_data, write_step_data
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"

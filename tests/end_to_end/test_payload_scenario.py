@@ -12,12 +12,13 @@ import dataclasses
 import numpy as np
 import pytest
 
-from continuum_arm import ArmParameters, ContinuumArm, coupled
+from continuum_arm import ArmParameters, ContinuumArm
+from continuum_arm.simulation import coupled
 from continuum_arm.model import statics
-from continuum_arm.coupled import coupling_error_bound, simulate_with_payload
+from continuum_arm.simulation.coupled import coupling_error_bound, simulate_with_payload
 from continuum_arm.model.payload import PayloadParameters, rest_position
 from continuum_arm.scenarios import check_scenario, definitions, runner
-from continuum_arm.simulation import HeldInputs
+from continuum_arm.simulation.integration import HeldInputs
 
 WINDOW = 1.0          # s of the comparison: the 6 bar step on l33 and the snap-through of the fold at ~0.3 s
 GRID = 1.0 / 256      # s, samples of the monolithic run the bound is computed on

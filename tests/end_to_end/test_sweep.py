@@ -8,11 +8,12 @@ import csv
 import numpy as np
 import pytest
 
-from continuum_arm import cli, simulation, sweep, tunable
+from continuum_arm import cli, sweep, tunable
+from continuum_arm.simulation import integration
 from continuum_arm.model.arm import ContinuumArm
 from continuum_arm.model.parameters import ArmParameters
 from continuum_arm.scenarios import load_scenario
-from continuum_arm.simulation import IntegrationError, simulate
+from continuum_arm.simulation.integration import IntegrationError, simulate
 
 STOP = 3.0               # s: planar_bending's first step (p[9] at 0 s) only, settled
 INTERVAL = 1.0 / 300.0   # s, output interval of the sweep under test
@@ -93,7 +94,7 @@ def test_a_failed_simulation_becomes_a_row_with_its_error(planar, monkeypatch):
     def failing(*args, **kwargs):
         raise IntegrationError("CVODE failed at t = 0.5 s")
 
-    monkeypatch.setattr(simulation, "simulate", failing)
+    monkeypatch.setattr(integration, "simulate", failing)
     job = sweep.SweepJob(0, (("p[9]", 6.0),), '{"sections": []}', planar, INTERVAL)
     monkeypatch.setattr(sweep.batch, "cached_arm", lambda params_json, order: ContinuumArm(ArmParameters.prototype(),
                                                                                        progress=False))

@@ -37,7 +37,7 @@ from continuum_arm import ArmParameters
 from continuum_arm.model import statics  # noqa: E402
 from continuum_arm.fmu import slave, standalone  # noqa: E402
 from continuum_arm.fmu import variables as fmu_vars  # noqa: E402
-from continuum_arm.simulation import DEFAULT_ATOL, DEFAULT_RTOL, simulate  # noqa: E402
+from continuum_arm.simulation.integration import DEFAULT_ATOL, DEFAULT_RTOL, simulate  # noqa: E402
 from fmi_helpers import FMI2_DISCARD, FMI2_ERROR, FMI2_LAST_SUCCESSFUL_TIME, FMI2_OK, H, Instance  # noqa: E402
 
 RTOL, ATOL = 1e-6, 1e-8        # solver tolerances of these tests (FMU parameters rtol, atol)

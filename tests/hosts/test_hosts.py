@@ -31,7 +31,7 @@ import numpy as np
 import pytest
 
 from continuum_arm import hosts
-from continuum_arm.simulation import simulate
+from continuum_arm.simulation.integration import simulate
 from fmi_helpers import HOST_TIMEOUT, finish_host
 from requirements_of_hosts import ECOS_MISSING, requires_ecos
 
@@ -57,7 +57,7 @@ CSV_ROUNDING = 5e-7    # m, half the last digit of the ecos CSV (6 decimals)
 HOST_SCRIPT = """
 import json, sys, time
 import numpy as np
-import continuum_arm.simulation  # this checkout's package and compiled kernels, before the FMU
+import continuum_arm.simulation.integration  # this checkout's package and compiled kernels, before the FMU
 from continuum_arm import hosts
 host, fmu, events, stop, step, out, workdir = sys.argv[1:]
 events = [hosts.InputEvent(*e) for e in json.loads(events)]

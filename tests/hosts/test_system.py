@@ -54,7 +54,7 @@ REST_Q_TOL = 1e-10       # m, from the equilibrium under the weight (measured: 5
 HOST_SCRIPT = """
 import dataclasses, json, sys, time
 import numpy as np
-import continuum_arm.simulation  # this checkout's package and compiled kernels, before the FMUs
+import continuum_arm.simulation.integration  # this checkout's package and compiled kernels, before the FMUs
 from continuum_arm import hosts, system
 engine, arm, payload, events, stop, step, out, workdir = sys.argv[1:]
 events = [hosts.InputEvent(*e) for e in json.loads(events)]

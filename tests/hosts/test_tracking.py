@@ -41,7 +41,7 @@ RMS_BOUND = 0.2e-3     # m
 HOST_SCRIPT = """
 import sys, time
 import numpy as np
-import continuum_arm.simulation  # this checkout's package and compiled kernels, before the FMUs
+import continuum_arm.simulation.integration  # this checkout's package and compiled kernels, before the FMUs
 from continuum_arm import tracking
 engine, arm, controller, stop, out = sys.argv[1:]
 start = time.perf_counter()

@@ -21,7 +21,7 @@ from continuum_arm.model import statics
 from continuum_arm.model.actuation import BAR, elastic_force, elastic_stiffness
 from continuum_arm.cli import main
 from continuum_arm.reach_check import TOLERANCE, held_tips
-from continuum_arm.simulation import simulate
+from continuum_arm.simulation.integration import simulate
 
 pytestmark = pytest.mark.usefixtures("local_workers")
 

@@ -15,7 +15,7 @@ import pytest
 
 from continuum_arm import ArmParameters
 from continuum_arm.model import brute_force, kinematics
-from continuum_arm.simulation import simulate
+from continuum_arm.simulation.integration import simulate
 
 SEED = 58
 TOL = 1e-8             # relative to the largest entry of the oracle's quantity

@@ -15,7 +15,7 @@ import pytest
 
 from continuum_arm import ArmParameters, ContinuumArm
 from continuum_arm.kernel import binding
-from continuum_arm.simulation import FIRST_STEP
+from continuum_arm.simulation.integration import FIRST_STEP
 
 # Instructions beyond the baseline x86-64 set (SSE2): any VEX/EVEX-encoded one uses a v-mnemonic or
 # ymm/zmm registers; SSE3..SSE4.2 ones by name.

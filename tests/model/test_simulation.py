@@ -1,4 +1,4 @@
-"""Tests of continuum_arm.simulation.simulate: the time integration of Eq. 58 with held inputs.
+"""Tests of continuum_arm.simulation.integration.simulate: the time integration of Eq. 58 with held inputs.
 
 Static equilibrium (Eq. 58 with q_dot = q_ddot = 0: G(q) + K(q) q = tau), zero-order hold of input
 samples, the pressure rate limit of Sec. 5.1, shapes and input checks.
@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from continuum_arm import ArmParameters
-from continuum_arm.simulation import simulate
+from continuum_arm.simulation.integration import simulate
 
 NAN = float("nan")
 
@@ -61,7 +61,7 @@ def test_an_input_step_from_an_exact_rest_integrates(prototype_arm):
     """At an exact rest f(x) = 0, and LSODA left to size its first step from |f| takes ~1e6 s and fails
     its convergence tests (seen after a long hold). The step must integrate and move the arm."""
     from continuum_arm.model.actuation import pressure_to_force
-    from continuum_arm.simulation import ArmSimulator
+    from continuum_arm.simulation.integration import ArmSimulator
     from continuum_arm.model.statics import equilibrium
 
     arm, n = prototype_arm, prototype_arm.n_dof

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from continuum_arm.kernel.binding import ConcurrentUseError
-from continuum_arm.simulation import simulate
+from continuum_arm.simulation.integration import simulate
 
 DEADLINE = 20.0   # s, at most this long for two threads to meet inside the arm
 

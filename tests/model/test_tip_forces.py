@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from continuum_arm.model import brute_force, kinematics, statics
-from continuum_arm.simulation import ArmSimulator, simulate
+from continuum_arm.simulation.integration import ArmSimulator, simulate
 
 SEED = 12
 SIZES = (1, 2, 3, 5)

@@ -196,7 +196,7 @@ def variables(n_sections: int) -> tuple[Variable, ...]:
 def default_settings(params: ArmParameters, q0=None, dq0=None, rtol: float | None = None,
                      atol: float | None = None) -> dict[str, Any]:
     """The settings dict (see the module docstring) with zero inputs and the solver's default tolerances."""
-    from ..simulation import DEFAULT_ATOL, DEFAULT_MAX_STEPS, DEFAULT_RTOL
+    from ..simulation.integration import DEFAULT_ATOL, DEFAULT_MAX_STEPS, DEFAULT_RTOL
 
     n = params.n_dof
     return {

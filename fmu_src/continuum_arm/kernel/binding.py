@@ -328,7 +328,7 @@ class Model:
             f"{self.owner} is in use by {_thread_named(holder if holder != me.ident else None)}, "
             f"and thread {me.name!r} called it at the same time: an arm (its compiled model and its "
             f"solvers) serves one thread at a time. Give each thread an arm of its own (as "
-            f"continuum_arm.batch.cached_arm does), or call it from one thread only")
+            f"continuum_arm.simulation.batch.cached_arm does), or call it from one thread only")
 
     def _pointers(self, *arrays: np.ndarray) -> list[int]:
         for x in arrays:

@@ -117,7 +117,7 @@ def compare_with_monolithic(scenario: Scenario, result: np.ndarray, inputs: np.n
     one ODE (`coupled.simulate_with_payload`) on the same held inputs: the payload tip's deviation at
     the result's times, and over the first BOUND_WINDOW s the first-order bound on it for the scenario's
     coupling step (`coupled.coupling_error_bound`)."""
-    from ..coupled import coupling_error_bound, simulate_with_payload
+    from ..simulation.coupled import coupling_error_bound, simulate_with_payload
 
     section = scenario.coupled_section - 1
     t = np.asarray(result["time"], dtype=float)

@@ -15,9 +15,9 @@ import numpy as np
 from scipy.integrate import solve_ivp
 from tqdm import tqdm
 
-from .model import payload as payload_model
-from .model.arm import ContinuumArm
-from .simulation import FIRST_STEP, HeldInputs, IntegrationError, input_samples
+from ..model import payload as payload_model
+from ..model.arm import ContinuumArm
+from .integration import FIRST_STEP, HeldInputs, IntegrationError, input_samples
 
 DEFAULT_RTOL = 1e-9    # the reference of the co-simulation: well below its coupling error
 DEFAULT_ATOL = 1e-12   # m, m/s

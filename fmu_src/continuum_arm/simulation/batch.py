@@ -36,7 +36,7 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
-from .simulation import DEFAULT_ATOL, DEFAULT_RTOL
+from .integration import DEFAULT_ATOL, DEFAULT_RTOL
 
 __all__ = ["BatchError", "SimulationJob", "cached_arm", "connected", "run_many", "shutdown_local"]
 
@@ -70,8 +70,8 @@ def cached_arm(params_json: str, order: int):
 def _build_arm(params_json: str, order: int):
     import json
 
-    from .model.arm import ContinuumArm
-    from .model.parameters import ArmParameters
+    from ..model.arm import ContinuumArm
+    from ..model.parameters import ArmParameters
 
     return ContinuumArm(ArmParameters.from_dict(json.loads(params_json)), order=order, progress=False)
 
@@ -101,7 +101,7 @@ class SimulationJob:
 
     def run(self, arm):
         """The simulation on `arm` (an arm of `params_json`, used by this thread only)."""
-        from .simulation import simulate
+        from .integration import simulate
 
         return simulate(arm, self.t_eval, self.q0, np.zeros_like(self.q0), tau=self.tau, p=self.p,
                         tip_forces=self.tip_forces, rtol=self.rtol, atol=self.atol)

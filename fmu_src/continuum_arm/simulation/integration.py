@@ -18,9 +18,9 @@ import numpy as np
 from scipy.integrate import BDF, LSODA, Radau
 from tqdm import tqdm
 
-from .model import actuation
-from .kernel import binding
-from .model.arm import ContinuumArm
+from ..model import actuation
+from ..kernel import binding
+from ..model.arm import ContinuumArm
 
 CVODE = "CVODE"
 SOLVERS = {"BDF": BDF, "Radau": Radau, "LSODA": LSODA}

@@ -239,7 +239,7 @@ def fmpy_logger_reset():
     """After every test, fmpy's logger proxy points at fmpy's own printer again: a test's own logger
     dies with the test, and an FMU on fmpy's default callbacks would call it (`hosts.reset_fmpy_logger`)."""
     yield
-    from continuum_arm.hosts import reset_fmpy_logger
+    from continuum_arm.cosim.hosts import reset_fmpy_logger
 
     reset_fmpy_logger()
 

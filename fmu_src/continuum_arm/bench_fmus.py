@@ -47,7 +47,7 @@ CALLGRIND_TIME = 0.5                        # s of the scenario counted by callg
 # A measurement in a fresh Python: argv = host, FMU, step, stop; prints the wall time of the run.
 RUN_SOURCE = """
 import sys, time
-from continuum_arm import hosts
+from continuum_arm.cosim import hosts
 from continuum_arm.scenarios import definitions
 host, fmu, h, stop = sys.argv[1], sys.argv[2], float(sys.argv[3]), float(sys.argv[4])
 events = [e for e in definitions.load_scenario(sys.argv[5]).events

@@ -29,7 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .hosts import held_at
+from .cosim.hosts import held_at
 from .model.parameters import N_ACTUATORS
 
 __all__ = ["AXES", "StepData", "StepDataError", "read_step_data", "write_step_data"]

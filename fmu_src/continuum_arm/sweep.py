@@ -34,7 +34,7 @@ from . import tunable
 from .simulation import batch
 from .model.parameters import ArmParameters
 from .scenarios.definitions import TIME_EPS, Scenario
-from .hosts import held_at
+from .cosim.hosts import held_at
 from .stepdata import AXES
 
 __all__ = ["Variation", "SweepJob", "check_table_path", "parse_variation", "samples", "sweep", "write_table"]

@@ -31,7 +31,7 @@ before the target starts moving; the errors are summarised after the first lap.
 
 The connections, for both engines: arm tip[3].x, .y, .z -> controller tip.x, .y, .z;
 controller p[k] -> arm p[k]. Both engines step the two FMUs from the values exchanged at the last
-communication point (Jacobi, see `continuum_arm.system`), so they run the same trajectory.
+communication point (Jacobi, see `continuum_arm.cosim.system`), so they run the same trajectory.
 """
 from __future__ import annotations
 
@@ -44,12 +44,13 @@ from pathlib import Path
 
 import numpy as np
 
-from . import control, hosts
+from . import control
+from .cosim import hosts
 from .model.actuation import BAR
 from .model.arm import ContinuumArm
 from .fmu.controller_slave import start_values
 from .fmu.standalone import controller_model_file, package_standalone_fmu
-from .system import connected_ecos, connected_libcosim
+from .cosim.system import connected_ecos, connected_libcosim
 
 __all__ = ["Design", "TrackingRun", "build_controller_fmu", "connections", "design", "run_tracking", "summary"]
 

@@ -177,7 +177,7 @@ from fmpy import simulate_fmu
 res = simulate_fmu(sys.argv[1], stop_time=0.1, output_interval=0.05, output=["tip[3].z"])
 print("RESULT", res["tip[3].z"][-1])
 print("IMPORTED_BY_THE_FMU", "continuum_arm" in sys.modules)
-from continuum_arm.hosts import LibcosimRun
+from continuum_arm.cosim.hosts import LibcosimRun
 import continuum_arm
 print("PACKAGE", continuum_arm.__file__, flush=True)
 """

@@ -155,7 +155,7 @@ def test_eight_threads_are_clean_under_threadsanitizer(standalone_fmu, unpacked,
 LIBCOSIM_SCRIPT = """
 import json, sys
 import numpy as np
-from continuum_arm import hosts
+from continuum_arm.cosim import hosts
 fmu, arms, observed, stop, step, out = sys.argv[1:]
 arms, observed = json.loads(arms), json.loads(observed)
 t = np.arange(round(float(stop) / float(step)) + 1) * float(step)

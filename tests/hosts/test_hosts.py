@@ -2,7 +2,7 @@
 
 Both kinds of the arm's FMU (tests/conftest.py `arm_fmu`) run in every host. Every host runs in a
 Python process of its own (`_start_host`): a host that crashes (libcosim and Ecos abort or segfault on
-some FMU failures, see `continuum_arm.hosts`) then fails one test with its output instead of ending the
+some FMU failures, see `continuum_arm.cosim.hosts`) then fails one test with its output instead of ending the
 session. Neither FMU needs a Python package: venvs made of links to this one's packages, less scipy or
 scikit-sundae (SUNDIALS), run them, and the payload FMU (its slave in C too), as this one does.
 
@@ -13,7 +13,7 @@ left out of the planar runs and the other tests that run Ecos are skipped, each 
 The planar scenario is the paper's Sec. 5.4 (p[9] = 6 bar from 0 s, p[5] = 5 bar from 3.2 s, p[1] = 5 bar
 from 7.55 s), on a communication grid of 1/32 s, so that every host's times are exact binary fractions
 (Ecos adds up its step sizes; at 0.05 s its times drift by 1e-17 s and the solver's restarts with them,
-see `continuum_arm.hosts`); the events move to the nearest grid points, 3.1875 s and 7.5625 s, and the run
+see `continuum_arm.cosim.hosts`); the events move to the nearest grid points, 3.1875 s and 7.5625 s, and the run
 ends at 8 s, after all three.
 """
 from __future__ import annotations
@@ -30,7 +30,7 @@ from xml.etree import ElementTree as ET
 import numpy as np
 import pytest
 
-from continuum_arm import hosts
+from continuum_arm.cosim import hosts
 from continuum_arm.simulation.integration import simulate
 from fmi_helpers import HOST_TIMEOUT, finish_host
 from requirements_of_hosts import ECOS_MISSING, requires_ecos
@@ -58,7 +58,7 @@ HOST_SCRIPT = """
 import json, sys, time
 import numpy as np
 import continuum_arm.simulation.integration  # this checkout's package and compiled kernels, before the FMU
-from continuum_arm import hosts
+from continuum_arm.cosim import hosts
 host, fmu, events, stop, step, out, workdir = sys.argv[1:]
 events = [hosts.InputEvent(*e) for e in json.loads(events)]
 extra = {"workdir": workdir} if host == "ecos_cli" else {}

@@ -35,7 +35,7 @@ if not (sys.platform.startswith("linux") and os.uname().machine == "x86_64"):
 
 from fmpy import simulate_fmu  # noqa: E402
 
-from continuum_arm import hosts  # noqa: E402
+from continuum_arm.cosim import hosts  # noqa: E402
 from continuum_arm.tables import cache  # noqa: E402
 from continuum_arm.cli import main as cli_main  # noqa: E402
 from continuum_arm.fmu import builder  # noqa: E402

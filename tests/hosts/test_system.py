@@ -1,4 +1,4 @@
-"""The arm and the payload as one system, connected by the engines: OSP libcosim and Ecos (continuum_arm.system).
+"""The arm and the payload as one system, connected by the engines: OSP libcosim and Ecos (continuum_arm.cosim.system).
 
 Every engine runs in a Python process of its own, as in tests/hosts/test_hosts.py (an engine that crashes then
 fails one test with its output); those processes import this checkout's `continuum_arm` before they load
@@ -8,9 +8,9 @@ The engines: libcosim and Ecos through their Python APIs, and the `ecos` program
 of the system; its CSV has 6 decimals, so it agrees with the others to that rounding only.
 
 Two runs per engine on a grid of 1/256 s (3.9 ms, a power of two: every engine's times are exact, see
-`continuum_arm.hosts`): the arm at rest with zero pressures (1 s), where the mass must settle with its
+`continuum_arm.cosim.hosts`): the arm at rest with zero pressures (1 s), where the mass must settle with its
 weight on the tip, and a bend (p[9] = 3 bar from 0 s, 0.5 s), where everything moves. Both engines are
-Jacobi-type fixed-step masters (see `continuum_arm.system`): they must run the same trajectory.
+Jacobi-type fixed-step masters (see `continuum_arm.cosim.system`): they must run the same trajectory.
 """
 from __future__ import annotations
 
@@ -23,7 +23,7 @@ import numpy as np
 import pytest
 from fmi_helpers import finish_host
 
-from continuum_arm import hosts, system
+from continuum_arm.cosim import hosts, system
 from continuum_arm.model import payload, statics
 from continuum_arm.model.payload import PayloadParameters
 from requirements_of_hosts import ECOS_MISSING
@@ -55,7 +55,7 @@ HOST_SCRIPT = """
 import dataclasses, json, sys, time
 import numpy as np
 import continuum_arm.simulation.integration  # this checkout's package and compiled kernels, before the FMUs
-from continuum_arm import hosts, system
+from continuum_arm.cosim import hosts, system
 engine, arm, payload, events, stop, step, out, workdir = sys.argv[1:]
 events = [hosts.InputEvent(*e) for e in json.loads(events)]
 extra = {"workdir": workdir} if engine == "ecos_cli" else {}

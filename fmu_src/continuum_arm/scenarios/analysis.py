@@ -9,7 +9,7 @@ from typing import Any
 import numpy as np
 
 from ..model import statics
-from ..hosts import held_at
+from ..cosim.hosts import held_at
 from ..model.parameters import ArmParameters
 from .definitions import TIME_EPS, Scenario
 from .runner import fmu_sections

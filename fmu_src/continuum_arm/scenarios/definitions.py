@@ -14,7 +14,7 @@ from typing import Mapping, Sequence
 import numpy as np
 
 from ..model.parameters import N_ACTUATORS, ArmParameters
-from ..hosts import InputEvent
+from ..cosim.hosts import InputEvent
 from . import catalog
 from ..model.payload import PayloadParameters
 

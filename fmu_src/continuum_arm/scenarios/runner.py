@@ -1,6 +1,6 @@
 """The FMU through fmpy: building it when stale, the input table, the simulation in a worker process, and
 the result CSVs (FMI cross-check format). A scenario with a payload runs the two-FMU system in OSP
-libcosim instead (`continuum_arm.system`), also in a worker process, with results of the same layout."""
+libcosim instead (`continuum_arm.cosim.system`), also in a worker process, with results of the same layout."""
 from __future__ import annotations
 
 import contextlib
@@ -100,7 +100,7 @@ def fmu_inputs(scenario: Scenario, model_description) -> list[str]:
     """The FMU's inputs that the scenario drives: all, but those connected to its payload."""
     connected = set()
     if scenario.payload is not None:
-        from ..system import ARM, connections
+        from ..cosim.system import ARM, connections
 
         connected = {inp for _, _, dst, inp in connections(scenario.coupled_section) if dst == ARM}
     return [v.name for v in model_description.modelVariables if v.causality == "input" and v.name not in connected]
@@ -307,8 +307,8 @@ def run_fmu(scenario: Scenario, fmu: Path, stop_time: float | None = None, input
 _SYSTEM_WORKER = r"""
 import json, os, sys
 import numpy as np
-from continuum_arm import system
-from continuum_arm.hosts import InputEvent
+from continuum_arm.cosim import system
+from continuum_arm.cosim.hosts import InputEvent
 
 job = json.load(open(sys.argv[1], encoding="utf-8"))
 

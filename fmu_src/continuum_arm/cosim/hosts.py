@@ -320,7 +320,7 @@ def run_libcosim(fmu: str | os.PathLike, events: Iterable[InputEvent], stop_time
 class LibcosimRun:
     """One OSP libcosim execution at a fixed step: FMUs added by instance name, an override manipulator
     that sets inputs, a time-series observer that records outputs (`run_libcosim`, and the two-FMU
-    systems of `continuum_arm.system`). `ex`, `index` and `vr` (instance -> name -> value reference)
+    systems of `continuum_arm.cosim.system`). `ex`, `index` and `vr` (instance -> name -> value reference)
     are there for what else a caller sets up (connections, start values)."""
 
     def __init__(self, step_size: float, log_level: str | None = "WARNING"):

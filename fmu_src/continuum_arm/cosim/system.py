@@ -33,7 +33,7 @@ So neither engine sees an output change when an input is set between steps, and 
 outputs are a function of its state (not of the inputs set after its step, see
 `continuum_arm.fmu.payload_slave`), so that the two engines exchange the same values; they then run
 the same trajectory, up to the arm solver's restarts at times that differ by rounding (Ecos adds up its
-step sizes, see `continuum_arm.hosts`): a power-of-two step makes every time exact.
+step sizes, see `continuum_arm.cosim.hosts`): a power-of-two step makes every time exact.
 """
 from __future__ import annotations
 

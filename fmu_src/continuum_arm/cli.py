@@ -263,7 +263,7 @@ def _add_arm_options(p: argparse.ArgumentParser) -> None:
 
 def _reach(args: argparse.Namespace) -> int:
     from .model.arm import ContinuumArm
-    from .control import pressures_for
+    from .control.design import pressures_for
     from .model.parameters import ArmParameters
 
     params = ArmParameters.load_json(args.params) if args.params else ArmParameters.prototype()
@@ -284,7 +284,7 @@ def _reach(args: argparse.Namespace) -> int:
 
 def _workspace(args: argparse.Namespace) -> int:
     from .model.parameters import ArmParameters
-    from .workspace import plot_workspace, sample_workspace, write_csv
+    from .control.workspace import plot_workspace, sample_workspace, write_csv
 
     params = ArmParameters.load_json(args.params) if args.params else ArmParameters.prototype()
     sections = args.sections or None
@@ -475,7 +475,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--p-max", type=float, help="highest pressure, bar (default: the FMU's p_max, 9)")
     _add_order(p)
 
-    from .workspace import DEFAULT_SAMPLES
+    from .control.workspace import DEFAULT_SAMPLES
 
     p = _command(sub, "workspace", "the reachable section tips for random pressures: CSV and figure", _workspace,
                  description="Random pressure sets in [0, p_max], each held from the straight pose to rest (library "
@@ -488,7 +488,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("-o", "--output", type=Path, default=Path("results/workspace"), help="folder (default %(default)s)")
     _add_batch_options(p)
 
-    from . import tracking
+    from .control import tracking
 
     p = _command(sub, "tracking", "closed loop: a controller FMU steers the arm FMU's tip 3 along a circle",
                  tracking.run_command,

@@ -1,4 +1,4 @@
-"""The check of `control.pressures_for` on many targets: `python -m continuum_arm.reach_check`.
+"""The check of `design.pressures_for` on many targets: `python -m continuum_arm.reach_check`.
 
 Targets are the section tips of random pressure sets (uniform in [0, p_max]) held from the straight pose
 to rest, kept when that rest pose lies in the branches' intervals of length `pressures_for` searches
@@ -18,7 +18,7 @@ import time
 import numpy as np
 from tqdm import tqdm
 
-from . import control
+from .control import design
 from .model.arm import ContinuumArm
 from .fmu.variables import P_MAX_DEFAULT
 from .model.parameters import ArmParameters
@@ -36,7 +36,7 @@ def held_tips(arm: ContinuumArm, p, hold: float = HOLD) -> np.ndarray:
 
 
 def in_branches(arm: ContinuumArm, q) -> bool:
-    branches = control.branch_windows(arm, P_MAX_DEFAULT)
+    branches = design.branch_windows(arm, P_MAX_DEFAULT)
     return all(any(b[0] <= x <= b[1] for b in intervals) for x, intervals in zip(q, branches))
 
 
@@ -53,12 +53,12 @@ def main(argv: list[str] | None = None) -> int:
         while len(errors) < args.targets:
             p = rng.uniform(0.0, P_MAX_DEFAULT, arm.n_dof)
             drawn += 1
-            rest = control.rest_from_straight(arm, p)
+            rest = design.rest_from_straight(arm, p)
             if not (rest.settled and in_branches(arm, rest.q)):
                 continue
             section = len(errors) % arm.n_sections + 1
             start = time.perf_counter()
-            result = control.pressures_for(arm, {section: rest.tips[section - 1]})
+            result = design.pressures_for(arm, {section: rest.tips[section - 1]})
             times.append(time.perf_counter() - start)
             error = float(np.linalg.norm(held_tips(arm, result.p)[section - 1] - rest.tips[section - 1]))
             errors.append((section, error, result.p.sum(), p.sum(), result.reachable))

@@ -1,4 +1,4 @@
-"""Control tools (`continuum_arm.control`): inverse statics against the nonlinear model reached from the
+"""Control tools (`continuum_arm.control.design`): inverse statics against the nonlinear model reached from the
 straight pose, the linear model against nonlinear simulations, and the workspace and reach commands.
 
 Which model checks what: `pressures_for` is checked with the library's simulation (`simulate`, the FMU's
@@ -16,7 +16,8 @@ import pytest
 from scipy.linalg import expm
 from scipy.optimize import curve_fit
 
-from continuum_arm import ArmParameters, control, workspace
+from continuum_arm import ArmParameters
+from continuum_arm.control import design, workspace
 from continuum_arm.model import statics
 from continuum_arm.model.actuation import BAR, elastic_force, elastic_stiffness
 from continuum_arm.cli import main
@@ -40,24 +41,24 @@ FORMERLY_MISSED = [(1, np.array([1.149, 2.003, 5.058, 3.49, 7.125, 5.446, 7.751,
 
 @pytest.fixture(scope="module")
 def sample_rest(prototype_arm):
-    return control.rest_from_straight(prototype_arm, P_SAMPLE)
+    return design.rest_from_straight(prototype_arm, P_SAMPLE)
 
 
 @pytest.fixture(scope="module")
 def model(prototype_arm, sample_rest):
-    return control.linearize(prototype_arm, sample_rest.q, p=P_SAMPLE)
+    return design.linearize(prototype_arm, sample_rest.q, p=P_SAMPLE)
 
 
 @pytest.fixture(scope="module")
 def targets(prototype_arm):
     """{section: the tip of that section at rest from straight under TARGET_SETS[section]}."""
-    return {s: control.rest_from_straight(prototype_arm, p).tips[s - 1] for s, p in TARGET_SETS.items()}
+    return {s: design.rest_from_straight(prototype_arm, p).tips[s - 1] for s, p in TARGET_SETS.items()}
 
 
 @pytest.fixture(scope="module")
 def reached(prototype_arm, targets):
     """{section: pressures_for's outcome for that section's target}."""
-    return {s: control.pressures_for(prototype_arm, {s: x}) for s, x in targets.items()}
+    return {s: design.pressures_for(prototype_arm, {s: x}) for s, x in targets.items()}
 
 
 # ----------------------------------------------------------------------------------- inverse statics
@@ -68,7 +69,7 @@ def test_branches_stop_short_of_the_fold_and_carry_its_pressure_windows(prototyp
     ABOVE_FOLD and starts where d(K l)/dl is back to BRANCH_STIFFNESS Kmin (Sec. 4.3)."""
     Kmin, Kmax, mu, lmin, lmax = prototype_arm.stiffness_law
     area = prototype_arm.params.per_actuator("area") * BAR
-    for k, intervals in enumerate(control.branch_windows(prototype_arm, 9.0)):
+    for k, intervals in enumerate(design.branch_windows(prototype_arm, 9.0)):
         assert len(intervals) == 2
         (lo1, hi1, p_lo1, p_hi1), (lo2, hi2, p_lo2, p_hi2) = intervals
         law = (Kmin[k], Kmax, mu, lmin[k], lmax[k])
@@ -87,13 +88,13 @@ def test_branches_stop_short_of_the_fold_and_carry_its_pressure_windows(prototyp
 
 def test_seeds_are_pressures_held_by_the_elastic_law(prototype_arm):
     """Each start's actuator force K(q_k) q_k / A BAR lies in the window of the branch holding q_k."""
-    branches = control.branch_windows(prototype_arm, 9.0)
-    problem = control._Problem(prototype_arm, {3: np.array([0.1, 0.0, 0.4])}, 9.0)
-    starts = control._seeds(prototype_arm, problem, branches, np.random.default_rng(3), 9)
-    assert len(starts) == control.STARTS
+    branches = design.branch_windows(prototype_arm, 9.0)
+    problem = design._Problem(prototype_arm, {3: np.array([0.1, 0.0, 0.4])}, 9.0)
+    starts = design._seeds(prototype_arm, problem, branches, np.random.default_rng(3), 9)
+    assert len(starts) == design.STARTS
     area = prototype_arm.params.per_actuator("area") * BAR
     for q in starts:
-        held = np.array(control.branch_of(q, branches))
+        held = np.array(design.branch_of(q, branches))
         assert np.all((held[:, 0] <= q) & (q <= held[:, 1]))
         p = prototype_arm.elastic_force(q) / area
         assert np.all((p >= held[:, 2] - 1e-3) & (p <= held[:, 3] + 1e-3))
@@ -103,16 +104,16 @@ def test_tracking_brings_the_tip_to_a_nearby_target_on_the_same_branches(prototy
     """From the sample's rest pose, a target ~9 mm away (the tip of a nearby rest pose on the same
     branches): the pressures `_track` returns hold the arm there within TIP_TOL (Newton from q, an
     independent equilibrium), and no actuator left its branch."""
-    branches = control.branch_windows(prototype_arm, 9.0)
+    branches = design.branch_windows(prototype_arm, 9.0)
     dp = np.array([0.0, 0.0, 0.0, 0.0, 0.1, -0.1, 0.0, 0.1, 0.0])
     near = statics.equilibrium(prototype_arm, p=P_SAMPLE + dp, q0=sample_rest.q)
     target = prototype_arm.tip_positions(near.q)[2]
     assert 5e-3 < np.linalg.norm(target - sample_rest.tips[2]) < 2e-2
-    problem = control._Problem(prototype_arm, {3: target}, 9.0)
-    result = control._track(prototype_arm, problem, P_SAMPLE, sample_rest.q, {3: target}, branches)
+    problem = design._Problem(prototype_arm, {3: target}, 9.0)
+    result = design._track(prototype_arm, problem, P_SAMPLE, sample_rest.q, {3: target}, branches)
     rest = statics.equilibrium(prototype_arm, p=result.p, q0=sample_rest.q)
-    assert np.linalg.norm(prototype_arm.tip_positions(rest.q)[2] - target) <= control.TIP_TOL
-    assert control.branch_of(rest.q, branches) == control.branch_of(sample_rest.q, branches)
+    assert np.linalg.norm(prototype_arm.tip_positions(rest.q)[2] - target) <= design.TIP_TOL
+    assert design.branch_of(rest.q, branches) == design.branch_of(sample_rest.q, branches)
 
 
 def test_pressures_along_a_circle_hold_the_tip_on_each_point(prototype_arm, sample_rest):
@@ -121,13 +122,13 @@ def test_pressures_along_a_circle_hold_the_tip_on_each_point(prototype_arm, samp
     the correction stops at its damping's limit, ~1e-7 m),
     on the start's branches and within their pressure windows or no farther out than at the start
     (actuator 3 reaches its upper window's 2.76 bar edge at the 9th point, and the others take over)."""
-    branches = control.branch_windows(prototype_arm, 9.0)
+    branches = design.branch_windows(prototype_arm, 9.0)
     angle = np.linspace(0.0, 2 * np.pi, 13)[:-1]
     centre = sample_rest.tips[2] - [0.005, 0.0, 0.0]
     points = centre + 0.005 * np.c_[np.cos(angle), np.sin(angle), np.zeros(12)]
-    table = control.pressures_along(prototype_arm, 3, points, start=(P_SAMPLE, sample_rest.q))
+    table = design.pressures_along(prototype_arm, 3, points, start=(P_SAMPLE, sample_rest.q))
     assert table.p.shape == (12, 9) and np.all(table.distance <= 1e-6)
-    held = np.array(control.branch_of(sample_rest.q, branches))
+    held = np.array(design.branch_of(sample_rest.q, branches))
     lo, hi = np.minimum(held[:, 2], P_SAMPLE), np.maximum(held[:, 3], P_SAMPLE)   # actuator 2 starts below
     assert np.all((table.p >= lo - 1e-9) & (table.p <= hi + 1e-9))
     assert np.isclose(table.p[8:, 2], held[2, 2], rtol=0, atol=0.1).any()
@@ -135,14 +136,14 @@ def test_pressures_along_a_circle_hold_the_tip_on_each_point(prototype_arm, samp
     for p, x in zip(table.p, points):
         q = statics.equilibrium(prototype_arm, p=p, q0=q).q
         assert np.linalg.norm(prototype_arm.tip_positions(q)[2] - x) <= 1e-6
-        assert control.branch_of(q, branches) == control.branch_of(sample_rest.q, branches)
+        assert design.branch_of(q, branches) == design.branch_of(sample_rest.q, branches)
 
 
 def test_pressures_along_refuses_bad_points(prototype_arm):
     with pytest.raises(ValueError, match=r"points: shape \(3,\)"):
-        control.pressures_along(prototype_arm, 3, [0.0, 0.0, 0.4])
+        design.pressures_along(prototype_arm, 3, [0.0, 0.0, 0.4])
     with pytest.raises(ValueError, match="section 4"):
-        control.pressures_along(prototype_arm, 4, [[0.0, 0.0, 0.4]])
+        design.pressures_along(prototype_arm, 4, [[0.0, 0.0, 0.4]])
 
 
 @pytest.mark.parametrize("targets, problem", [
@@ -150,12 +151,12 @@ def test_pressures_along_refuses_bad_points(prototype_arm):
     ({3: (0, np.nan, 0.4)}, "targets[3]"), ({3: (0, 0.4)}, "targets[3]"), ([(0, 0, 0.4)], "non-empty dict")])
 def test_pressures_for_refuses_bad_targets(prototype_arm, targets, problem):
     with pytest.raises(ValueError, match=problem.replace("[", r"\[").replace("]", r"\]")):
-        control.pressures_for(prototype_arm, targets)
+        design.pressures_for(prototype_arm, targets)
 
 
 def test_pressures_for_refuses_a_bad_p_max(prototype_arm):
     with pytest.raises(ValueError, match="p_max = -1.0"):
-        control.pressures_for(prototype_arm, {3: (0, 0, 0.4)}, p_max=-1.0)
+        design.pressures_for(prototype_arm, {3: (0, 0, 0.4)}, p_max=-1.0)
 
 
 @pytest.mark.parametrize("section", sorted(TARGET_SETS))
@@ -170,8 +171,8 @@ def test_the_arm_held_at_the_pressures_rests_on_the_target(prototype_arm, target
 def test_targets_reached_only_over_a_fold_at_low_pressure_are_found(prototype_arm, section, sampled):
     """Targets whose sampled rest pose holds actuators on their upper branches below the upper window:
     found (on whichever branches) and held within 0.1 mm from straight, with no more total pressure."""
-    target = control.rest_from_straight(prototype_arm, sampled).tips[section - 1]
-    result = control.pressures_for(prototype_arm, {section: target})
+    target = design.rest_from_straight(prototype_arm, sampled).tips[section - 1]
+    result = design.pressures_for(prototype_arm, {section: target})
     assert_rests_on_target(prototype_arm, section, target, result, sampled)
 
 
@@ -179,7 +180,7 @@ def assert_rests_on_target(arm, section, target, result, sampled):
     """`result` reaches `target` with tip `section` within the solver's tolerance, its pressures in
     [0, 9] bar and no more in total than the sampled set's, q at rest under p, and the library's
     simulation held at p from straight comes to rest within TOLERANCE of the target."""
-    assert result.reachable and result.distance[section] <= control.TIP_TOL
+    assert result.reachable and result.distance[section] <= design.TIP_TOL
     assert np.all((result.p >= 0.0) & (result.p <= 9.0))
     assert result.p.sum() <= sampled.sum()
     assert np.abs(statics.residual(arm, result.q, p=result.p)).max() < 1e-6
@@ -191,7 +192,7 @@ def test_an_unreachable_target_gets_the_nearest_point(prototype_arm):
     tip returned, and the tip is the fully extended arm's (3 x (0.15 + 0.008) m straight, 3 x 0.0634 m of
     extension within p_max)."""
     target = np.array([0.0, 0.0, 1.0])
-    result = control.pressures_for(prototype_arm, {3: target})
+    result = design.pressures_for(prototype_arm, {3: target})
     assert not result.reachable
     assert result.distance[3] == pytest.approx(np.linalg.norm(result.tips[2] - target), abs=1e-12)
     assert result.distance[3] == pytest.approx(1.0 - 0.474 - 3 * 0.0634, abs=2e-3)
@@ -203,8 +204,8 @@ def test_a_target_beyond_the_extended_arm_is_known_out_of_reach(prototype_arm):
     arm fully extended; beyond that by BEYOND_SLACK the second search is skipped."""
     for i, longest in ((1, 0.223), (3, 0.669)):
         direction = np.array([0.6, 0.0, -0.8])
-        assert control._beyond_length(prototype_arm, {i: (longest + 1.1e-3) * direction})
-        assert not control._beyond_length(prototype_arm, {i: (longest + 0.9e-3) * direction})
+        assert design._beyond_length(prototype_arm, {i: (longest + 1.1e-3) * direction})
+        assert not design._beyond_length(prototype_arm, {i: (longest + 0.9e-3) * direction})
 
 
 def test_the_fmu_held_at_the_pressures_rests_on_the_target(targets, reached, standalone_fmu):
@@ -223,15 +224,15 @@ def test_the_fmu_held_at_the_pressures_rests_on_the_target(targets, reached, sta
 
 def test_linearize_refuses_a_pose_not_at_rest(prototype_arm):
     with pytest.raises(ValueError, match=r"not at rest.*q\[9\]"):
-        control.linearize(prototype_arm, np.zeros(9), p=np.r_[np.zeros(8), 3.0])
+        design.linearize(prototype_arm, np.zeros(9), p=np.r_[np.zeros(8), 3.0])
     with pytest.raises(ValueError, match="inputs = 'x'"):
-        control.linearize(prototype_arm, np.zeros(9), inputs="x")
+        design.linearize(prototype_arm, np.zeros(9), inputs="x")
 
 
 def test_the_linear_model_has_the_structure_of_eq_58(prototype_arm, sample_rest, model):
     """Pressure inputs are force inputs through A BAR; the outputs are the tip Jacobians; the modes are
     stable and their damping ratios within (0, 1]."""
-    by_tau = control.linearize(prototype_arm, sample_rest.q, p=P_SAMPLE, inputs="tau")
+    by_tau = design.linearize(prototype_arm, sample_rest.q, p=P_SAMPLE, inputs="tau")
     area = prototype_arm.params.per_actuator("area")
     assert np.allclose(model.B, by_tau.B * area * BAR, rtol=1e-12, atol=0)
     assert np.array_equal(model.C[6:9, :9], prototype_arm.tip_jacobian(sample_rest.q, 2))
@@ -287,7 +288,7 @@ def test_workspace_samples_are_rest_poses_reached_from_straight(prototype_arm, t
     cloud = workspace.sample_workspace(ArmParameters.prototype(), samples=2, seed=4, progress=False)
     assert cloud["tips"].shape == (2, 3, 3) and cloud["settled"].all()
     assert np.all((cloud["p"] >= 0) & (cloud["p"] <= 9.0))
-    direct = control.rest_from_straight(prototype_arm, cloud["p"][1], rtol=workspace.WORKSPACE_RTOL,
+    direct = design.rest_from_straight(prototype_arm, cloud["p"][1], rtol=workspace.WORKSPACE_RTOL,
                                         atol=workspace.WORKSPACE_ATOL)
     assert np.array_equal(cloud["tips"][1], direct.tips)
     with open(workspace.write_csv(cloud, tmp_path / "w.csv"), newline="") as f:
@@ -313,7 +314,7 @@ def test_reach_command_prints_the_pressures_and_pose(targets, reached, monkeypat
     def fake(arm, asked, p_max=None):
         calls.append((asked, p_max))
         return outcome
-    monkeypatch.setattr(control, "pressures_for", fake)
+    monkeypatch.setattr(design, "pressures_for", fake)
     x, y, z = (repr(float(c)) for c in targets[1])
     assert main(["reach", x, y, z, "--section", "1"]) == status
     (asked, p_max), = calls

@@ -4,7 +4,7 @@ Its slave is kernel/controller_slave.c (the law, the path table it reads from it
 validation, the refusals, the episode warnings and the FMU state), run by the standalone FMU under
 kernel/fmi2.c. This module is what the builder needs of it: the variables of a controller of n
 pressures, in value-reference order, and their start values (written into the slave's model file by
-`continuum_arm.tracking.controller_model_file`).
+`continuum_arm.control.tracking.controller_model_file`).
 """
 from __future__ import annotations
 

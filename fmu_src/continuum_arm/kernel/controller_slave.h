@@ -1,5 +1,5 @@
 /* The tracking controller's FMI 2.0 co-simulation slave in plain C: tip position in, the arm's pressure
- * commands out, along a closed path tabulated in its model file (continuum_arm/tracking.py designs it).
+ * commands out, along a closed path tabulated in its model file (continuum_arm/control/tracking.py designs it).
  * The standalone controller FMU runs it under fmi2.c; Python (ctypes) can drive it through these
  * functions as the other slaves'.
  *
@@ -26,7 +26,7 @@
  * of clipping and each episode of the rate limit binding (consecutive steps) is logged once, when it
  * starts, as a warning naming the time, the pressures and their commanded values.
  *
- * The model file (CA_CONTROLLER_FILE in the FMU's resources; tracking.py `controller_model_file`),
+ * The model file (CA_CONTROLLER_FILE in the FMU's resources; control/tracking.py `controller_model_file`),
  * little-endian:
  *   char magic[8] = CA_CONTROLLER_MAGIC; uint32 format = CA_CONTROLLER_FORMAT; uint32 n (pressures);
  *   uint32 n_points; uint32 n_variables (= n + 13);

@@ -2,7 +2,7 @@
 
 Pressure sets are drawn uniformly from [0, p_max]^3N (`--samples N --seed S`); each is held from the
 straight pose (the FMU's default start) through the rate limiter until the arm is at rest
-(`control.rest_from_straight`: the library's simulation, the FMU's model), in parallel through
+(`design.rest_from_straight`: the library's simulation, the FMU's model), in parallel through
 `batch.run_many`. Out: a CSV of one row per sample (the pressures, the section tips, whether the arm had
 settled) and one figure of the point cloud in 3D with its XY and XZ projections.
 """
@@ -17,10 +17,9 @@ from typing import Any
 
 import numpy as np
 
-from .simulation import batch
-from .fmu.variables import P_MAX_DEFAULT
-from .model.parameters import ArmParameters
-from .stepdata import AXES
+from ..fmu.variables import AXES, P_MAX_DEFAULT
+from ..model.parameters import ArmParameters
+from ..simulation import batch
 
 __all__ = ["RestJob", "plot_workspace", "sample_workspace", "write_csv"]
 
@@ -38,7 +37,7 @@ class RestJob:
     order: int = 11
 
     def __call__(self) -> dict[str, Any]:
-        from .control import rest_from_straight
+        from .design import rest_from_straight
 
         arm = batch.cached_arm(self.params_json, self.order)
         rest = rest_from_straight(arm, np.array(self.p), rtol=WORKSPACE_RTOL, atol=WORKSPACE_ATOL)
@@ -78,7 +77,7 @@ def write_csv(cloud: dict[str, np.ndarray], path: str | PathLike) -> Path:
 def plot_workspace(cloud: dict[str, np.ndarray], path: str | PathLike, sections: list[int] | None = None) -> Path:
     """The tips of `sections` (1-based, default all) in 3D and projected on XY and XZ, one colour per
     section, equal axis scales."""
-    from .plotting import pyplot, section_colors, write_figure
+    from ..plotting import pyplot, section_colors, write_figure
 
     plt = pyplot()
     tips = cloud["tips"]

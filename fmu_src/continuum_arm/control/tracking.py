@@ -5,8 +5,8 @@ The design, and why. The arm is stiff on the lower branch of its tanh law and so
 (Sec. 4.3): from straight, an actuator whose force passes the fold's ~70 N snaps out by 30 mm and more.
 A circle is tracked where every actuator is on its upper branch, the arm bent and hanging under gravity,
 and there the tip moves by ~0.1 m per bar: the pressures the circle needs vary by a few tenths of a bar
-(`control.pressures_along`), and the slowest modes of the linear model are slow and lightly damped
-(0.74 Hz, zeta 0.36; 1.17 Hz, zeta 0.12 at the circle's centre: `control.linearize`). So:
+(`design.pressures_along`), and the slowest modes of the linear model are slow and lightly damped
+(0.74 Hz, zeta 0.36; 1.17 Hz, zeta 0.12 at the circle's centre: `design.linearize`). So:
 
 - feedforward carries the tracking: the inverse statics along the path (P0, the pressures holding the
   tip at rest at each point, continued on the branches the arm starts on) and its inverse dynamics
@@ -44,13 +44,13 @@ from pathlib import Path
 
 import numpy as np
 
-from . import control
-from .cosim import hosts
-from .model.actuation import BAR
-from .model.arm import ContinuumArm
-from .fmu.controller_slave import start_values
-from .fmu.standalone import controller_model_file, package_standalone_fmu
-from .cosim.system import connected_ecos, connected_libcosim
+from . import design
+from ..cosim import hosts
+from ..model.actuation import BAR
+from ..model.arm import ContinuumArm
+from ..fmu.controller_slave import start_values
+from ..fmu.standalone import controller_model_file, package_standalone_fmu
+from ..cosim.system import connected_ecos, connected_libcosim
 
 __all__ = ["Design", "TrackingRun", "build_controller_fmu", "connections", "design", "run_tracking", "summary"]
 
@@ -107,8 +107,8 @@ def inverse_dynamics_terms(arm: ContinuumArm, q: np.ndarray) -> tuple[np.ndarray
 
 def static_gain(arm: ContinuumArm, q, p, section: int = SECTION) -> np.ndarray:
     """d tip/d p (3, n) m/bar of the tip `section` (1-based) at the rest pose q under p: the linear
-    model's DC gain -C A^-1 B (`control.linearize`), its rows of that tip."""
-    lm = control.linearize(arm, q, p=p)
+    model's DC gain -C A^-1 B (`design.linearize`), its rows of that tip."""
+    lm = design.linearize(arm, q, p=p)
     rows = slice(3 * (section - 1), 3 * section)
     return (-lm.C @ np.linalg.solve(lm.A, lm.B))[rows]
 
@@ -123,17 +123,17 @@ def design(arm: ContinuumArm, p_start=P_START, radius: float = RADIUS, points: i
     if not (isinstance(points, int) and points >= 8):
         raise ValueError(f"points = {points!r}: expected an integer >= 8")
     p_start = arm.as_vector(p_start, "p_start")
-    rest = control.rest_from_straight(arm, p_start)
+    rest = design.rest_from_straight(arm, p_start)
     if not rest.settled:
         raise ValueError(f"p_start = {p_start.tolist()} bar: the arm had not settled from straight in {rest.time} s")
     centre = rest.tips[SECTION - 1] - [radius, 0.0, 0.0]
     targets = circle(centre, radius, points)
-    table = control.pressures_along(arm, SECTION, targets, start=(p_start, rest.q), closed=True)
+    table = design.pressures_along(arm, SECTION, targets, start=(p_start, rest.q), closed=True)
     worst = int(np.argmax(table.distance))
     if table.distance[worst] > PATH_TOL:
         raise ValueError(f"the circle of radius {radius} m about {centre.tolist()} m leaves the arm's branches: "
                            f"point {worst} is held {table.distance[worst]:.3g} m away (expected <= {PATH_TOL} m)")
-    middle = control.pressures_along(arm, SECTION, centre[None], start=(p_start, rest.q))
+    middle = design.pressures_along(arm, SECTION, centre[None], start=(p_start, rest.q))
     gain = np.linalg.pinv(static_gain(arm, middle.q[0], middle.p[0]))
     p1, p2 = inverse_dynamics_terms(arm, table.q)
     return Design(targets=targets, q=table.q, p0=table.p, p1=p1, p2=p2, gain=gain, centre=centre, radius=radius)
@@ -143,7 +143,7 @@ def build_controller_fmu(output: str | Path, d: Design, settings: dict[str, floa
     """The standalone controller FMU of the design `d` (kernel/controller_slave.c over fmi2.c, no Python at
     run time) at `output`; `settings` overrides the parameters' start values (fmu/controller_slave.py
     PARAMETERS). Needs a C compiler and fmpy (its FMI 2.0 headers) at build time."""
-    from .fmu.builder import controller_recipe
+    from ..fmu.builder import controller_recipe
 
     model = controller_model_file(d.targets, d.p0, d.p1, d.p2, d.gain, start_values(d.targets[0], settings))
     return package_standalone_fmu(Path(output), controller_recipe(model, d.p0.shape[1]))
@@ -200,7 +200,7 @@ def summary(run: TrackingRun, frequency: float, t_hold: float = T_HOLD) -> dict[
 
 def plot(run: TrackingRun, frequency: float, path: str | Path, t_hold: float = T_HOLD) -> Path:
     """The figure of a run: the target and actual paths seen from above and over time, the pressures."""
-    from .plotting import pyplot, write_figure
+    from ..plotting import pyplot, write_figure
 
     plt = pyplot()
 
@@ -268,8 +268,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run_command(args: argparse.Namespace) -> int:
-    from .fmu.standalone import build_standalone_fmu
-    from .model.parameters import ArmParameters
+    from ..fmu.standalone import build_standalone_fmu
+    from ..model.parameters import ArmParameters
 
     if args.laps < 2:
         raise ValueError(f"--laps {args.laps}: expected 2 or more (the first lap is not summarised)")

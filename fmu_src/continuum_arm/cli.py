@@ -167,8 +167,8 @@ def _check(args: argparse.Namespace) -> int:
 
 
 def _identify_description() -> str:
-    from . import fit_verdict as v
-    from .identify import FIRST_WINDOW, JUMP_FACTORS, MAX_JUMPS, MAX_SIMULATIONS
+    from .identification import fit_verdict as v
+    from .identification.identify import FIRST_WINDOW, JUMP_FACTORS, MAX_JUMPS, MAX_SIMULATIONS
 
     intro = textwrap.fill(
         f"Weighted least squares of simulated against measured section tips, fitted on windows of the recordings "
@@ -198,7 +198,7 @@ When {v.EXIT_NOT_CONVERGED} or {v.EXIT_NOT_EXPLAINED} is set, the standard error
 
 def _identify(args: argparse.Namespace) -> int:
     from .simulation.batch import BatchError
-    from .identify import run_identify
+    from .identification.identify import run_identify
 
     try:
         result = run_identify(args.data, args.fit, args.output, params_path=args.params, order=args.order,
@@ -219,7 +219,7 @@ def _sweep(args: argparse.Namespace) -> int:
     from .simulation.batch import BatchError
     from .model.parameters import ArmParameters
     from .scenarios import load_scenario
-    from .sweep import check_table_path, parse_variation, sweep, write_table
+    from .identification.sweep import check_table_path, parse_variation, sweep, write_table
 
     check_table_path(args.output)
     variations = [parse_variation(v) for v in args.vary]
@@ -402,7 +402,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("names", nargs="*", help=f"scenarios to check (default: all: {scenarios})")
     p.add_argument("--fmu", type=Path, help="FMU to use (default: each scenario's, built when missing)")
 
-    from .identify import MAX_JUMPS, MAX_SIMULATIONS, TIP_SIGMA
+    from .identification.identify import MAX_JUMPS, MAX_SIMULATIONS, TIP_SIGMA
 
     p = _command(sub, "identify", "fit arm parameters to recorded step responses (Sec. 4.3)", _identify,
                  description=_identify_description(), formatter_class=argparse.RawDescriptionHelpFormatter)

@@ -32,7 +32,7 @@ from typing import Any
 
 import numpy as np
 
-from . import tunable
+from .identification import tunable
 from .model.arm import ContinuumArm
 from .model.parameters import N_ACTUATORS, PROTOTYPE_D, PROTOTYPE_KMIN, ArmParameters
 
@@ -136,8 +136,8 @@ def run_case(case: HardCase, folder: Path, client: Any = None, strategy: str = "
              max_workers: int | None = None, log: Any = None, max_simulations: int | None = None):
     """Record the case into `folder` and fit it with one of STRATEGIES (`identify`'s options):
     (data, FitResult); log, max_simulations: `identify`'s (None: its default)."""
-    from .identify import identify
-    from .stepdata import read_step_data
+    from .identification.identify import identify
+    from .identification.stepdata import read_step_data
 
     data = [read_step_data(p) for p in record(case, folder)]
     budget = {} if max_simulations is None else {"max_simulations": max_simulations}
@@ -166,7 +166,7 @@ def _engine(args: argparse.Namespace) -> Iterator[Any]:
 def figure(case: HardCase, folder: Path, path: Path, client: Any = None) -> Path:
     """Case `case` fitted over the whole recordings at once and the default way (jumps), one figure
     (`identify.plot_fit`) each, stacked into `path`: the verdict of each in its title."""
-    from .identify import plot_fit
+    from .identification.identify import plot_fit
 
     panels = []
     for strategy in ("whole", "jumps"):

@@ -14,11 +14,12 @@ from concurrent.futures import ThreadPoolExecutor
 import numpy as np
 import pytest
 
-from continuum_arm import identify_demo, tunable
+from continuum_arm import identify_demo
+from continuum_arm.identification import tunable
 from continuum_arm.simulation import batch
-from continuum_arm.identify import identify
+from continuum_arm.identification.identify import identify
 from continuum_arm.model.parameters import ArmParameters
-from continuum_arm.stepdata import read_step_data
+from continuum_arm.identification.stepdata import read_step_data
 
 distributed = pytest.importorskip("dask.distributed")
 

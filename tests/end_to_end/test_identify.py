@@ -1,4 +1,4 @@
-"""Identification of arm parameters from step responses (continuum_arm.identify, stepdata, tunable).
+"""Identification of arm parameters from step responses (continuum_arm.identification.identify, stepdata, tunable).
 
 The proof runs on data the fit did not see: step responses of a hidden arm (`identify_demo.truth`: K_min,
 D and A moved 7-40 % from the prototype's in every section) simulated at tight tolerances with 1 mm
@@ -16,12 +16,13 @@ import json
 import numpy as np
 import pytest
 
-from continuum_arm import cli, fit_verdict, identify_demo, tunable
+from continuum_arm import cli, identify_demo
+from continuum_arm.identification import fit_verdict, tunable
 from continuum_arm.model.arm import ContinuumArm
-from continuum_arm.identify import identify, report_paths
+from continuum_arm.identification.identify import identify, report_paths
 from continuum_arm.model.parameters import ArmParameters, ParameterError
 from continuum_arm.simulation.integration import simulate
-from continuum_arm.stepdata import StepDataError, read_step_data, write_step_data
+from continuum_arm.identification.stepdata import StepDataError, read_step_data, write_step_data
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 TRUTH_TOLERANCE = 0.05  # the target: every estimate within 5 % of the truth
@@ -467,7 +468,7 @@ def test_exit_status_adds_one_bit_per_failed_check():
 def test_windows_grow_from_the_first_input_change_and_skip_those_without_measurements(tmp_path):
     """Windows 0.5, 1, 2 s ... after the step at 0.3 s while some file has rows beyond them, then the
     whole; a window that holds no more measured coordinates than parameters is left out."""
-    from continuum_arm.identify import _Problem, _spans
+    from continuum_arm.identification.identify import _Problem, _spans
 
     rows = ['"time","p[1]","tip[1].x"', "0,0,", "0.3,0,", "0.3,3,"]
     rows += [f"{t / 10:.1f},,0.01" for t in range(10, 41)]   # tips measured from 1.0 to 4.0 s

@@ -1,4 +1,4 @@
-"""Sweeps over a scenario (continuum_arm.sweep, `continuum-arm sweep`): the grid and random samples, the
+"""Sweeps over a scenario (continuum_arm.identification.sweep, `continuum-arm sweep`): the grid and random samples, the
 table's outcomes against a direct simulation (final tips, peak tip speed from finely sampled tips), the
 planar scenario staying planar, the same table on a Dask cluster, and refused bad input."""
 from __future__ import annotations
@@ -8,7 +8,8 @@ import csv
 import numpy as np
 import pytest
 
-from continuum_arm import cli, sweep, tunable
+from continuum_arm import cli
+from continuum_arm.identification import sweep, tunable
 from continuum_arm.simulation import integration
 from continuum_arm.model.arm import ContinuumArm
 from continuum_arm.model.parameters import ArmParameters

@@ -43,8 +43,8 @@ import numpy as np
 from scipy import optimize, stats
 
 from . import fit_verdict, tunable
-from .simulation import batch
-from .model.parameters import ArmParameters
+from ..simulation import batch
+from ..model.parameters import ArmParameters
 from .stepdata import AXES, StepData, read_step_data
 
 __all__ = ["FitResult", "identify", "plot_fit", "run_identify"]
@@ -449,7 +449,7 @@ def _title_verdict(result: FitResult) -> str:
 def plot_fit(data: list[StepData], result: FitResult, path: str | PathLike) -> Path:
     """Measured (dots) vs simulated tips before (dotted) and after (solid) the fit: one row per data
     file, one column per axis x, y, z, one colour per section."""
-    from .plotting import pyplot, write_figure
+    from ..plotting import pyplot, write_figure
 
     plt = pyplot()
 

@@ -31,10 +31,10 @@ from typing import Any
 import numpy as np
 
 from . import tunable
-from .simulation import batch
-from .model.parameters import ArmParameters
-from .scenarios.definitions import TIME_EPS, Scenario
-from .cosim.hosts import held_at
+from ..simulation import batch
+from ..model.parameters import ArmParameters
+from ..scenarios.definitions import TIME_EPS, Scenario
+from ..cosim.hosts import held_at
 from .stepdata import AXES
 
 __all__ = ["Variation", "SweepJob", "check_table_path", "parse_variation", "samples", "sweep", "write_table"]
@@ -107,7 +107,7 @@ def _scenario_with(scenario: Scenario, inputs: dict[str, float], stop_time: floa
 
 def _start_settings(scenario: Scenario, params: ArmParameters) -> dict[str, Any]:
     """The FMU settings (q0, rtol, atol ...) of the scenario's start values on the arm `params`."""
-    from .fmu import variables as fmu_vars
+    from ..fmu import variables as fmu_vars
 
     n = params.n_sections
     template = fmu_vars.default_settings(params)
@@ -130,9 +130,9 @@ class SweepJob:
         return f"SweepJob(sample {self.sample}: {dict(self.values)})"
 
     def __call__(self) -> dict[str, Any]:
-        from .scenarios import analysis
-        from .scenarios.runner import input_table
-        from .simulation.integration import IntegrationError, simulate
+        from ..scenarios import analysis
+        from ..scenarios.runner import input_table
+        from ..simulation.integration import IntegrationError, simulate
 
         arm = batch.cached_arm(self.params_json, self.order)
         scenario, params = self.scenario, arm.params
@@ -164,7 +164,7 @@ class SweepJob:
 
 def _as_fmu_result(result, n: int, n_dof: int) -> np.ndarray:
     """A simulation result as the structured array of the FMU's outputs that `analysis` reads."""
-    from .scenarios.runner import structured
+    from ..scenarios.runner import structured
 
     columns = {"time": result.t}
     for i in range(n):

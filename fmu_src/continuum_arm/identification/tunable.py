@@ -21,8 +21,8 @@ from __future__ import annotations
 import re
 from collections.abc import Iterable, Mapping
 
-from .fmu import variables as fmu_vars
-from .model.parameters import ArmParameters
+from ..fmu import variables as fmu_vars
+from ..model.parameters import ArmParameters
 
 __all__ = ["ARM_NAMES", "ACTUATOR_NAMES", "SECTION_NAMES", "expand", "get", "unit", "with_values"]
 

@@ -29,8 +29,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .cosim.hosts import held_at
-from .model.parameters import N_ACTUATORS
+from ..cosim.hosts import held_at
+from ..model.parameters import N_ACTUATORS
 
 __all__ = ["AXES", "StepData", "StepDataError", "read_step_data", "write_step_data"]
 

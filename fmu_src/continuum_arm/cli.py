@@ -147,7 +147,7 @@ def _derive(args: argparse.Namespace) -> int:
 
 
 def _bench(args: argparse.Namespace) -> int:
-    from . import bench
+    from .tools import bench
 
     bench.main((["--quick"] if args.quick else []) + ["--baseline", args.baseline])
     return 0
@@ -210,7 +210,7 @@ def _identify(args: argparse.Namespace) -> int:
 
 
 def _identify_demo(args: argparse.Namespace) -> int:
-    from . import identify_demo
+    from .tools import identify_demo
 
     return identify_demo.run(args)
 
@@ -237,7 +237,7 @@ def _sweep(args: argparse.Namespace) -> int:
 
 
 def _soak(args: argparse.Namespace) -> int:
-    from . import soak
+    from .tools import soak
 
     return soak.run(args)
 
@@ -424,7 +424,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("-o", "--output", type=Path, required=True, help="FITTED.json, for continuum-arm build --params")
     _add_batch_options(p)
 
-    from . import identify_demo
+    from .tools import identify_demo
 
     p = _command(sub, "identify-demo", "identify on synthetic step responses of a hidden arm, against the truth",
                  _identify_demo, description=identify_demo.__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -449,14 +449,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("-o", "--output", type=Path, required=True, help="the table, .csv")
     _add_batch_options(p)
 
-    from . import soak
+    from .tools import soak
 
     p = _command(sub, "soak", "soak and churn the FMU in one process: hours simulated, load/free cycles, memory",
                  _soak, description=soak.__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     soak.add_arguments(p)
     p.set_defaults(exit_without_finalizing=True)  # it ran FMUs in this process
 
-    from . import bench
+    from .tools import bench
 
     p = _command(sub, "bench", "timing figures as ratios against a baseline commit measured in the same run",
                  _bench, description=bench.__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -511,7 +511,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"continuum-arm {args.command}: error: {err}", file=sys.stderr)
         code = 2
     if getattr(args, "exit_without_finalizing", False):
-        from .soak import exit_without_finalizing
+        from .tools.soak import exit_without_finalizing
 
         exit_without_finalizing(code)
     return code

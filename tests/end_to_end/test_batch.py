@@ -14,7 +14,7 @@ from concurrent.futures import ThreadPoolExecutor
 import numpy as np
 import pytest
 
-from continuum_arm import identify_demo
+from continuum_arm.tools import identify_demo
 from continuum_arm.identification import tunable
 from continuum_arm.simulation import batch
 from continuum_arm.identification.identify import identify

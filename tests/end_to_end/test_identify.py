@@ -16,7 +16,8 @@ import json
 import numpy as np
 import pytest
 
-from continuum_arm import cli, identify_demo
+from continuum_arm import cli
+from continuum_arm.tools import identify_demo
 from continuum_arm.identification import fit_verdict, tunable
 from continuum_arm.model.arm import ContinuumArm
 from continuum_arm.identification.identify import identify, report_paths
@@ -81,7 +82,7 @@ def test_hard_case_reaches_the_truth_where_the_whole_fit_is_refused(tmp_path):
     wrong valley (s^2 = 80 after 612 simulations; stopped here after 200), and the verdict says so. The
     default fit (growing windows with jumps) needs a jump and reaches the truth: every K_min and D within
     5 % and inside its 95 % interval, identifiable."""
-    from continuum_arm import identify_hard
+    from continuum_arm.tools import identify_hard
 
     case = identify_hard.small_case()
     _, whole = identify_hard.run_case(case, tmp_path, strategy="whole", max_workers=2, max_simulations=200)

@@ -1,4 +1,4 @@
-"""`python -m continuum_arm.soak` and `continuum-arm soak` (`make soak`) run tiny, so that their code path
+"""`python -m continuum_arm.tools.soak` and `continuum-arm soak` (`make soak`) run tiny, so that their code path
 is tested in the suite.
 
 The full run (an hour of simulated time, 1000 churn cycles: about 2.5 min) is `make soak`; its figures
@@ -13,7 +13,7 @@ import sys
 
 import pytest
 
-from continuum_arm import soak
+from continuum_arm.tools import soak
 
 TIMEOUT = 300  # s
 
@@ -24,7 +24,7 @@ def fmu(arm_fmu):
     return arm_fmu
 
 
-MODULE = ("continuum_arm.soak",)       # python -m continuum_arm.soak
+MODULE = ("continuum_arm.tools.soak",)       # python -m continuum_arm.tools.soak
 COMMAND = ("continuum_arm.cli", "soak")  # continuum-arm soak
 
 

@@ -242,7 +242,7 @@ def test_the_windows_exp_pow_and_hypot_are_the_c_librarys_bitwise(tmp_path):
     exe = tmp_path / "math_compare"
     flags = [f for f in standalone.CFLAGS if f not in ("-fPIC", "-shared", "-fvisibility=hidden")]
     subprocess.run([builder.c_compiler(), *flags, "-DCA_MATH_TEST", "-o", str(exe),
-                    str(standalone.NATIVE_DIR / "platform_win_math.c"), str(TESTS_DIR / "math_compare.c"), "-lm"], check=True)
+                    str(standalone.KERNEL_DIR / "platform_win_math.c"), str(TESTS_DIR / "math_compare.c"), "-lm"], check=True)
     for variant, env in (("dispatch", {}), ("plain", {"GLIBC_TUNABLES": NO_FMA_GLIBC})):
         run = subprocess.run([str(exe), variant, str(MATH_SAMPLES)], capture_output=True, text=True,
                              env={"PATH": "/usr/bin:/bin", **env}, timeout=120)

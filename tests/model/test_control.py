@@ -4,7 +4,7 @@ straight pose, the linear model against nonlinear simulations, and the workspace
 Which model checks what: `pressures_for` is checked with the library's simulation (`simulate`, the FMU's
 model, run here independently of the check inside `pressures_for`) for a section-1 and a section-3
 target, and with the standalone FMU through `fmpy.simulate_fmu` for the latter;
-`python -m continuum_arm.reach_check` runs many random ones.
+`python -m continuum_arm.tools.reach_check` runs many random ones.
 """
 from __future__ import annotations
 
@@ -21,7 +21,7 @@ from continuum_arm.control import design, workspace
 from continuum_arm.model import statics
 from continuum_arm.model.actuation import BAR, elastic_force, elastic_stiffness
 from continuum_arm.cli import main
-from continuum_arm.reach_check import TOLERANCE, held_tips
+from continuum_arm.tools.reach_check import TOLERANCE, held_tips
 from continuum_arm.simulation.integration import simulate
 
 pytestmark = pytest.mark.usefixtures("local_workers")
@@ -32,7 +32,7 @@ P_SAMPLE = np.array([6.22, 1.61, 3.57, 0.05, 2.36, 3.79, 0.95, 5.7, 3.42])
 # Per section, the pressure set whose rest pose's tip is the target of `pressures_for` here (section 1:
 # q = [63.3 41.6 62.9 4.9 63.3 63.4 63.4 63.4 63.3] mm, at rest in 4 s).
 TARGET_SETS = {1: np.array([8.05, 3.8, 5.31, 0.22, 6.06, 8.27, 7.44, 7.97, 5.94]), 3: P_SAMPLE}
-# (section, pressure set) of targets of `python -m continuum_arm.reach_check` that the search within the
+# (section, pressure set) of targets of `python -m continuum_arm.tools.reach_check` that the search within the
 # windows alone missed by 0.21 m and 33 mm: rest poses with actuators on their upper branches below the
 # upper window's 2.76 bar (actuator 2 at 2.0 bar; actuators 2-5 and 9 at 0.31-2.6 bar).
 FORMERLY_MISSED = [(1, np.array([1.149, 2.003, 5.058, 3.49, 7.125, 5.446, 7.751, 6.591, 5.416])),

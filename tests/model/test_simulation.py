@@ -174,7 +174,7 @@ def test_cvode_agrees_with_lsoda(prototype_arm):
 def test_default_tolerances_keep_the_tips_within_1e5_m(prototype_arm):
     """The accuracy target of the default tolerances: planar_bending (Sec. 5.4, 12 s) at the default rtol 1e-6, atol 1e-9
     against rtol 1e-9, atol 1e-12: the section tips within 1e-5 m all along (measured ~1e-7 m)."""
-    from continuum_arm.bench_measure import held_inputs
+    from continuum_arm.tools.bench_measure import held_inputs
     from continuum_arm.scenarios import definitions
 
     planar = definitions.load_scenario("planar_bending")

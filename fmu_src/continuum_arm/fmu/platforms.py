@@ -160,21 +160,21 @@ def bundled_dlls(roots: list[Path], folder: Path) -> list[Path]:
 def compile_win64(output: Path, dlls: list[Path], work: Path) -> Path:
     """binaries/win64/<id>.dll from the arm's C slave, fmi2.c and SOURCES, importing `dlls` delay-loaded."""
     from .builder import run_compiler
-    from .standalone import ARM_SLAVE, CFLAGS, NATIVE_DIR, fmi2_headers
+    from .standalone import ARM_SLAVE, CFLAGS, KERNEL_DIR, fmi2_headers
 
     libraries = [delay_import_library(dll, work) for dll in dlls]
     delay_loaded = ", ".join(f'"{dll.name}"' for dll in dlls)
     flags = [flag for flag in CFLAGS if flag not in ("-fPIC", "-fvisibility=hidden")]   # exports: FMI2_Export
-    command = [mingw_tool("gcc"), *flags, f"-I{fmi2_headers()}", f"-I{NATIVE_DIR}", f"-DCA_FMI2_MODEL={ARM_SLAVE.fmi2_model}",
+    command = [mingw_tool("gcc"), *flags, f"-I{fmi2_headers()}", f"-I{KERNEL_DIR}", f"-DCA_FMI2_MODEL={ARM_SLAVE.fmi2_model}",
                f"-DCA_DELAY_LOADED={delay_loaded}", "-s", "-o", str(output),
-               *(str(NATIVE_DIR / name) for name in (*ARM_SLAVE.sources, "fmi2.c", *SOURCES)), *map(str, libraries)]
+               *(str(KERNEL_DIR / name) for name in (*ARM_SLAVE.sources, "fmi2.c", *SOURCES)), *map(str, libraries)]
     return run_compiler(command, "the standalone FMU's win64 DLL", output)
 
 
 def win64_entries(work: Path, model_identifier: str) -> list[tuple[str, bytes]]:
     """(name in the FMU, content) of binaries/win64: the DLL, the SUNDIALS DLLs it needs, and the licenses
     (scikit-sundae's, as win64-<name>, and that of the exp in platform_win_math.c)."""
-    from .standalone import LICENSE_DIR, NATIVE_DIR
+    from .standalone import LICENSE_DIR, KERNEL_DIR
 
     sundials = win64_sundials()
     folder = sundials / "scikit_sundae.libs"
@@ -185,7 +185,7 @@ def win64_entries(work: Path, model_identifier: str) -> list[tuple[str, bytes]]:
     entries += [(f"binaries/win64/{dll.name}", dll.read_bytes()) for dll in bundled_dlls(roots, folder)]
     entries += [(f"{LICENSE_DIR}/scikit-sundae-win64-{path.name}", path.read_bytes())
                 for path in sorted((sundials / "licenses").iterdir())]
-    entries.append((f"{LICENSE_DIR}/{MATH_LICENSE}", (NATIVE_DIR / MATH_LICENSE).read_bytes()))
+    entries.append((f"{LICENSE_DIR}/{MATH_LICENSE}", (KERNEL_DIR / MATH_LICENSE).read_bytes()))
     return entries
 
 

@@ -37,7 +37,7 @@ MODEL_MAGIC = b"CAMODEL\0"               # CA_MODEL_MAGIC
 MODEL_FORMAT = 1                         # CA_MODEL_FORMAT
 CAUSALITY = {fmu_vars.INPUT: 0, fmu_vars.OUTPUT: 1, fmu_vars.PARAMETER: 2}   # CA_INPUT, CA_OUTPUT, CA_PARAMETER
 DEFAULT_MODEL_IDENTIFIER = "ContinuumArm"
-NATIVE_DIR = Path(__file__).resolve().parents[1] / "kernel"
+KERNEL_DIR = Path(__file__).resolve().parents[1] / "kernel"
 COMPILE_TIMEOUT = 300                     # s
 LICENSE_DIR = "documentation/licenses"
 
@@ -256,8 +256,8 @@ def _compile(output: Path, sources: tuple[str, ...], flags: list[str], libraries
     """Compile the native `sources` into the shared library `output` with CFLAGS and `flags`."""
     from .builder import run_compiler
 
-    command = [compiler, *CFLAGS, *flags, f"-I{NATIVE_DIR}", "-o", str(output),
-               *(str(NATIVE_DIR / name) for name in sources), *(f"-l:{lib.name}" for lib in libraries),
+    command = [compiler, *CFLAGS, *flags, f"-I{KERNEL_DIR}", "-o", str(output),
+               *(str(KERNEL_DIR / name) for name in sources), *(f"-l:{lib.name}" for lib in libraries),
                *(f"-L{folder}" for folder in sorted({lib.parent for lib in libraries})),
                "-Wl,-rpath,$ORIGIN", "-Wl,--no-undefined", "-lm"]
     return run_compiler(command, output.name, output, COMPILE_TIMEOUT)

@@ -24,8 +24,8 @@ STALE_EXTRACTION_AGE = 3600.0 # s, age after which the unpacked folder of an old
 
 # Files and folders of the package (paths relative to it) that an FMU ships but never runs: editing them
 # does not make an FMU stale.
-NOT_RUN_BY_FMU = ("scenarios/", "cli.py", "bench.py", "model/statics.py", "coupled.py", "system.py", "identify.py",
-                  "identify_demo.py", "sweep.py", "batch.py", "stepdata.py", "tunable.py")
+NOT_RUN_BY_FMU = ("scenarios/", "cosim/", "control/", "identification/", "tools/", "cli.py", "plotting.py",
+                  "checkout.py", "model/statics.py", "simulation/coupled.py", "simulation/batch.py")
 
 
 def _newest_source() -> float:

@@ -17,7 +17,7 @@ unpicklable travels; each thread of a worker keeps the arms of its last few para
 (`cached_arm`): an arm serves one thread at a time (`kernel.binding`), and threads that share a worker
 (a Dask worker runs one per core) would otherwise share one. An arm per thread costs a build per
 thread and parameter set (about 20 ms, under 1 MB); one arm shared behind a lock would cost none but
-run the jobs of a parameter set one after the other (`python -m continuum_arm.bench_threads` times both).
+run the jobs of a parameter set one after the other (`python -m continuum_arm.tools.bench_threads` times both).
 """
 from __future__ import annotations
 

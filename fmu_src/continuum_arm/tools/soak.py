@@ -212,7 +212,7 @@ class Cycle:
 
 
 def soak_cycle(h: float = H, rest: float = REST) -> Cycle:
-    from .scenarios import load_scenario
+    from ..scenarios import load_scenario
 
     scenario = load_scenario(SCENARIO)
     release = round(scenario.stop_time / h)
@@ -395,7 +395,7 @@ def parse_set(items) -> dict[str, float]:
 
 
 def add_arguments(ap: argparse.ArgumentParser) -> None:
-    """The options of the soak (``continuum-arm soak``, ``python -m continuum_arm.soak``)."""
+    """The options of the soak (``continuum-arm soak``, ``python -m continuum_arm.tools.soak``)."""
     ap.add_argument("--hours", type=float, default=1.0, help="simulated time of the soak, h (default %(default)s)")
     ap.add_argument("--cycles", type=int, default=1000, help="churn cycles (default %(default)s)")
     ap.add_argument("--fmu", type=Path, help="the FMU (default: the prototype's, built into a temporary folder)")
@@ -420,8 +420,8 @@ def run(args: argparse.Namespace) -> int:
     with tempfile.TemporaryDirectory(prefix="continuum_arm_soak_") as tmp:
         path = args.fmu
         if path is None:
-            from .fmu.builder import build_fmu
-            from .model.parameters import ArmParameters
+            from ..fmu.builder import build_fmu
+            from ..model.parameters import ArmParameters
 
             path = build_fmu(Path(tmp) / "ContinuumArm.fmu", ArmParameters.prototype())
         figures.fmu = str(path) if args.fmu else "the prototype's, built into a temporary folder"
@@ -461,7 +461,7 @@ def exit_without_finalizing(code: int) -> None:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m continuum_arm.soak", description=__doc__.split("\n\n")[0])
+    ap = argparse.ArgumentParser(prog="python -m continuum_arm.tools.soak", description=__doc__.split("\n\n")[0])
     add_arguments(ap)
     try:
         return run(ap.parse_args(argv))

@@ -1,13 +1,15 @@
 """The measurements of `make bench`, as a script that prints them as JSON.
 
-`continuum_arm.bench` runs it twice in one run: on this checkout, and on the package of the baseline
+`continuum_arm.tools.bench` runs it twice in one run: on this checkout, and on the package of the baseline
 commit (the prototype path before the compiled pipeline: numba kernel, scipy's LSODA), so that every
 speed-up is a ratio measured side by side. It therefore uses only what both versions have:
-ContinuumArm, simulate(..., method=...), the scenario definitions and the FMU builder.
+ContinuumArm, simulate(..., method=...), the scenario definitions and the FMU builder (this script is
+run by its path, from the package of each).
 """
 from __future__ import annotations
 
 import argparse
+import importlib
 import json
 import sys
 import tempfile
@@ -89,10 +91,12 @@ def held_inputs(scenario, names, t):
 def library_figures(method: str | None, sim_time: float) -> dict:
     """Wall time of the library's simulate on the planar_bending inputs (Sec. 5.4) and on the passive
     10-section arm; with `method` None the package's default solver."""
+    import continuum_arm
     from continuum_arm import ArmParameters, ContinuumArm
     from continuum_arm.scenarios import definitions
-    from continuum_arm.simulation.integration import simulate
 
+    # this checkout exports simulate at the top; the baseline has it in its module continuum_arm.simulation
+    simulate = getattr(continuum_arm, "simulate", None) or importlib.import_module("continuum_arm.simulation").simulate
     kwargs = {} if method is None else {"method": method}
     out = {}
     planar = definitions.load_scenario("planar_bending")

@@ -1,4 +1,4 @@
-"""The check of `design.pressures_for` on many targets: `python -m continuum_arm.reach_check`.
+"""The check of `design.pressures_for` on many targets: `python -m continuum_arm.tools.reach_check`.
 
 Targets are the section tips of random pressure sets (uniform in [0, p_max]) held from the straight pose
 to rest, kept when that rest pose lies in the branches' intervals of length `pressures_for` searches
@@ -18,11 +18,11 @@ import time
 import numpy as np
 from tqdm import tqdm
 
-from .control import design
-from .model.arm import ContinuumArm
-from .fmu.variables import P_MAX_DEFAULT
-from .model.parameters import ArmParameters
-from .simulation.integration import simulate
+from ..control import design
+from ..model.arm import ContinuumArm
+from ..fmu.variables import P_MAX_DEFAULT
+from ..model.parameters import ArmParameters
+from ..simulation.integration import simulate
 
 TOLERANCE = 1e-4   # m, the tip's largest distance from its target at rest
 HOLD = 40.0        # s, simulated with the pressures held
@@ -41,7 +41,7 @@ def in_branches(arm: ContinuumArm, q) -> bool:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m continuum_arm.reach_check", description=__doc__,
+    parser = argparse.ArgumentParser(prog="python -m continuum_arm.tools.reach_check", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--targets", type=int, default=30, help="targets, cycling over the sections (default 30)")
     parser.add_argument("--seed", type=int, default=1)

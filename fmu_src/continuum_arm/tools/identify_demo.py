@@ -18,10 +18,10 @@ from pathlib import Path
 
 import numpy as np
 
-from .model.arm import ContinuumArm
-from .model.parameters import N_ACTUATORS, ArmParameters
-from .simulation.integration import simulate
-from .identification.stepdata import write_step_data
+from ..model.arm import ContinuumArm
+from ..model.parameters import N_ACTUATORS, ArmParameters
+from ..simulation.integration import simulate
+from ..identification.stepdata import write_step_data
 
 __all__ = ["TRUTH_D", "TRUTH_KMIN", "TRUTH_AREA", "step_experiment", "truth"]
 
@@ -93,14 +93,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Record the hidden arm's steps, fit them, print the estimates against the truth; the exit status."""
-    from .identification.identify import CONFIDENCE, run_identify
+    from ..identification.identify import CONFIDENCE, run_identify
 
     hidden = truth()
     arm = ContinuumArm(hidden, progress=False)
     paths = [step_experiment(hidden, k, args.out / f"step_p{k}.csv", seed=k, arm=arm)
              for k in range(1, hidden.n_dof + 1)]
     result = run_identify(paths, args.fit, args.out / "FITTED.json", scheduler=args.scheduler)
-    from .identification import tunable
+    from ..identification import tunable
 
     print(f"\n{'parameter':<15} {'truth':>10} {'estimate':>10} {'error':>8}  in the {CONFIDENCE:.0%} interval")
     worst = 0.0

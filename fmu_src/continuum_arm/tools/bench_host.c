@@ -27,7 +27,7 @@
 #include <string.h>
 #include <time.h>
 
-#include "kernel/slave.h"
+#include "slave.h"
 
 typedef void *fmi2Component;
 typedef struct {

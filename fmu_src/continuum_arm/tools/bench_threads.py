@@ -1,4 +1,4 @@
-"""Benchmark: `python -m continuum_arm.bench_threads [--jobs 8] [--threads 4] [--duration 1]` prints what
+"""Benchmark: `python -m continuum_arm.tools.bench_threads [--jobs 8] [--threads 4] [--duration 1]` prints what
 thread safety costs, each figure beside its baseline measured in the same run.
 
 1. A batch of `SimulationJob`s (the prototype, one parameter set, a different pressure step each) on a
@@ -24,9 +24,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .simulation import batch
+from ..simulation import batch
 from .bench_measure import OUTPUT_INTERVAL, per_call
-from .model.parameters import ArmParameters
+from ..model.parameters import ArmParameters
 
 REPEATS = 3          # batches are timed best of this many
 MIN_TIME = 0.3       # s, each round of a per-call timing (bench_measure.per_call)

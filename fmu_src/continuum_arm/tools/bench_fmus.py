@@ -1,4 +1,4 @@
-"""The FMUs side by side: `python -m continuum_arm.bench_fmus [--quick] [--baseline REV]` (part of `make bench`).
+"""The FMUs side by side: `python -m continuum_arm.tools.bench_fmus [--quick] [--baseline REV]` (part of `make bench`).
 
 Measured in one run, on the planar_bending inputs (Sec. 5.4, 12 s; 1 s with --quick):
 
@@ -26,11 +26,11 @@ from pathlib import Path
 
 import numpy as np
 
-from .checkout import extract_commit
-from .fmu import standalone
-from .fmu.builder import build_fmu, c_compiler
-from .model.parameters import ArmParameters
-from .scenarios import definitions
+from ..checkout import extract_commit
+from ..fmu import standalone
+from ..fmu.builder import build_fmu, c_compiler
+from ..model.parameters import ArmParameters
+from ..scenarios import definitions
 
 BASELINE = "0e4941f"                        # main before the C slave: the pythonfmu FMU's Python slave
 SCENARIO = "planar_bending"
@@ -39,7 +39,6 @@ STEPS = (0.05, 0.01, 1e-3)                 # s, communication steps in libcosim 
 FMPY_STEP = 1e-3                            # s
 C_HOST_STEPS = (1.0 / 30.0, 1e-3)           # s, in the C host and the library
 HOST_SOURCE = Path(__file__).with_name("bench_host.c")
-NATIVE_DIR = Path(__file__).with_name("kernel")
 TIMEOUT = 1800                              # s, for one measurement in a subprocess
 REPEATS = 3                                 # runs of each C host measurement, the best kept
 CALLGRIND_TIME = 0.5                        # s of the scenario counted by callgrind (it runs ~50x slower)
@@ -76,8 +75,8 @@ def events_of(scenario, stop: float):
 
 def library_run(stop: float, h: float) -> float:
     """Seconds for `ArmSimulator` to advance through the scenario's inputs every h up to stop."""
-    from .model.arm import ContinuumArm
-    from .simulation.integration import ArmSimulator
+    from ..model.arm import ContinuumArm
+    from ..simulation.integration import ArmSimulator
 
     scenario = definitions.load_scenario(SCENARIO)
     arm = ContinuumArm(ArmParameters.prototype(), progress=False)
@@ -112,9 +111,9 @@ def compile_host(folder: Path) -> Path:
     """bench_host.c with kernel.c, solver.c and slave.c, linked to scikit-sundae's SUNDIALS."""
     libraries = standalone.sundials_libraries()
     out = folder / "bench_host"
-    sources = [HOST_SOURCE] + [NATIVE_DIR / name for name in ("kernel.c", "solver.c", "slave.c")]
+    sources = [HOST_SOURCE] + [standalone.KERNEL_DIR / name for name in ("kernel.c", "solver.c", "slave.c")]
     command = [c_compiler(), "-O3", "-std=c11", "-fno-math-errno", "-march=x86-64", "-mtune=generic",
-               f"-I{HOST_SOURCE.parent}", f"-I{NATIVE_DIR}", "-o", str(out), *map(str, sources),
+               f"-I{standalone.KERNEL_DIR}", "-o", str(out), *map(str, sources),
                *(f"-l:{lib.name}" for lib in libraries), f"-L{libraries[0].parent}",
                f"-Wl,-rpath,{libraries[0].parent}", "-ldl", "-lm"]
     subprocess.run(command, check=True, capture_output=True, text=True, timeout=300)

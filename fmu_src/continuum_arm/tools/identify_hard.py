@@ -9,7 +9,7 @@ from the prototype's, each a step of one actuator of that section to 3-6 bar at 
 case passes when the fit is identifiable (`fit_verdict`: converged, explains the data, determines the
 parameters) and every K_min and D is within `TOLERANCE` of the truth and inside its 95 % interval.
 
-    python -m continuum_arm.identify_hard [--cases 6] [--strategy jumps|windows|whole] [--local-cluster]
+    python -m continuum_arm.tools.identify_hard [--cases 6] [--strategy jumps|windows|whole] [--local-cluster]
                                           [--scheduler ADDR] [--figure PATH] [--out results/identify_hard]
 
 prints one row per case (truth, steps, s^2, worst error, simulations, wall time, verdict) and exits 1
@@ -32,9 +32,9 @@ from typing import Any
 
 import numpy as np
 
-from .identification import tunable
-from .model.arm import ContinuumArm
-from .model.parameters import N_ACTUATORS, PROTOTYPE_D, PROTOTYPE_KMIN, ArmParameters
+from ..identification import tunable
+from ..model.arm import ContinuumArm
+from ..model.parameters import N_ACTUATORS, PROTOTYPE_D, PROTOTYPE_KMIN, ArmParameters
 
 __all__ = ["HardCase", "LOCAL_MINIMUM_CASE", "STRATEGIES", "TOLERANCE", "check_case", "hard_cases", "record", "run_case",
            "small_case"]
@@ -136,8 +136,8 @@ def run_case(case: HardCase, folder: Path, client: Any = None, strategy: str = "
              max_workers: int | None = None, log: Any = None, max_simulations: int | None = None):
     """Record the case into `folder` and fit it with one of STRATEGIES (`identify`'s options):
     (data, FitResult); log, max_simulations: `identify`'s (None: its default)."""
-    from .identification.identify import identify
-    from .identification.stepdata import read_step_data
+    from ..identification.identify import identify
+    from ..identification.stepdata import read_step_data
 
     data = [read_step_data(p) for p in record(case, folder)]
     budget = {} if max_simulations is None else {"max_simulations": max_simulations}
@@ -166,7 +166,7 @@ def _engine(args: argparse.Namespace) -> Iterator[Any]:
 def figure(case: HardCase, folder: Path, path: Path, client: Any = None) -> Path:
     """Case `case` fitted over the whole recordings at once and the default way (jumps), one figure
     (`identify.plot_fit`) each, stacked into `path`: the verdict of each in its title."""
-    from .identification.identify import plot_fit
+    from ..identification.identify import plot_fit
 
     panels = []
     for strategy in ("whole", "jumps"):
@@ -180,7 +180,7 @@ def _stack(panels: list[Path], path: Path) -> Path:
     """The panels, whole then jumps, one above the other with their labels, in one palette PNG."""
     import matplotlib.image as mpimg
 
-    from .plotting import pyplot, write_figure
+    from ..plotting import pyplot, write_figure
 
     plt = pyplot()
 

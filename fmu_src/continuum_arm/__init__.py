@@ -2,6 +2,15 @@
 
 The public API: `ArmParameters` and `SectionParameters` (parameters), `ContinuumArm` (kinematics and
 dynamics, Eq. 2-58) and `simulate` (time integration of Eq. 58).
+
+The package is in layers, one subpackage each, whose docstring says what it holds and, on its line
+"Layers it may import:", which other layers it imports (tests/model/test_layers.py holds every module to
+it): `kernel` (the C and its ctypes binding), `tables` (the modal tables), `model`, `simulation`, `fmu`,
+`cosim` (FMI hosts and engines), `scenarios`, `control`, `identification` and `tools` (developer
+commands, which only `cli` imports). Beside them: `cli`, the command line (imports every layer), and
+the shared helpers, which import no layer.
+
+Shared by every layer: plotting, checkout.
 """
 from .model.arm import ContinuumArm
 from .model.parameters import ArmParameters, SectionParameters

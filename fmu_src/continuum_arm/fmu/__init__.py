@@ -6,10 +6,18 @@
   and ctypes only: it is the FMUs' entry module).
 - `standalone`: `build_standalone_fmu`, `build_payload_standalone_fmu`, the model files of the C slaves,
   the compiled libraries.
-- `builder`: `build_fmu(output, params, order)`, `build_payload_fmu` (imports pythonfmu's builder).
+- `builder`: `build_fmu(output, params, order)`, `build_payload_fmu` (imports pythonfmu's builder);
+  loader.c, the Linux loader of the pythonfmu FMUs.
+- `controller_slave`: the variables of the tracking controller's FMU.
+- `platforms`: the win64 binaries of the standalone FMU, cross-compiled with MinGW-w64.
+
+The slaves in C and the FMI layer of the standalone FMUs (slave.c, payload_slave.c, controller_slave.c,
+fmi2.c) are in `kernel`, with the rest of the C.
 
 Nothing is imported here eagerly, so that `continuum_arm.fmu.variables` works without pythonfmu;
 ``from continuum_arm.fmu import build_fmu`` imports the builder on first use.
+
+Layers it may import: model, tables, kernel, simulation.
 """
 from __future__ import annotations
 

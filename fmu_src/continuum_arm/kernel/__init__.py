@@ -9,4 +9,6 @@
   (platform.h, platform_win.c, platform_win_math.c). The slaves are here, not in `fmu`, because setup.py
   compiles them into the same extension as the kernel and the standalone FMUs compile them with it: all
   the C in one folder, one include path.
+
+Layers it may import: none.
 """

@@ -26,6 +26,8 @@ Modules:
 
 Naming: FMI names are 1-based (``p[9]`` is actuator 3 of section 3, the paper's l33); Python indices are
 0-based.
+
+Layers it may import: model, simulation, fmu, cosim.
 """
 from .crosscheck import VariableCheck, check_scenario, check_scenarios, compare, write_references
 from .definitions import (InputEvent, Scenario, held, load_scenario, random_force_events, random_start_pose,

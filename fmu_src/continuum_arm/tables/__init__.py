@@ -5,4 +5,6 @@
 - `cache`: loads a table (the shipped one, else the user's cache; derives it once with `symbolic` when
   missing), evaluates it without sympy; `check_order`, the modal order's validation.
 - ``generated/``: the shipped tables (``modal_order11.npz``).
+
+Layers it may import: none.
 """

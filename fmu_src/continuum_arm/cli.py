@@ -177,7 +177,7 @@ def _identify_description() -> str:
         f"{', '.join(f'{f:g}' for f in JUMP_FACTORS)} times its estimate, taken when one lowers chi^2, each "
         f"followed by a new local fit. DATA: CSV files in the layout of the scenarios' cross-check inputs "
         f"(time, p[k]/tau[k] and tip[i].Fx/Fy/Fz inputs, measured tip[i].x/y/z, optional q0[k]; see "
-        f"continuum_arm/stepdata.py; continuum-arm identify-demo writes such files). Writes "
+        f"continuum_arm/identification/stepdata.py; continuum-arm identify-demo writes such files). Writes "
         f"FITTED.json, FITTED.report.json, FITTED.report.txt and FITTED.tips.png.", width=100)
     return intro + f"""
 

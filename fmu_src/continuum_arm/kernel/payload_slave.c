@@ -1,4 +1,4 @@
-/* The payload's FMU slave in C (payload_slave.h): its rules over the equations of continuum_arm/payload.py,
+/* The payload's FMU slave in C (payload_slave.h): its rules over the equations of continuum_arm/model/payload.py,
  * the rules both C slaves share in slave_common.h.
  *
  * Values are numbers in value-reference order (payload_slave.py VARIABLES): inputs tip[3], tip velocity[3];

@@ -1,5 +1,5 @@
 /* The payload's FMI 2.0 co-simulation slave in plain C: a point mass hanging from the arm's tip on a
- * linear spring-damper (continuum_arm/payload.py): the held tip inputs, the exact step, the parameter
+ * linear spring-damper (continuum_arm/model/payload.py): the held tip inputs, the exact step, the parameter
  * validation at the end of initialization, the refusal of a doStep (non-finite inputs, wrong times),
  * the outputs and the FMU state. Both payload FMUs run it: the standalone one under fmi2.c, the
  * pythonfmu one through continuum_arm/fmu/slave.py.

@@ -365,7 +365,7 @@ static int check(const ca_slave *s, text *b, uint32_t vr, int rule, const char *
 }
 
 /* Every problem of the parameters, one line each. The rules of the
- * arm's parameters are those of continuum_arm/parameters.py (SectionParameters.__post_init__ and
+ * arm's parameters are those of continuum_arm/model/parameters.py (SectionParameters.__post_init__ and
  * _arm_problems: _SECTION_SCALARS, _ARM_SCALARS, lmin < lmax, area), with its units and order; the
  * FMI names replace its field paths. Returns the count. */
 static int parameter_problems(const ca_slave *s, text *b)

@@ -106,7 +106,7 @@ int ca_slave_setup_experiment(ca_slave *s, double start_time);
 /* fmi2EnterInitializationMode. */
 int ca_slave_enter_initialization(ca_slave *s);
 
-/* fmi2ExitInitializationMode: validate every parameter (the rules of continuum_arm/parameters.py and
+/* fmi2ExitInitializationMode: validate every parameter (the rules of continuum_arm/model/parameters.py and
  * of the slave's own: q0, dq0, rtol, atol, p_max, max_steps, the start time), build the model and the
  * solver at the start time, and compute the outputs. On a problem, every problem is logged in one
  * error message naming each variable, its value and the rule, the refusal is kept (every later doStep

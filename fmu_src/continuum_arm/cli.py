@@ -197,8 +197,8 @@ When {v.EXIT_NOT_CONVERGED} or {v.EXIT_NOT_EXPLAINED} is set, the standard error
 
 
 def _identify(args: argparse.Namespace) -> int:
-    from .simulation.batch import BatchError
     from .identification.identify import run_identify
+    from .simulation.batch import BatchError
 
     try:
         result = run_identify(args.data, args.fit, args.output, params_path=args.params, order=args.order,
@@ -216,10 +216,10 @@ def _identify_demo(args: argparse.Namespace) -> int:
 
 
 def _sweep(args: argparse.Namespace) -> int:
-    from .simulation.batch import BatchError
+    from .identification.sweep import check_table_path, parse_variation, sweep, write_table
     from .model.parameters import ArmParameters
     from .scenarios import load_scenario
-    from .identification.sweep import check_table_path, parse_variation, sweep, write_table
+    from .simulation.batch import BatchError
 
     check_table_path(args.output)
     variations = [parse_variation(v) for v in args.vary]
@@ -262,8 +262,8 @@ def _add_arm_options(p: argparse.ArgumentParser) -> None:
 
 
 def _reach(args: argparse.Namespace) -> int:
-    from .model.arm import ContinuumArm
     from .control.design import pressures_for
+    from .model.arm import ContinuumArm
     from .model.parameters import ArmParameters
 
     params = ArmParameters.load_json(args.params) if args.params else ArmParameters.prototype()
@@ -283,8 +283,8 @@ def _reach(args: argparse.Namespace) -> int:
 
 
 def _workspace(args: argparse.Namespace) -> int:
-    from .model.parameters import ArmParameters
     from .control.workspace import plot_workspace, sample_workspace, write_csv
+    from .model.parameters import ArmParameters
 
     params = ArmParameters.load_json(args.params) if args.params else ArmParameters.prototype()
     sections = args.sections or None

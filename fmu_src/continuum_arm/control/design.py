@@ -38,10 +38,10 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import lsq_linear, minimize
 
+from ..fmu.variables import P_MAX_DEFAULT
 from ..model import statics
 from ..model.actuation import BAR, elastic_force, elastic_stiffness
 from ..model.arm import ContinuumArm
-from ..fmu.variables import P_MAX_DEFAULT
 from ..simulation.integration import ArmSimulator
 
 __all__ = ["LinearModel", "PathTable", "Reach", "Rest", "linearize", "pressures_along", "pressures_for",

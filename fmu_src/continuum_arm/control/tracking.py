@@ -44,13 +44,13 @@ from pathlib import Path
 
 import numpy as np
 
-from . import design
 from ..cosim import hosts
-from ..model.actuation import BAR
-from ..model.arm import ContinuumArm
+from ..cosim.system import connected_ecos, connected_libcosim
 from ..fmu.controller_slave import start_values
 from ..fmu.standalone import controller_model_file, package_standalone_fmu
-from ..cosim.system import connected_ecos, connected_libcosim
+from ..model.actuation import BAR
+from ..model.arm import ContinuumArm
+from . import design
 
 __all__ = ["Design", "TrackingRun", "build_controller_fmu", "connections", "design", "run_tracking", "summary"]
 

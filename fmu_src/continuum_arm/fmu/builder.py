@@ -42,9 +42,9 @@ from xml.etree import ElementTree as ET
 import numpy as np
 
 from ..model.kinematics import curve_parametric_tip_positions
-from ..tables.cache import check_order, load_tables
 from ..model.parameters import ArmParameters
 from ..model.payload import PayloadParameters
+from ..tables.cache import check_order, load_tables
 from . import controller_slave, payload_slave, slave
 from . import variables as fmu_vars
 from .standalone import (ARM_SLAVE, CONTROLLER_SLAVE, PAYLOAD_SLAVE, CSlave, bundled_libraries, license_entries,

@@ -27,8 +27,8 @@ from pathlib import Path
 import numpy as np
 
 from ..kernel import binding
-from ..tables.cache import check_order, load_tables
 from ..model.parameters import ArmParameters
+from ..tables.cache import check_order, load_tables
 from . import variables as fmu_vars
 from .platforms import DEFAULT_PLATFORMS, mingw_tool, parse_platforms, win64_entries
 

@@ -42,9 +42,9 @@ from typing import Any
 import numpy as np
 from scipy import optimize, stats
 
-from . import fit_verdict, tunable
-from ..simulation import batch
 from ..model.parameters import ArmParameters
+from ..simulation import batch
+from . import fit_verdict, tunable
 from .stepdata import AXES, StepData, read_step_data
 
 __all__ = ["FitResult", "identify", "plot_fit", "run_identify"]

@@ -30,11 +30,11 @@ from typing import Any
 
 import numpy as np
 
-from . import tunable
-from ..simulation import batch
+from ..cosim.hosts import held_at
 from ..model.parameters import ArmParameters
 from ..scenarios.definitions import TIME_EPS, Scenario
-from ..cosim.hosts import held_at
+from ..simulation import batch
+from . import tunable
 from .stepdata import AXES
 
 __all__ = ["Variation", "SweepJob", "check_table_path", "parse_variation", "samples", "sweep", "write_table"]

@@ -6,9 +6,9 @@ from pathlib import Path
 import numpy as np
 from scipy.integrate import quad
 
-from . import actuation, kinematics
 from ..kernel import binding
 from ..tables.cache import check_order, load_tables
+from . import actuation, kinematics
 from .parameters import ArmParameters
 
 

@@ -8,8 +8,8 @@ from typing import Any
 
 import numpy as np
 
-from ..model import statics
 from ..cosim.hosts import held_at
+from ..model import statics
 from ..model.parameters import ArmParameters
 from .definitions import TIME_EPS, Scenario
 from .runner import fmu_sections
@@ -22,8 +22,8 @@ def arm_of(scenario: Scenario, fmu: Path):
     for post-processing its results (kinematics, statics). Modal order 11 (the builder's default)."""
     from fmpy import read_model_description
 
-    from ..model.arm import ContinuumArm
     from ..fmu import variables as fmu_vars
+    from ..model.arm import ContinuumArm
 
     md = read_model_description(str(fmu))
     n = fmu_sections(md)

@@ -13,10 +13,10 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
-from ..model.parameters import N_ACTUATORS, ArmParameters
 from ..cosim.hosts import InputEvent
-from . import catalog
+from ..model.parameters import N_ACTUATORS, ArmParameters
 from ..model.payload import PayloadParameters
+from . import catalog
 
 SCENARIO_DIR = Path(catalog.__file__).parent   # NAME.py, each defining SCENARIO (scenarios/ of the repository)
 BUILD_DIR = Path("build")                # where the scenarios' FMUs are built: build/ of the working directory

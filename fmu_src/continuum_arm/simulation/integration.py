@@ -18,8 +18,8 @@ import numpy as np
 from scipy.integrate import BDF, LSODA, Radau
 from tqdm import tqdm
 
-from ..model import actuation
 from ..kernel import binding
+from ..model import actuation
 from ..model.arm import ContinuumArm
 
 CVODE = "CVODE"

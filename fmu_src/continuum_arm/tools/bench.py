@@ -22,13 +22,13 @@ from pathlib import Path
 
 import numpy as np
 
-from . import bench_fmus, bench_measure
+from ..checkout import extract_commit
 from ..model import brute_force
 from ..model.arm import ContinuumArm
-from ..checkout import extract_commit
 from ..model.parameters import ArmParameters
 from ..scenarios import definitions
 from ..simulation.integration import DEFAULT_ATOL, DEFAULT_RTOL, simulate
+from . import bench_fmus, bench_measure
 
 BASELINE = "229cf5d"          # main before the compiled pipeline: numba kernel, LSODA through scipy
 TIGHT = (1e-9, 1e-12)         # (rtol, atol) of the reference run for the tips' deviation

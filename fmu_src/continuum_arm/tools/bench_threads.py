@@ -24,9 +24,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..model.parameters import ArmParameters
 from ..simulation import batch
 from .bench_measure import OUTPUT_INTERVAL, per_call
-from ..model.parameters import ArmParameters
 
 REPEATS = 3          # batches are timed best of this many
 MIN_TIME = 0.3       # s, each round of a per-call timing (bench_measure.per_call)

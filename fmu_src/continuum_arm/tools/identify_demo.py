@@ -18,10 +18,10 @@ from pathlib import Path
 
 import numpy as np
 
+from ..identification.stepdata import write_step_data
 from ..model.arm import ContinuumArm
 from ..model.parameters import N_ACTUATORS, ArmParameters
 from ..simulation.integration import simulate
-from ..identification.stepdata import write_step_data
 
 __all__ = ["TRUTH_D", "TRUTH_KMIN", "TRUTH_AREA", "step_experiment", "truth"]
 

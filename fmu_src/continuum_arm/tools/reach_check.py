@@ -19,8 +19,8 @@ import numpy as np
 from tqdm import tqdm
 
 from ..control import design
-from ..model.arm import ContinuumArm
 from ..fmu.variables import P_MAX_DEFAULT
+from ..model.arm import ContinuumArm
 from ..model.parameters import ArmParameters
 from ..simulation.integration import simulate
 

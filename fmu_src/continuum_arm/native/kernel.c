@@ -35,19 +35,19 @@ _Static_assert(R_END == CA_REDUCED_ROWS, "reduced table layout");
 static const int PAIR[3][3] = {{0, 1, 2}, {1, 3, 4}, {2, 4, 5}};   /* (j, k) -> index of j <= k */
 #define EXP_MAX 700.0   /* largest argument passed to exp (as actuation.EXP_MAX) */
 
-/* The reduced rows of a section that share one set of monomials: n_rows x n_cols dense coefficients,
- * row by row (coef[g * n_cols + p]: row rows[g], monomial cols[p]), offsets into the model's block_rows,
- * block_cols and block_coef. */
+/* Up to four reduced rows of a section, evaluated together (`evaluate_tables`): the union of their
+ * monomials, cols[0 .. n_cols), and for each of them the four rows' coefficients, coef[4 p + lane]
+ * (zero where a row has no such term, and in the lanes of a chunk short of four rows); offsets into
+ * the model's chunk_cols and chunk_coef. Lane l of chunk k gives values[4 k + l]. */
 typedef struct {
-    int32_t n_rows, n_cols;
-    int64_t rows, cols, coef;
-} block_t;
+    int32_t n_cols;
+    int64_t cols, coef;
+} chunk_t;
 
-/* Where a reduced row goes in tables_t: up to four places (a symmetric pair of a symmetric pair),
- * counted in doubles from the start of the struct. */
+/* One place of a row's value in tables_t: values[from] goes to the double `to` of the struct. */
 typedef struct {
-    int16_t count, at[4];
-} slots_t;
+    int32_t from, to;
+} place_t;
 
 /* Section i's integrals at w, expanded from the reduced rows. */
 typedef struct {
@@ -56,20 +56,22 @@ typedef struct {
 } tables_t;
 
 struct ca_model {
-    int32_t N, n, n_mono, top;
+    int32_t N, n, n_mono, top, top_of[4];  /* the largest exponent, and that of each of u, v, kappa, s */
     int32_t *exponents;
-    block_t *blocks;                       /* the tables' rows by sparsity pattern (`by_pattern`), */
-    int32_t *first_block;                  /* section i's from first_block[i] to first_block[i + 1], */
-    int32_t *kinematic_end;                /* those of Rt, Rtk, pt, ptk before kinematic_end[i] */
-    int32_t *block_cols, *block_rows;
-    double *block_coef;
-    slots_t slots[CA_REDUCED_ROWS];
+    chunk_t *chunks;                       /* the tables' rows four by four (`chunk_rows`), */
+    int32_t *first_chunk;                  /* section i's from first_chunk[i] to first_chunk[i + 1], */
+    int32_t *kinematic_chunks;             /* those of Rt, Rtk, pt, ptk before kinematic_chunks[i] */
+    int32_t *chunk_cols;
+    double *chunk_coef;
+    int16_t row_of[sizeof(tables_t) / sizeof(double)];   /* the reduced row of each double of tables_t */
+    place_t *places;                       /* section i's from first_place[i] to first_place[i + 1], */
+    int32_t *first_place, *kinematic_places;   /* those of the frame chain's rows before kinematic_places[i] */
     tables_t *cache;                       /* each section's tables at cache_w (N of each) */
     double *cache_w;
     int32_t *cached;
     double *m, *Ixx, *RJ, *pJ, *g, *B, *c, *Kmin, *lmin, *lmax, *D, Kmax, mu;
     /* workspace */
-    double *mono, *powers, *gathered;
+    double *mono, *powers, *values;
     double *a, *A, *ad, *Ad, *a2, *A2, *ad2, *Ad2, *b, *ab, *AX, *Mw, *Gw, *Fw, *Md, *grad;
     double *w, *Q, *Bp, *dw, *Mq, *rhs, *x1, *x2, *f1, *f2, *f3;
 };
@@ -152,7 +154,7 @@ static size_t workspace(ca_model *M, double *base)
     size_t used = 0;
     TAKE(mono, M->n_mono);
     TAKE(powers, 4 * (M->top + 1));
-    TAKE(gathered, M->n_mono);
+    TAKE(values, 4 * (size_t)M->first_chunk[M->N]);
     TAKE(a, 3 * n);
     TAKE(A, 9 * n);
     TAKE(ad, 3 * n);
@@ -184,15 +186,16 @@ static size_t workspace(ca_model *M, double *base)
 }
 #undef TAKE
 
-/* The places of the reduced rows in tables_t (slots_t), from the layout of the rows (the R_ offsets);
- * -1 if a place has no row or a row more than four places. */
+#define N_SLOTS ((int)(sizeof(tables_t) / sizeof(double)))
+
+/* The reduced row of every double of tables_t (M->row_of), from the layout of the rows (the R_ offsets);
+ * -1 if a place has no row. */
 static int place_rows(ca_model *M)
 {
     tables_t t;
     double *slot = (double *)&t;
-    const int n_slots = (int)(sizeof t / sizeof(double));
-    int16_t row_of[sizeof(tables_t) / sizeof(double)];
-    for (int k = 0; k < n_slots; k++) row_of[k] = -1;
+    int16_t *row_of = M->row_of;
+    for (int k = 0; k < N_SLOTS; k++) row_of[k] = -1;
     /* the reduced row of every place */
 #define PUT(field, row) (row_of[(double *)&(field) - slot] = (int16_t)(row))
     for (int a = 0; a < 3; a++) {
@@ -227,64 +230,78 @@ static int place_rows(ca_model *M)
             }
         }
 #undef PUT
-    for (int r = 0; r < CA_REDUCED_ROWS; r++) M->slots[r].count = 0;
-    for (int k = 0; k < n_slots; k++) {
-        if (row_of[k] < 0 || M->slots[row_of[k]].count == 4) return -1;   /* the layout is inconsistent */
-        slots_t *at = M->slots + row_of[k];
-        at->at[at->count++] = (int16_t)k;
-    }
+    for (int k = 0; k < N_SLOTS; k++)
+        if (row_of[k] < 0) return -1;   /* the layout is inconsistent */
     return 0;
 }
 
 /* The rows of the frame chain without its second derivatives (Rt, Rtk, pt, ptk): all the tips need. */
 static int kinematic_row(int r) { return (r >= R_RT && r < R_RTKS) || (r >= R_PT && r < R_PTKS); }
 
-/* Section i's CSR rows (ca_model_new's) grouped by their monomials into blocks (block_t), appended to the
- * model's, the kinematic rows' blocks first; *used counts the rows, columns and coefficients taken so far.
- * The rows of a block are then evaluated together, as small dense matrix-vector products on the block's
- * monomials gathered once (`evaluate_tables`). */
-static void by_pattern(ca_model *M, int i, const int32_t *ip, const int32_t *idx, const double *val, int64_t *used)
+/* Whether row a's monomials (CSR ip, idx) come before row b's: in lexicographic order, a prefix first. */
+static int row_before(const int32_t *ip, const int32_t *idx, int a, int b)
+{
+    const int32_t la = ip[a + 1] - ip[a], lb = ip[b + 1] - ip[b];
+    for (int32_t p = 0; p < la && p < lb; p++)
+        if (idx[ip[a] + p] != idx[ip[b] + p]) return idx[ip[a] + p] < idx[ip[b] + p];
+    return la < lb;
+}
+
+/* Section i's CSR rows (ca_model_new's) in chunks of four (chunk_t), appended to the model's: the
+ * kinematic rows' chunks first, each set sorted by its monomials so that the rows of a chunk share
+ * most of theirs; *used counts the columns and coefficients taken so far. Then the section's places,
+ * the frame chain's first (needs M->row_of, `place_rows`). A row without coefficients has no place:
+ * its doubles stay at the zero the cache starts with. */
+static void chunk_rows(ca_model *M, int i, const int32_t *ip, const int32_t *idx, const double *val, int64_t *used)
 {
     const int R = CA_REDUCED_ROWS;
-    int32_t group[CA_REDUCED_ROWS], position[CA_REDUCED_ROWS];
-    block_t *blocks = M->blocks;
-    const int32_t first = M->first_block[i];
-    int32_t count = first;
+    int32_t order[CA_REDUCED_ROWS], value_of[CA_REDUCED_ROWS];
+    int32_t count = M->first_chunk[i];
     for (int pass = 0; pass < 2; pass++) {               /* the kinematic rows, then the others */
-        const int32_t from = count;
+        int n = 0;
         for (int r = 0; r < R; r++) {
-            const int32_t len = ip[r + 1] - ip[r];
             if (kinematic_row(r) != !pass) continue;
-            group[r] = -1;
-            if (len == 0) continue;
-            int32_t g = from;
-            while (g < count && !(blocks[g].n_cols == len
-                                  && !memcmp(M->block_cols + blocks[g].cols, idx + ip[r], sizeof(int32_t) * len)))
-                g++;
-            if (g == count) {
-                blocks[count++] = (block_t){0, len, 0, used[1], 0};
-                memcpy(M->block_cols + used[1], idx + ip[r], sizeof(int32_t) * len);
-                used[1] += len;
-            }
-            group[r] = g;
-            position[r] = blocks[g].n_rows++;
+            value_of[r] = -1;
+            if (ip[r + 1] == ip[r]) continue;
+            int k = n++;                                 /* insertion into the sorted order */
+            for (; k > 0 && row_before(ip, idx, r, order[k - 1]); k--) order[k] = order[k - 1];
+            order[k] = r;
         }
-        if (!pass) M->kinematic_end[i] = count;
+        for (int c = 0; c < n; c += 4, count++) {
+            const int lanes = n - c < 4 ? n - c : 4;
+            int32_t at[4] = {0, 0, 0, 0};                /* merge the lanes' monomials */
+            chunk_t *ch = M->chunks + count;
+            *ch = (chunk_t){0, used[0], used[1]};
+            for (;;) {
+                int32_t next = INT32_MAX;
+                for (int l = 0; l < lanes; l++) {
+                    const int r = order[c + l];
+                    if (ip[r] + at[l] < ip[r + 1] && idx[ip[r] + at[l]] < next) next = idx[ip[r] + at[l]];
+                }
+                if (next == INT32_MAX) break;
+                M->chunk_cols[used[0]++] = next;
+                for (int l = 0; l < 4; l++) {
+                    const int r = l < lanes ? order[c + l] : -1;
+                    const int has = r >= 0 && ip[r] + at[l] < ip[r + 1] && idx[ip[r] + at[l]] == next;
+                    M->chunk_coef[used[1]++] = has ? val[ip[r] + at[l]++] : 0.0;
+                }
+                ch->n_cols++;
+            }
+            for (int l = 0; l < lanes; l++) value_of[order[c + l]] = 4 * count + l;
+        }
+        if (!pass) M->kinematic_chunks[i] = count;
     }
-    for (int32_t g = first; g < count; g++) {
-        blocks[g].rows = used[0];
-        blocks[g].coef = used[2];
-        used[0] += blocks[g].n_rows;
-        used[2] += (int64_t)blocks[g].n_rows * blocks[g].n_cols;
+    M->first_chunk[i + 1] = count;
+    int32_t placed = M->first_place[i];
+    for (int pass = 0; pass < 2; pass++) {
+        for (int k = 0; k < N_SLOTS; k++) {
+            const int r = M->row_of[k];
+            if (kinematic_row(r) != !pass || value_of[r] < 0) continue;
+            M->places[placed++] = (place_t){value_of[r], k};
+        }
+        if (!pass) M->kinematic_places[i] = placed;
     }
-    for (int r = 0; r < R; r++) {
-        if (group[r] < 0) continue;
-        const block_t *bl = blocks + group[r];
-        M->block_rows[bl->rows + position[r]] = r;
-        for (int32_t p = 0; p < bl->n_cols; p++)
-            M->block_coef[bl->coef + (int64_t)position[r] * bl->n_cols + p] = val[ip[r] + p];
-    }
-    M->first_block[i + 1] = count;
+    M->first_place[i + 1] = placed;
 }
 
 ca_model *ca_model_new(int32_t n_sections, int32_t n_mono, const int32_t *exponents, const int32_t *indptr,
@@ -298,35 +315,38 @@ ca_model *ca_model_new(int32_t n_sections, int32_t n_mono, const int32_t *expone
     M->n = n;
     M->n_mono = n_mono;
     M->exponents = copy_of(exponents, sizeof(int32_t) * 4 * (size_t)n_mono);
-    M->first_block = malloc(sizeof(int32_t) * (size_t)(N + 1));
-    M->kinematic_end = malloc(sizeof(int32_t) * (size_t)N);
-    M->blocks = malloc(sizeof(block_t) * (size_t)N * R);
-    M->block_rows = malloc(sizeof(int32_t) * (size_t)N * R);
-    M->cache = malloc(sizeof(tables_t) * (size_t)N);
+    M->first_chunk = malloc(sizeof(int32_t) * (size_t)(N + 1));
+    M->kinematic_chunks = malloc(sizeof(int32_t) * (size_t)N);
+    M->chunks = malloc(sizeof(chunk_t) * (size_t)N * (R / 4 + 2));   /* each set of rows: a chunk short at most */
+    M->places = malloc(sizeof(place_t) * (size_t)N * N_SLOTS);
+    M->first_place = malloc(sizeof(int32_t) * (size_t)(N + 1));
+    M->kinematic_places = malloc(sizeof(int32_t) * (size_t)N);
+    M->cache = calloc((size_t)N, sizeof(tables_t));   /* zero: the places of rows without coefficients */
     M->cache_w = malloc(sizeof(double) * 3 * (size_t)N);
     M->cached = calloc((size_t)N, sizeof(int32_t));
-    if (!M->exponents || !M->first_block || !M->kinematic_end || !M->blocks || !M->block_rows || !M->cache || !M->cache_w
-        || !M->cached) {
+    if (!M->exponents || !M->first_chunk || !M->kinematic_chunks || !M->chunks || !M->places
+        || !M->first_place || !M->kinematic_places || !M->cache || !M->cache_w || !M->cached || place_rows(M)) {
         ca_model_free(M);
         return NULL;
     }
-    M->top = 0;
-    for (int k = 0; k < 4 * n_mono; k++) if (exponents[k] > M->top) M->top = exponents[k];
+    for (int k = 0; k < 4 * n_mono; k++)
+        if (exponents[k] > M->top_of[k % 4]) M->top_of[k % 4] = exponents[k];
+    for (int v = 0; v < 4; v++) if (M->top_of[v] > M->top) M->top = M->top_of[v];
     int64_t nnz = 0;
     for (int i = 0; i < N; i++) nnz += indptr[(size_t)i * (R + 1) + R];
-    M->block_cols = malloc(sizeof(int32_t) * (size_t)(nnz ? nnz : 1));
-    M->block_coef = malloc(sizeof(double) * (size_t)(nnz ? nnz : 1));
+    M->chunk_cols = malloc(sizeof(int32_t) * (size_t)(nnz ? nnz : 1));       /* a union has at most */
+    M->chunk_coef = malloc(sizeof(double) * 4 * (size_t)(nnz ? nnz : 1));   /* its rows' monomials */
     size_t n_params = parameters(M, NULL);
     double *p = copy_of(params, sizeof(double) * n_params);
-    if (!M->block_cols || !M->block_coef || !p) { free(p); ca_model_free(M); return NULL; }
-    int64_t used[3] = {0, 0, 0}, start = 0;   /* rows, columns, coefficients */
-    M->first_block[0] = 0;
+    if (!M->chunk_cols || !M->chunk_coef || !p) { free(p); ca_model_free(M); return NULL; }
+    int64_t used[2] = {0, 0}, start = 0;   /* columns, coefficients */
+    M->first_chunk[0] = 0;
+    M->first_place[0] = 0;
     for (int i = 0; i < N; i++) {
         const int32_t *ip = indptr + (size_t)i * (R + 1);
-        by_pattern(M, i, ip, indices + start, data + start, used);
+        chunk_rows(M, i, ip, indices + start, data + start, used);
         start += ip[R];
     }
-    if (place_rows(M)) { free(p); ca_model_free(M); return NULL; }
     parameters(M, p);
     M->Kmax = p[n_params - 2];
     M->mu = p[n_params - 1];
@@ -340,15 +360,17 @@ void ca_model_free(ca_model *M)
 {
     if (!M) return;
     free(M->exponents);
-    free(M->first_block);
-    free(M->kinematic_end);
-    free(M->blocks);
-    free(M->block_rows);
+    free(M->first_chunk);
+    free(M->kinematic_chunks);
+    free(M->chunks);
+    free(M->places);
+    free(M->first_place);
+    free(M->kinematic_places);
     free(M->cache);
     free(M->cache_w);
     free(M->cached);
-    free(M->block_cols);
-    free(M->block_coef);
+    free(M->chunk_cols);
+    free(M->chunk_coef);
     free(M->m);      /* the packed parameters */
     free(M->mono);   /* the workspace */
     free(M);
@@ -363,45 +385,39 @@ int32_t ca_model_dof(const ca_model *M) { return M->n; }
  * chain (Rt, Rtk, pt, ptk; the rest of t is left as it was). */
 static void evaluate_tables(ca_model *M, int i, const double *w, int dynamics, tables_t *t)
 {
-    const int top = M->top;
     const double x[4] = {w[0], w[1], w[0] * w[0] + w[1] * w[1], w[2]};
+    const int stride = M->top + 1;
     double *pw = M->powers;
     for (int v = 0; v < 4; v++) {
-        pw[v * (top + 1)] = 1.0;
-        for (int d = 1; d <= top; d++) pw[v * (top + 1) + d] = pw[v * (top + 1) + d - 1] * x[v];
+        pw[v * stride] = 1.0;
+        for (int d = 1; d <= M->top_of[v]; d++) pw[v * stride + d] = pw[v * stride + d - 1] * x[v];
     }
     const int32_t *e = M->exponents;
     for (int k = 0; k < M->n_mono; k++, e += 4)
-        M->mono[k] = pw[e[0]] * pw[(top + 1) + e[1]] * pw[2 * (top + 1) + e[2]] * pw[3 * (top + 1) + e[3]];
-    double *mp = M->gathered, *slot = (double *)t;
-    if (dynamics) memset(t, 0, sizeof *t);
-    else {
-        memset(t->Rt, 0, sizeof t->Rt);
-        memset(t->Rtk, 0, sizeof t->Rtk);
-        memset(t->pt, 0, sizeof t->pt);
-        memset(t->ptk, 0, sizeof t->ptk);
-    }
-    const int32_t end = dynamics ? M->first_block[i + 1] : M->kinematic_end[i];
-    for (int32_t b = M->first_block[i]; b < end; b++) {
-        const block_t *bl = M->blocks + b;
-        const int32_t P = bl->n_cols, *cols = M->block_cols + bl->cols, *rows = M->block_rows + bl->rows;
-        const double *coef = M->block_coef + bl->coef;
-        for (int32_t p = 0; p < P; p++) mp[p] = M->mono[cols[p]];   /* the block's monomials, once */
-        for (int32_t g = 0; g < bl->n_rows; g++, coef += P) {
-            double a0 = 0.0, a1 = 0.0, a2 = 0.0, a3 = 0.0;   /* four partial sums: no chain of additions */
-            int32_t p = 0;
-            for (; p + 4 <= P; p += 4) {
-                a0 += coef[p] * mp[p];
-                a1 += coef[p + 1] * mp[p + 1];
-                a2 += coef[p + 2] * mp[p + 2];
-                a3 += coef[p + 3] * mp[p + 3];
+        M->mono[k] = pw[e[0]] * pw[stride + e[1]] * pw[2 * stride + e[2]] * pw[3 * stride + e[3]];
+    const double *mono = M->mono;
+    const int32_t end = dynamics ? M->first_chunk[i + 1] : M->kinematic_chunks[i];
+    for (int32_t k = M->first_chunk[i]; k < end; k++) {   /* four rows at a time, a monomial after another */
+        const chunk_t *ch = M->chunks + k;
+        const int32_t *cols = M->chunk_cols + ch->cols;
+        const double *coef = M->chunk_coef + ch->coef;
+        double a[4] = {0.0, 0.0, 0.0, 0.0}, b[4] = {0.0, 0.0, 0.0, 0.0};   /* even and odd monomials: */
+        int32_t p = 0;                                                      /* two chains of additions */
+        for (; p + 2 <= ch->n_cols; p += 2, coef += 8) {
+            const double m0 = mono[cols[p]], m1 = mono[cols[p + 1]];
+            for (int l = 0; l < 4; l++) {
+                a[l] += coef[l] * m0;
+                b[l] += coef[4 + l] * m1;
             }
-            for (; p < P; p++) a0 += coef[p] * mp[p];
-            const double value = (a0 + a1) + (a2 + a3);
-            const slots_t *at = M->slots + rows[g];
-            for (int k = 0; k < at->count; k++) slot[at->at[k]] = value;
         }
+        if (p < ch->n_cols)
+            for (int l = 0; l < 4; l++) a[l] += coef[l] * mono[cols[p]];
+        double *value = M->values + 4 * (int64_t)k;
+        for (int l = 0; l < 4; l++) value[l] = a[l] + b[l];
     }
+    double *slot = (double *)t;
+    const int32_t last = dynamics ? M->first_place[i + 1] : M->kinematic_places[i];
+    for (int32_t k = M->first_place[i]; k < last; k++) slot[M->places[k].to] = M->values[M->places[k].from];
 }
 
 /* -- the recursion -- */

@@ -430,12 +430,17 @@ static void coriolis_terms(ca_model *M, const tables_t *t, int P, double mi, con
 {
     const double *d = M->dw, *dl = M->dw + P;
     double *Md = M->Md, *grad = M->grad;
-    for (int j = 0; j < 3; j++)                          /* Case 3, local s */
-        for (int k = 0; k < 3; k++)
+    for (int j = 0; j < 3; j++)                          /* Case 3, local s (S_jk symmetric in j, k) */
+        for (int k = j; k < 3; k++)
             for (int s = 0; s < 3; s++) {
                 const double v = frob(t->Ss[j][k][s], gram);
                 Md[P + j] += v * dl[k] * dl[s];
-                grad[P + s] += v * dl[j] * dl[k];
+                if (k == j) {
+                    grad[P + s] += v * dl[j] * dl[k];
+                    continue;
+                }
+                Md[P + k] += v * dl[j] * dl[s];
+                grad[P + s] += 2.0 * v * dl[j] * dl[k];
             }
     if (P == 0) return;
     const double *a = M->a, *A = M->A, *had = M->ad, *hAd = M->Ad;
@@ -468,6 +473,7 @@ static void coriolis_terms(ca_model *M, const tables_t *t, int P, double mi, con
         axpy(dl[k], Yk_d[k], Ydd, 9);
     }
     double alpha[3], Gam[9], AdXd[9], ThYd[9], AdYd[9], Ad_ipd[3], cd[3], Th_ipdd[3], Hdd_Ip[3], v3[3], m33[9];
+    double HddX[9], AdYdT[9], ThYdd[9], ThZdd[9];        /* <A_j, .> replaces a product with A_j inside the loop */
     mv(Ad, t->Ip, alpha);
     axpy(1.0, beta, alpha, 3);
     mm(Ad, t->X, Gam);                                   /* X is symmetric */
@@ -478,6 +484,10 @@ static void coriolis_terms(ca_model *M, const tables_t *t, int P, double mi, con
     mv(Th, ipd, cd);
     mv(Th, ipdd, Th_ipdd);
     mv(Hdd, t->Ip, Hdd_Ip);
+    mm(Hdd, t->X, HddX);                                 /* <Hdd, A_j X> = <A_j, Hdd X> */
+    mm(Ad, Yd, AdYdT);                                   /* <Ad, A_j Yd^T> = <A_j, Ad Yd> */
+    mmt(Th, Ydd, ThYdd);                                 /* <A_j^T Th, Ydd> = <A_j, Th Ydd^T> */
+    mmt(Th, Zdd, ThZdd);
     for (int j = 0; j < P; j++) {
         const double *aj = a + 3 * j, *Aj = A + 9 * j, *hj = had + 3 * j, *Hj = hAd + 9 * j;
         /* Case 1, prior s */
@@ -485,8 +495,7 @@ static void coriolis_terms(ca_model *M, const tables_t *t, int P, double mi, con
         const double tau1 = mi * (dot3(hj, alpha) + dot3(v3, beta)) + frob(Hj, Gam);
         mv(Aj, t->Ip, v3);
         axpy(1.0, aj, v3, 3);
-        mm(Aj, t->X, m33);
-        Md[j] += tau1 + mi * (dot3(hdd, v3) + dot3(Hdd_Ip, aj)) + frob(Hdd, m33);
+        Md[j] += tau1 + mi * (dot3(hdd, v3) + dot3(Hdd_Ip, aj)) + frob(Aj, HddX);
         grad[j] += 2.0 * tau1;
         /* Case 1, local s */
         mv(Aj, ipd, v3);
@@ -494,14 +503,15 @@ static void coriolis_terms(ca_model *M, const tables_t *t, int P, double mi, con
         /* Case 2, prior s: the entries dM[j, P+k, s] (into Md[j]) and both into grad[s] */
         const double shared = mi * dot3(hj, cd) + frob(Hj, ThYd);
         Md[j] += shared + mi * dot3(aj, Ad_ipd) + frob(Aj, AdYd);
-        mmt(Aj, Yd, m33);
-        grad[j] += 2.0 * (shared + mi * dot3(beta, v3) + frob(Ad, m33));
+        grad[j] += 2.0 * (shared + mi * dot3(beta, v3) + frob(Aj, AdYdT));
         /* Case 2, local s */
-        mtm(Aj, Th, m33);
-        Md[j] += mi * dot3(aj, Th_ipdd) + frob(m33, Ydd);
+        Md[j] += mi * dot3(aj, Th_ipdd) + frob(Aj, ThYdd);
         /* Case 3, prior s */
-        grad[j] += frob(Zdd, m33);
+        grad[j] += frob(Aj, ThZdd);
     }
+    double SU[3][3];                                     /* <S_ks, Ud>, symmetric in k, s */
+    for (int k = 0; k < 3; k++)
+        for (int s = k; s < 3; s++) SU[k][s] = SU[s][k] = frob(t->S[k][s], Ud);
     for (int k = 0; k < 3; k++) {
         /* Case 1, local s */
         mv(Ad, t->Ipk[k], v3);
@@ -518,7 +528,7 @@ static void coriolis_terms(ca_model *M, const tables_t *t, int P, double mi, con
         Md[P + k] += shared + frob(Ud, Yk_d[k]);
         grad[P + k] += 2.0 * (shared + frob(Ud, Yd_s[k]));
         /* Case 3, prior s */
-        for (int s = 0; s < 3; s++) Md[P + k] += 2.0 * dl[s] * frob(t->S[k][s], Ud);
+        for (int s = 0; s < 3; s++) Md[P + k] += 2.0 * dl[s] * SU[k][s];
     }
 }
 
@@ -577,7 +587,11 @@ static void section_terms(ca_model *M, const tables_t *tp, int i, const double *
     for (int k = 0; k < 3; k++) mv(Th, tp->Ipk[k], c[k]);
     for (int k = 0; k < 3; k++) {                    /* Case 3 (Eq. 43, 51); Eq. 55, local case */
         Gw[P + k] -= mi * dot3(c[k], g);
-        for (int j = 0; j < 3; j++) Mw[(P + j) * n + P + k] += frob(tp->S[j][k], gram);
+        for (int j = 0; j <= k; j++) {               /* S_jk = S_kj */
+            const double v = frob(tp->S[j][k], gram);
+            Mw[(P + j) * n + P + k] += v;
+            if (j != k) Mw[(P + k) * n + P + j] += v;
+        }
     }
     mv(Th, tp->Ip, tmp);
     *Pg -= mi * (dot3(Psi, g) + dot3(tmp, g));        /* Eq. 25 */
@@ -652,12 +666,15 @@ static void recursion(ca_model *M, int dynamics, int coriolis, const double *F, 
             axpy(dl[k], Ek[k], Ed, 9);
             axpy(dl[k], ek[k], ed, 3);
             double Eks[9], eks[3];
-            for (int s = 0; s < 3; s++) {
+            for (int s = k; s < 3; s++) {                /* second derivatives: symmetric in k, s */
                 mm(tp->Rtks[k][s], RJ, Eks);
                 mv(tp->Rtks[k][s], pJ, eks);
                 axpy(1.0, tp->ptks[k][s], eks, 3);
                 axpy(dl[s], Eks, Ekd[k], 9);
                 axpy(dl[s], eks, ekd[k], 3);
+                if (s == k) continue;
+                axpy(dl[k], Eks, Ekd[s], 9);
+                axpy(dl[k], eks, ekd[s], 3);
             }
         }
         double *a2 = M->a2, *A2 = M->A2, *ad2 = M->ad2, *Ad2 = M->Ad2, Adt[9] = {0}, v3[3];

@@ -162,7 +162,7 @@ def test_local_workers_leave_when_their_parent_ends_abruptly():
     """A process that ends with os._exit (as the test session does) runs no exit handler; its local
     workers notice within batch.PARENT_POLL and leave instead of idling on."""
     script = ("import os, sys\n"
-              "from continuum_arm import batch\n"
+              "from continuum_arm.simulation import batch\n"
               "pids = set(batch.run_many([os.getpid] * 8, max_workers=2))\n"
               "print(' '.join(map(str, sorted(pids))), flush=True)\n"
               "os._exit(0)\n")

@@ -22,7 +22,8 @@ from fmpy.fmi1 import FMICallException  # noqa: E402
 from requirements_of_hosts import ECOS_MISSING  # noqa: E402
 from fmi_helpers import CHECKER, FMI2_DISCARD, FMI2_ERROR, FMI2_OK, FMI2_WARNING, Instance  # noqa: E402
 
-from continuum_arm.control import design, tracking
+from continuum_arm.control import design as control_design  # the fixture design is the tracking design
+from continuum_arm.control import tracking
 from continuum_arm.model import statics  # noqa: E402
 from continuum_arm.model.actuation import BAR  # noqa: E402
 from continuum_arm.cli import main  # noqa: E402
@@ -42,7 +43,7 @@ HOST_SCRIPT = """
 import sys, time
 import numpy as np
 import continuum_arm.simulation.integration  # this checkout's package and compiled kernels, before the FMUs
-from continuum_arm import tracking
+from continuum_arm.control import tracking
 engine, arm, controller, stop, out = sys.argv[1:]
 start = time.perf_counter()
 run = tracking.run_tracking(arm, controller, float(stop), engine)
@@ -72,7 +73,7 @@ def test_the_table_holds_the_tip_at_rest_on_a_closed_circle(prototype_arm, desig
     targets = design.targets
     np.testing.assert_allclose(np.linalg.norm(targets - design.centre, axis=1), tracking.RADIUS, rtol=1e-12)
     assert np.ptp(targets[:, 2]) == 0.0 and targets[0, 2] < 0.474
-    start = design.rest_from_straight(prototype_arm, tracking.P_START)
+    start = control_design.rest_from_straight(prototype_arm, tracking.P_START)
     np.testing.assert_allclose(targets[0], start.tips[2], atol=1e-12)
     for q, p, x in zip(design.q, design.p0, targets):
         assert np.abs(statics.residual(prototype_arm, q, p=p)).max() < 1e-6
@@ -101,8 +102,8 @@ def test_the_inverse_dynamics_terms_are_eq_58_along_the_path(prototype_arm, desi
 def test_the_gain_is_the_pseudo_inverse_of_the_static_gain_at_the_centre(prototype_arm, design):
     """G = d tip3/dp of the linear model at the centre (-C A^-1 B) equals the linearized statics' J K_t^-1 A
     there; Gp is its pseudo-inverse: G Gp = I."""
-    middle = design.pressures_along(prototype_arm, 3, design.centre[None],
-                                     start=(design.p0[0], design.q[0]))
+    middle = control_design.pressures_along(prototype_arm, 3, design.centre[None],
+                                            start=(design.p0[0], design.q[0]))
     q, p = middle.q[0], middle.p[0]
     G = tracking.static_gain(prototype_arm, q, p)
     area = prototype_arm.params.per_actuator("area") * BAR

@@ -73,7 +73,7 @@ def test_cvode_failure_is_reported_and_the_state_kept():
     last good time, and a later advance from there works."""
     arm = ContinuumArm(ArmParameters.prototype(), progress=False)
     solver = binding.Solver(arm.kernel, arm.params.per_actuator("area"), arm.params.pressure_rate,
-                           1e-6, 1e-9, FIRST_STEP, max_steps=20)
+                            1e-6, 1e-9, FIRST_STEP, max_steps=20)
     x0 = np.zeros(18)
     solver.set_state(0.0, x0)
     solver.set_inputs(0.0, np.zeros(9), np.full(9, 3.0), np.zeros(9), np.zeros((3, 3)))

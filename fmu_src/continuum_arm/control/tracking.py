@@ -5,8 +5,8 @@ The design, and why. The arm is stiff on the lower branch of its tanh law and so
 (Sec. 4.3): from straight, an actuator whose force passes the fold's ~70 N snaps out by 30 mm and more.
 A circle is tracked where every actuator is on its upper branch, the arm bent and hanging under gravity,
 and there the tip moves by ~0.1 m per bar: the pressures the circle needs vary by a few tenths of a bar
-(`design.pressures_along`), and the slowest modes of the linear model are slow and lightly damped
-(0.74 Hz, zeta 0.36; 1.17 Hz, zeta 0.12 at the circle's centre: `design.linearize`). So:
+(`control.design.pressures_along`), and the slowest modes of the linear model are slow and lightly damped
+(0.74 Hz, zeta 0.36; 1.17 Hz, zeta 0.12 at the circle's centre: `control.design.linearize`). So:
 
 - feedforward carries the tracking: the inverse statics along the path (P0, the pressures holding the
   tip at rest at each point, continued on the branches the arm starts on) and its inverse dynamics
@@ -50,7 +50,7 @@ from ..fmu.controller_slave import start_values
 from ..fmu.standalone import controller_model_file, package_standalone_fmu
 from ..model.actuation import BAR
 from ..model.arm import ContinuumArm
-from . import design
+from . import design as control_design  # the function design() below is the tracking design
 
 __all__ = ["Design", "TrackingRun", "build_controller_fmu", "connections", "design", "run_tracking", "summary"]
 
@@ -107,8 +107,8 @@ def inverse_dynamics_terms(arm: ContinuumArm, q: np.ndarray) -> tuple[np.ndarray
 
 def static_gain(arm: ContinuumArm, q, p, section: int = SECTION) -> np.ndarray:
     """d tip/d p (3, n) m/bar of the tip `section` (1-based) at the rest pose q under p: the linear
-    model's DC gain -C A^-1 B (`design.linearize`), its rows of that tip."""
-    lm = design.linearize(arm, q, p=p)
+    model's DC gain -C A^-1 B (`control_design.linearize`), its rows of that tip."""
+    lm = control_design.linearize(arm, q, p=p)
     rows = slice(3 * (section - 1), 3 * section)
     return (-lm.C @ np.linalg.solve(lm.A, lm.B))[rows]
 
@@ -123,17 +123,17 @@ def design(arm: ContinuumArm, p_start=P_START, radius: float = RADIUS, points: i
     if not (isinstance(points, int) and points >= 8):
         raise ValueError(f"points = {points!r}: expected an integer >= 8")
     p_start = arm.as_vector(p_start, "p_start")
-    rest = design.rest_from_straight(arm, p_start)
+    rest = control_design.rest_from_straight(arm, p_start)
     if not rest.settled:
         raise ValueError(f"p_start = {p_start.tolist()} bar: the arm had not settled from straight in {rest.time} s")
     centre = rest.tips[SECTION - 1] - [radius, 0.0, 0.0]
     targets = circle(centre, radius, points)
-    table = design.pressures_along(arm, SECTION, targets, start=(p_start, rest.q), closed=True)
+    table = control_design.pressures_along(arm, SECTION, targets, start=(p_start, rest.q), closed=True)
     worst = int(np.argmax(table.distance))
     if table.distance[worst] > PATH_TOL:
         raise ValueError(f"the circle of radius {radius} m about {centre.tolist()} m leaves the arm's branches: "
                            f"point {worst} is held {table.distance[worst]:.3g} m away (expected <= {PATH_TOL} m)")
-    middle = design.pressures_along(arm, SECTION, centre[None], start=(p_start, rest.q))
+    middle = control_design.pressures_along(arm, SECTION, centre[None], start=(p_start, rest.q))
     gain = np.linalg.pinv(static_gain(arm, middle.q[0], middle.p[0]))
     p1, p2 = inverse_dynamics_terms(arm, table.q)
     return Design(targets=targets, q=table.q, p0=table.p, p1=p1, p2=p2, gain=gain, centre=centre, radius=radius)

@@ -180,7 +180,7 @@ class CvodeIntegrator(Integrator):
         _check_settings(rtol, atol, CVODE)
         self.max_steps = max_steps
         self._solver = binding.Solver(arm.kernel, arm.params.per_actuator("area"), arm.params.pressure_rate,
-                                     rtol, atol, FIRST_STEP, max_steps, jacobian)
+                                      rtol, atol, FIRST_STEP, max_steps, jacobian)
         self.set_state(t0, x0)
         self.set_force(force)
 

@@ -2,7 +2,8 @@
 
 `setup.py` compiles both into the extension `continuum_arm._native` when the package is installed
 (a C compiler is needed then, not at run time; the code targets the baseline x86-64 instruction set, so
-it runs on any x86-64 CPU, with nothing compiled at load). SUNDIALS comes from the libraries that
+it runs on any x86-64 CPU, with nothing compiled at load; on Linux the hot functions have an AVX2 twin too,
+picked at load where the CPU has AVX2). SUNDIALS comes from the libraries that
 scikit-sundae ships; they are loaded globally first, so the kernel library resolves CVODE against them.
 
 `Model` holds one arm: its modal tables reduced per section to the combinations the recursion uses

@@ -40,14 +40,30 @@ def unpacked(standalone_fmu, tmp_path_factory) -> Path:
     return unpack(standalone_fmu, tmp_path_factory.mktemp("instances"))
 
 
+def _library(folder: Path, name: str, source: str) -> Path:
+    """The shared library `name` of C `source`, compiled with the FMU's compiler and flags."""
+    (folder / f"{name}.c").write_text(source)
+    command = [builder.c_compiler(), *standalone.CFLAGS, "-o", str(folder / f"{name}.so"), str(folder / f"{name}.c")]
+    return builder.run_compiler(command, f"the library {name}", folder / f"{name}.so")
+
+
 @pytest.fixture(scope="module")
 def empty_library(tmp_path_factory) -> Path:
-    """A shared library of one function, compiled with the FMU's compiler and flags: what the toolchain
-    itself puts into a library's data (crtstuff's)."""
-    folder = tmp_path_factory.mktemp("empty")
-    (folder / "empty.c").write_text("int ca_empty(void) { return 0; }\n")
-    command = [builder.c_compiler(), *standalone.CFLAGS, "-o", str(folder / "empty.so"), str(folder / "empty.c")]
-    return builder.run_compiler(command, "an empty library", folder / "empty.so")
+    """A shared library of one function: what the toolchain itself puts into a library's data (crtstuff's)."""
+    return _library(tmp_path_factory.mktemp("empty"), "empty", "int ca_empty(void) { return 0; }\n")
+
+
+@pytest.fixture(scope="module")
+def dispatch_globals(tmp_path_factory, empty_library) -> set[str]:
+    """What a function compiled twice for the CPU (GCC's target_clones, as kernel.c's hot ones) adds to the
+    empty library's data: libgcc's record of the CPU's features, written once by its constructor when the
+    library loads, before any instance exists, and only read afterwards (none on a toolchain without it)."""
+    source = ('#if defined(__GNUC__) && !defined(__clang__) && defined(__x86_64__) && defined(__linux__)\n'
+              '__attribute__((target_clones("avx2", "default")))\n#endif\n'
+              'double ca_twice(const double *x) { return x[0] * x[1]; }\n')
+    library = _library(tmp_path_factory.mktemp("dispatch"), "dispatch", source)
+    writable = lambda path: {n for _, section, n in _symbols(path) if WRITABLE.match(section)}  # noqa: E731
+    return writable(library) - writable(empty_library)
 
 
 def _symbols(library: Path) -> list[tuple[int, str, str]]:
@@ -77,8 +93,9 @@ def _relro(library: Path) -> tuple[int, int]:
 
 @pytest.mark.parametrize("kind", ["arm", "payload"])
 def test_no_mutable_global_state_in_the_binary_or_its_libraries(kind, unpacked, payload_fmus, empty_library,
-                                                                 tmp_path):
-    """The binary's symbols in writable sections are exactly those of an empty library (crtstuff's):
+                                                                 dispatch_globals, tmp_path):
+    """The binary's symbols in writable sections are those of an empty library (crtstuff's), and with the
+    kernel's hot functions compiled for the CPU those of libgcc's CPU record (`dispatch_globals`):
     none from kernel.c, solver.c, slave.c, payload_slave.c or fmi2.c; their constant tables of pointers
     (.data.rel.ro) lie in the RELRO segment; the shipped SUNDIALS libraries (stripped) have writable
     sections no larger than the empty library's. For the arm's standalone FMU and the payload's."""
@@ -87,7 +104,8 @@ def test_no_mutable_global_state_in_the_binary_or_its_libraries(kind, unpacked, 
     fmu_binary, = [f for f in (unpacked / "binaries" / "linux64").iterdir() if not f.name.startswith("lib")]
     writable = {name for _, section, name in _symbols(fmu_binary) if WRITABLE.match(section)}
     toolchain = {name for _, section, name in _symbols(empty_library) if WRITABLE.match(section)}
-    assert writable == toolchain, f"mutable globals: {sorted(writable - toolchain)}"
+    assert toolchain <= writable and writable - toolchain <= dispatch_globals, \
+        f"mutable globals: {sorted(writable - toolchain - dispatch_globals)}"
     start, end = _relro(fmu_binary)
     tables = [(address, name) for address, section, name in _symbols(fmu_binary) if section.startswith(".data.rel.ro")]
     assert tables and all(start <= address < end for address, _ in tables), (hex(start), hex(end), tables)

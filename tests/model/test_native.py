@@ -24,14 +24,27 @@ BEYOND_BASELINE = re.compile(r"\t(v[a-z0-9]+|pshufb|ptest|pmulld|pminsd|pmaxsd|r
 
 @pytest.mark.skipif(platform.machine().lower() not in ("x86_64", "amd64"), reason="an x86-64 check")
 @pytest.mark.skipif(shutil.which("objdump") is None, reason="objdump (binutils) is not installed")
-def test_the_kernel_uses_only_the_baseline_x86_64_instructions():
-    """The library runs on every x86-64 CPU as it is: compiled for -march=x86-64, no dispatch needed."""
+def test_the_kernel_runs_on_every_x86_64_cpu():
+    """The library runs on every x86-64 CPU as it is: compiled for -march=x86-64; instructions beyond it
+    only in the AVX2 clones of the hot functions, each beside its baseline twin and picked at load by a
+    resolver (GCC's target_clones), so a CPU without AVX2 never meets them."""
     path = native.library()._name
     listing = subprocess.run(["objdump", "-d", "--no-show-raw-insn", path], capture_output=True, text=True,
                              check=True).stdout
     assert "ca_forward_dynamics" in listing
-    beyond = [line for line in listing.splitlines() if BEYOND_BASELINE.search(line)]
-    assert not beyond, f"{len(beyond)} instructions beyond x86-64, e.g. {beyond[:3]}"
+    function, beyond, clones = None, [], set()
+    for line in listing.splitlines():
+        header = re.match(r"[0-9a-f]+ <(.+)>:$", line)
+        if header:
+            function = header.group(1)
+            if function.endswith(".avx2"):
+                clones.add(function[: -len(".avx2")])
+        elif BEYOND_BASELINE.search(line) and not (function or "").endswith(".avx2"):
+            beyond.append(f"{function}: {line.strip()}")
+    assert not beyond, f"{len(beyond)} instructions beyond x86-64 outside the AVX2 clones, e.g. {beyond[:3]}"
+    assert {"evaluate_tables", "recursion", "coriolis_terms"} <= clones, clones
+    for name in clones:
+        assert f"<{name}.default>:" in listing and f"<{name}.resolver>:" in listing, name
 
 
 def test_the_fmu_runs_with_no_compiler_and_no_jit(tmp_path):

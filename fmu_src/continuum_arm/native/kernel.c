@@ -32,6 +32,15 @@ enum {
 };
 _Static_assert(R_END == CA_REDUCED_ROWS, "reduced table layout");
 
+/* The hot functions compiled twice by GCC on x86-64 Linux, for any x86-64 CPU and for those with AVX2, the
+ * loader picking one (an ifunc). Without FMA and without reassociation (ISO C, -ffp-contract=off) both do the
+ * same operations in the same order: the same results to the bit, in fewer instructions with AVX2. */
+#if defined(__GNUC__) && !defined(__clang__) && defined(__x86_64__) && defined(__linux__)
+#define HOT __attribute__((target_clones("avx2", "default")))
+#else
+#define HOT
+#endif
+
 static const int PAIR[3][3] = {{0, 1, 2}, {1, 3, 4}, {2, 4, 5}};   /* (j, k) -> index of j <= k */
 #define EXP_MAX 700.0   /* largest argument passed to exp (as actuation.EXP_MAX) */
 
@@ -383,7 +392,7 @@ int32_t ca_model_dof(const ca_model *M) { return M->n; }
 /* The reduced rows of section i at w, the section's table times the monomials in (u, v, kappa = u^2 + v^2,
  * s) (see `symbolic`), put in their places in t: every row, or without dynamics only those of the frame
  * chain (Rt, Rtk, pt, ptk; the rest of t is left as it was). */
-static void evaluate_tables(ca_model *M, int i, const double *w, int dynamics, tables_t *t)
+HOT static void evaluate_tables(ca_model *M, int i, const double *w, int dynamics, tables_t *t)
 {
     const double x[4] = {w[0], w[1], w[0] * w[0] + w[1] * w[1], w[2]};
     const int stride = M->top + 1;
@@ -425,7 +434,7 @@ static void evaluate_tables(ca_model *M, int i, const double *w, int dynamics, t
 /* Section i's share of (dM/dt) dw (into Md) and of d(dw^T M dw)/dw (into grad), the two halves of
  * C dw = Md - grad / 2 (Eq. 9): every entry of dM/dw that Eq. 40-52 give is contracted with the velocity
  * before it is formed. P = 3 i prior variables; c_k = Theta Ip_k; gram = Theta^T Theta. */
-static void coriolis_terms(ca_model *M, const tables_t *t, int P, double mi, const double *Th,
+HOT static void coriolis_terms(ca_model *M, const tables_t *t, int P, double mi, const double *Th,
                            const double *gram, const double (*c)[3])
 {
     const double *d = M->dw, *dl = M->dw + P;
@@ -623,7 +632,7 @@ static void section_terms(ca_model *M, const tables_t *tp, int i, const double *
 /* Algorithm 1 in w-coordinates: with dynamics M->Mw, M->Gw, and with coriolis (which needs dynamics) M->Md,
  * M->grad (for C dw, velocity M->dw); with F (N x 3) the generalized force of the tip forces in M->Fw; the
  * tip outputs asked for in out (without dynamics, only the frame chain is carried: the tips alone). */
-static void recursion(ca_model *M, int dynamics, int coriolis, const double *F, const tip_outputs *out)
+HOT static void recursion(ca_model *M, int dynamics, int coriolis, const double *F, const tip_outputs *out)
 {
     const int N = M->N, n = M->n;
     memset(M->Mw, 0, sizeof(double) * (size_t)n * n);
@@ -762,7 +771,7 @@ static void force_to_q(const ca_model *M, const double *fw, double *out, int add
 
 /* M->Mq = B'^T M_w' B', block by block; the blocks below the diagonal mirrored, so that M_q is exactly
  * symmetric (differences of M, as in ContinuumArm.mass_matrix_derivatives, would magnify any asymmetry). */
-static void inertia_to_q(ca_model *M)
+HOT static void inertia_to_q(ca_model *M)
 {
     const int n = M->n;
     for (int i = 0; i < M->N; i++)
@@ -790,7 +799,7 @@ static double elastic_force(const ca_model *M, int k, double l)
 
 /* Solve A x = b in place (b becomes x) for a symmetric positive definite A (n x n, overwritten by its
  * Cholesky factor). Returns 1 if A is not positive definite. */
-static int cholesky_solve(double *A, double *b, int n)
+HOT static int cholesky_solve(double *A, double *b, int n)
 {
     for (int j = 0; j < n; j++) {
         double d = A[j * n + j];

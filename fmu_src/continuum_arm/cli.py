@@ -32,8 +32,9 @@ import sys
 import textwrap
 from pathlib import Path
 
+from .tables.cache import DEFAULT_ORDER   # the modal order of the shipped tables and of every default FMU
+
 BUILD_DIR = Path("build")
-DEFAULT_ORDER = 11        # the modal order of the shipped tables and of every default FMU
 DEFAULT_FMU = BUILD_DIR / "ContinuumArm.fmu"   # the prototype's, which the scenarios run
 DEFAULT_PAYLOAD_FMU = BUILD_DIR / "Payload.fmu"
 STANDALONE = "standalone, no Python at run time"

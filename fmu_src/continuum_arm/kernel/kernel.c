@@ -6,7 +6,7 @@
  * the second derivatives of Eq. 32-33 contracted with the velocity as they are formed, which is all the
  * Coriolis force needs (O(n) per section instead of O(n^2)). Each section adds its share of M (Eq. 39-51),
  * of the two halves of C dw (Eq. 9 with Eq. 40-52, contracted) and of G (Eq. 55) from its xi-integrals
- * (Algebraic Identities 2 and 3), which `native.py` reduces per section to the combinations used here:
+ * (Algebraic Identities 2 and 3), which `binding.py` reduces per section to the combinations used here:
  *
  *   X = m Ipp + Ixx IRR,  Y_k = m Ippk_k + Ixx IRRk_k,  Yks_ks = d Y_k / dw_s,
  *   S_jk = sym(m Iqq_jk + Ixx ISS_jk),  Ss_jks = d S_jk / dw_s   (only sym parts meet symmetric matrices)

@@ -11,7 +11,9 @@ Measured in one run, on the planar_bending inputs (Sec. 5.4, 12 s; 1 s with --qu
   instance, and the time of a doStep beside the time of the integration it runs (the same CVODE solver
   driven directly, step by step in the same process): their difference is what a doStep costs beyond
   its integration;
-- the library's `ArmSimulator` advancing at the same steps, the figure an FMU is compared with.
+- the library's `ArmSimulator` advancing at the same steps, the figure an FMU is compared with;
+- libcosim stepping the payload's standalone FMU (a few dozen instructions a step, no observer) at 1 ms:
+  what libcosim itself costs a communication step.
 """
 from __future__ import annotations
 
@@ -69,6 +71,21 @@ print(time.perf_counter() - start)
 """
 
 
+# libcosim alone: an FMU that does next to nothing, its inputs at their start values, no observer;
+# argv = FMU, step, stop; prints the wall time of the run.
+FLOOR_SOURCE = """
+import sys, time
+from continuum_arm.cosim import hosts
+fmu, h, stop = sys.argv[1], float(sys.argv[2]), float(sys.argv[3])
+run = hosts.LibcosimRun(h)
+run.add(fmu, "payload")
+n, t = hosts.grid(stop, h)
+start = time.perf_counter()
+run.steps(t, {}, "payload", collect=False)
+print(time.perf_counter() - start)
+"""
+
+
 def events_of(scenario, stop: float):
     return [e for e in scenario.events if e.time < stop]
 
@@ -99,10 +116,22 @@ def library_run(stop: float, h: float) -> float:
 
 
 def in_fresh_python(host: str, fmu: Path, h: float, stop: float) -> float | None:
-    run = subprocess.run([sys.executable, "-c", RUN_SOURCE, host, str(fmu), repr(h), repr(stop), SCENARIO],
-                         capture_output=True, text=True, timeout=TIMEOUT)
+    """Seconds of the scenario on `fmu` in `host` (RUN_SOURCE), in a fresh Python."""
+    return fresh_python_run(RUN_SOURCE, f"{host} on {fmu.name} at h = {h:g} s", host, fmu, h, stop, SCENARIO)
+
+
+def libcosim_alone(fmu: Path, h: float, stop: float) -> float | None:
+    """Seconds of libcosim stepping the near-empty `fmu` (FLOOR_SOURCE), the best of REPEATS fresh Pythons."""
+    runs = [fresh_python_run(FLOOR_SOURCE, f"libcosim alone on {fmu.name}", fmu, h, stop) for _ in range(REPEATS)]
+    return min((r for r in runs if r is not None), default=None)
+
+
+def fresh_python_run(source: str, what: str, *args) -> float | None:
+    """The last number `source` prints, run with `args` in a fresh Python; None, said, when it fails."""
+    run = subprocess.run([sys.executable, "-c", source, *map(str, args)], capture_output=True, text=True,
+                         timeout=TIMEOUT)
     if run.returncode != 0:
-        print(f"  {host} on {fmu.name} at h = {h:g} s failed: {run.stderr.strip().splitlines()[-1:]}")
+        print(f"  {what} failed: {run.stderr.strip().splitlines()[-1:]}")
         return None
     return float(run.stdout.split()[-1])
 
@@ -205,8 +234,9 @@ def measure(fmus: dict[str, Path], stop: float, folder: Path) -> dict:
     host = compile_host(folder)
     events = events_file(folder, fmus["standalone"], stop)
     model_file = unpack(fmus["standalone"], folder / "standalone") / "resources" / standalone.MODEL_FILE
-    out: dict = {"library": {h: library_run(stop, h) for h in sorted(set(STEPS + C_HOST_STEPS))}}
-    for kind, fmu in fmus.items():
+    out: dict = {"library": {h: library_run(stop, h) for h in sorted(set(STEPS + C_HOST_STEPS))},
+                 "libcosim alone": libcosim_alone(fmus["payload"], 1e-3, stop)}
+    for kind, fmu in ((k, f) for k, f in fmus.items() if k != "payload"):
         unpacked = (folder / "standalone" if kind == "standalone"
                     else unpack(fmu, folder / kind.replace(" ", "_"))).resolve()
         out[kind] = {"libcosim": {h: in_fresh_python("libcosim", fmu, h, stop) for h in STEPS},
@@ -241,6 +271,12 @@ def report(figures: dict, stop: float) -> None:
         wall = pair["step_us"] * round(stop * 30) * 1e-6
         print(f"  {kind}: {wall:.3f} s in the C host ({(wall / lib30 - 1) * 100:+.0f} % against the library), "
               f"doStep {pair['step_us']:.1f} us beside its integration {pair['raw_step_us']:.1f} us")
+    alone = figures.get("libcosim alone")
+    if alone:
+        steps = round(stop / 1e-3)
+        print(f"\nlibcosim alone (the payload's standalone FMU, no observer) at 1 ms: {alone:.3f} s, "
+              f"{alone / steps * 1e6:.1f} us a step; 25x real time leaves the arm's doStep and its outputs "
+              f"{(stop / 25 - alone) / steps * 1e6:.1f} us a step")
     counted = figures.get("standalone", {}).get("instructions")
     if counted:
         print(f"\ninstructions (callgrind, {CALLGRIND_TIME:g} s at 1 ms): a standalone doStep {counted['doStep']:.0f}, "
@@ -263,7 +299,8 @@ def main(argv=None) -> None:
     with tempfile.TemporaryDirectory(prefix="continuum_arm_bench_fmus_") as tmp:
         folder = Path(tmp)
         fmus = {"standalone": standalone.build_standalone_fmu(folder / "standalone.fmu", params),
-                "pythonfmu": build_fmu(folder / "pythonfmu.fmu", params)}
+                "pythonfmu": build_fmu(folder / "pythonfmu.fmu", params),
+                "payload": standalone.build_payload_standalone_fmu(folder / "payload.fmu")}
         if args.baseline != "none":
             old = baseline_fmu(args.baseline, folder / "baseline.fmu")
             if old is not None:

@@ -62,8 +62,7 @@ def dispatch_globals(tmp_path_factory, empty_library) -> set[str]:
               '__attribute__((target_clones("avx2", "default")))\n#endif\n'
               'double ca_twice(const double *x) { return x[0] * x[1]; }\n')
     library = _library(tmp_path_factory.mktemp("dispatch"), "dispatch", source)
-    writable = lambda path: {n for _, section, n in _symbols(path) if WRITABLE.match(section)}  # noqa: E731
-    return writable(library) - writable(empty_library)
+    return _writable_symbols(library) - _writable_symbols(empty_library)
 
 
 def _symbols(library: Path) -> list[tuple[int, str, str]]:
@@ -71,6 +70,11 @@ def _symbols(library: Path) -> list[tuple[int, str, str]]:
     run = subprocess.run(["objdump", "-t", str(library)], capture_output=True, text=True, timeout=60)
     assert run.returncode == 0, run.stderr
     return [(int(m[1], 16), m[2], m[3]) for m in map(SYMBOL.match, run.stdout.splitlines()) if m]
+
+
+def _writable_symbols(library: Path) -> set[str]:
+    """The names of the symbols in writable sections of `library`."""
+    return {name for _, section, name in _symbols(library) if WRITABLE.match(section)}
 
 
 def _writable_sizes(library: Path) -> dict[str, int]:
@@ -102,8 +106,7 @@ def test_no_mutable_global_state_in_the_binary_or_its_libraries(kind, unpacked, 
     if kind == "payload":
         unpacked = unpack(payload_fmus["standalone"], tmp_path)
     fmu_binary, = [f for f in (unpacked / "binaries" / "linux64").iterdir() if not f.name.startswith("lib")]
-    writable = {name for _, section, name in _symbols(fmu_binary) if WRITABLE.match(section)}
-    toolchain = {name for _, section, name in _symbols(empty_library) if WRITABLE.match(section)}
+    writable, toolchain = _writable_symbols(fmu_binary), _writable_symbols(empty_library)
     assert toolchain <= writable and writable - toolchain <= dispatch_globals, \
         f"mutable globals: {sorted(writable - toolchain - dispatch_globals)}"
     start, end = _relro(fmu_binary)

@@ -64,6 +64,8 @@ typedef struct {
     double Rt[9], Rtk[3][9], Rtks[3][3][9], pt[3], ptk[3][3], ptks[3][3][3];
 } tables_t;
 
+#define N_SLOTS ((int)(sizeof(tables_t) / sizeof(double)))
+
 struct ca_model {
     int32_t N, n, n_mono, top, top_of[4];  /* the largest exponent, and that of each of u, v, kappa, s */
     int32_t *exponents;
@@ -72,7 +74,7 @@ struct ca_model {
     int32_t *kinematic_chunks;             /* those of Rt, Rtk, pt, ptk before kinematic_chunks[i] */
     int32_t *chunk_cols;
     double *chunk_coef;
-    int16_t row_of[sizeof(tables_t) / sizeof(double)];   /* the reduced row of each double of tables_t */
+    int16_t row_of[N_SLOTS];               /* the reduced row of each double of tables_t */
     place_t *places;                       /* section i's from first_place[i] to first_place[i + 1], */
     int32_t *first_place, *kinematic_places;   /* those of the frame chain's rows before kinematic_places[i] */
     tables_t *cache;                       /* each section's tables at cache_w (N of each) */
@@ -195,8 +197,6 @@ static size_t workspace(ca_model *M, double *base)
 }
 #undef TAKE
 
-#define N_SLOTS ((int)(sizeof(tables_t) / sizeof(double)))
-
 /* The reduced row of every double of tables_t (M->row_of), from the layout of the rows (the R_ offsets);
  * -1 if a place has no row. */
 static int place_rows(ca_model *M)
@@ -265,7 +265,7 @@ static void chunk_rows(ca_model *M, int i, const int32_t *ip, const int32_t *idx
 {
     const int R = CA_REDUCED_ROWS;
     int32_t order[CA_REDUCED_ROWS], value_of[CA_REDUCED_ROWS];
-    int32_t count = M->first_chunk[i];
+    int32_t count = M->first_chunk[i], placed = M->first_place[i];
     for (int pass = 0; pass < 2; pass++) {               /* the kinematic rows, then the others */
         int n = 0;
         for (int r = 0; r < R; r++) {
@@ -298,18 +298,16 @@ static void chunk_rows(ca_model *M, int i, const int32_t *ip, const int32_t *idx
             }
             for (int l = 0; l < lanes; l++) value_of[order[c + l]] = 4 * count + l;
         }
-        if (!pass) M->kinematic_chunks[i] = count;
+        for (int k = 0; k < N_SLOTS; k++) {              /* the places of this set's values */
+            const int r = M->row_of[k];
+            if (kinematic_row(r) == !pass && value_of[r] >= 0) M->places[placed++] = (place_t){value_of[r], k};
+        }
+        if (!pass) {
+            M->kinematic_chunks[i] = count;
+            M->kinematic_places[i] = placed;
+        }
     }
     M->first_chunk[i + 1] = count;
-    int32_t placed = M->first_place[i];
-    for (int pass = 0; pass < 2; pass++) {
-        for (int k = 0; k < N_SLOTS; k++) {
-            const int r = M->row_of[k];
-            if (kinematic_row(r) != !pass || value_of[r] < 0) continue;
-            M->places[placed++] = (place_t){value_of[r], k};
-        }
-        if (!pass) M->kinematic_places[i] = placed;
-    }
     M->first_place[i + 1] = placed;
 }
 
@@ -435,7 +433,7 @@ HOT static void evaluate_tables(ca_model *M, int i, const double *w, int dynamic
  * C dw = Md - grad / 2 (Eq. 9): every entry of dM/dw that Eq. 40-52 give is contracted with the velocity
  * before it is formed. P = 3 i prior variables; c_k = Theta Ip_k; gram = Theta^T Theta. */
 HOT static void coriolis_terms(ca_model *M, const tables_t *t, int P, double mi, const double *Th,
-                           const double *gram, const double (*c)[3])
+                               const double *gram, const double (*c)[3])
 {
     const double *d = M->dw, *dl = M->dw + P;
     double *Md = M->Md, *grad = M->grad;

@@ -230,13 +230,14 @@ def instructions(host: Path, unpacked: Path, model_file: Path, events: Path, sto
     return {"doStep": counts["fmi2DoStep"] / steps, "integration": counts["raw_step"] / steps}
 
 
-def measure(fmus: dict[str, Path], stop: float, folder: Path) -> dict:
+def measure(fmus: dict[str, Path], payload: Path, stop: float, folder: Path) -> dict:
+    """The figures of the arm's `fmus` and of libcosim alone on the `payload` FMU, over `stop` s."""
     host = compile_host(folder)
     events = events_file(folder, fmus["standalone"], stop)
     model_file = unpack(fmus["standalone"], folder / "standalone") / "resources" / standalone.MODEL_FILE
     out: dict = {"library": {h: library_run(stop, h) for h in sorted(set(STEPS + C_HOST_STEPS))},
-                 "libcosim alone": libcosim_alone(fmus["payload"], 1e-3, stop)}
-    for kind, fmu in ((k, f) for k, f in fmus.items() if k != "payload"):
+                 "libcosim alone": libcosim_alone(payload, 1e-3, stop)}
+    for kind, fmu in fmus.items():
         unpacked = (folder / "standalone" if kind == "standalone"
                     else unpack(fmu, folder / kind.replace(" ", "_"))).resolve()
         out[kind] = {"libcosim": {h: in_fresh_python("libcosim", fmu, h, stop) for h in STEPS},
@@ -299,13 +300,13 @@ def main(argv=None) -> None:
     with tempfile.TemporaryDirectory(prefix="continuum_arm_bench_fmus_") as tmp:
         folder = Path(tmp)
         fmus = {"standalone": standalone.build_standalone_fmu(folder / "standalone.fmu", params),
-                "pythonfmu": build_fmu(folder / "pythonfmu.fmu", params),
-                "payload": standalone.build_payload_standalone_fmu(folder / "payload.fmu")}
+                "pythonfmu": build_fmu(folder / "pythonfmu.fmu", params)}
         if args.baseline != "none":
             old = baseline_fmu(args.baseline, folder / "baseline.fmu")
             if old is not None:
                 fmus["pythonfmu (baseline)"] = old
-        figures = measure(fmus, stop, folder)
+        payload = standalone.build_payload_standalone_fmu(folder / "payload.fmu")
+        figures = measure(fmus, payload, stop, folder)
     report(figures, stop)
     if args.json:
         args.json.write_text(json.dumps(figures, default=str, indent=1))

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import subprocess
 import sys
 
@@ -499,3 +500,18 @@ def test_scenario_file_runs_as_a_script(fmus, tmp_path):
     for name in ("spatial_two_sections.csv", "spatial_two_sections_tips.png", "spatial_two_sections_arm.png"):
         assert (folder / name).stat().st_size > 1000 and str(folder / name) in run.stdout
     assert runner.read_csv(folder / "spatial_two_sections.csv")["time"][-1] == pytest.approx(0.5)
+
+
+def test_an_fmu_is_stale_after_its_c_sources_change_not_after_a_tool(tmp_path, monkeypatch):
+    """The scenarios rebuild their FMU when a file it is built from is newer: the C it compiles (the
+    kernel, the slave) as much as the Python; a developer tool's change does not count."""
+    from continuum_arm.scenarios import runner
+
+    for name, mtime in (("model/arm.py", 100.0), ("kernel/kernel.c", 300.0), ("kernel/kernel.h", 200.0),
+                        ("tools/bench.py", 400.0), ("tools/bench_host.c", 500.0)):
+        path = tmp_path / name
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text("", encoding="utf-8")
+        os.utime(path, (mtime, mtime))
+    monkeypatch.setattr(runner, "PACKAGE_DIR", tmp_path)
+    assert runner._newest_source() == 300.0

@@ -28,9 +28,13 @@ NOT_RUN_BY_FMU = ("scenarios/", "cosim/", "control/", "identification/", "tools/
                   "checkout.py", "model/statics.py", "simulation/coupled.py", "simulation/batch.py")
 
 
+# What an FMU is built from: the Python of its builder and slave, the tables and the C it compiles.
+FMU_SOURCE_SUFFIXES = (".py", ".npz", ".json", ".c", ".h")
+
+
 def _newest_source() -> float:
     """Modification time of the newest file of the package that goes into an FMU and runs there."""
-    files = [p for p in PACKAGE_DIR.rglob("*") if p.suffix in (".py", ".npz", ".json")
+    files = [p for p in PACKAGE_DIR.rglob("*") if p.suffix in FMU_SOURCE_SUFFIXES
              and "__pycache__" not in p.parts
              and not p.relative_to(PACKAGE_DIR).as_posix().startswith(NOT_RUN_BY_FMU)]
     return max(p.stat().st_mtime for p in files)

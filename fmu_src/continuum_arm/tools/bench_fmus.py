@@ -12,8 +12,9 @@ Measured in one run, on the planar_bending inputs (Sec. 5.4, 12 s; 1 s with --qu
   driven directly, step by step in the same process): their difference is what a doStep costs beyond
   its integration;
 - the library's `ArmSimulator` advancing at the same steps, the figure an FMU is compared with;
-- libcosim stepping the payload's standalone FMU (a few dozen instructions a step, no observer) at 1 ms:
-  what libcosim itself costs a communication step.
+- libcosim stepping the payload's standalone FMU (a few dozen instructions a step) at 1 ms, with no
+  observer and recording as many variables as a scenario's run records of the arm: what libcosim itself
+  costs a communication step, and what 25x real time leaves the arm.
 """
 from __future__ import annotations
 
@@ -29,6 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from ..checkout import extract_commit
+from ..cosim import hosts
 from ..fmu import standalone
 from ..fmu.builder import build_fmu, c_compiler
 from ..model.parameters import ArmParameters
@@ -71,14 +73,19 @@ print(time.perf_counter() - start)
 """
 
 
-# libcosim alone: an FMU that does next to nothing, its inputs at their start values, no observer;
-# argv = FMU, step, stop; prints the wall time of the run.
+# libcosim alone: an FMU that does next to nothing, its inputs at their start values, its first `series`
+# variables recorded by the time-series observer (0: none); argv = FMU, step, stop, series; prints the
+# wall time of the run.
 FLOOR_SOURCE = """
 import sys, time
 from continuum_arm.cosim import hosts
-fmu, h, stop = sys.argv[1], float(sys.argv[2]), float(sys.argv[3])
+fmu, h, stop, series = sys.argv[1], float(sys.argv[2]), float(sys.argv[3]), int(sys.argv[4])
 run = hosts.LibcosimRun(h)
 run.add(fmu, "payload")
+names = sorted(run.vr["payload"], key=run.vr["payload"].get)
+if series > len(names):
+    sys.exit(f"series = {series}: the FMU has {len(names)} variables to record")
+run.observe(("payload", name) for name in names[:series])
 n, t = hosts.grid(stop, h)
 start = time.perf_counter()
 run.steps(t, {}, "payload", collect=False)
@@ -120,9 +127,11 @@ def in_fresh_python(host: str, fmu: Path, h: float, stop: float) -> float | None
     return fresh_python_run(RUN_SOURCE, f"{host} on {fmu.name} at h = {h:g} s", host, fmu, h, stop, SCENARIO)
 
 
-def libcosim_alone(fmu: Path, h: float, stop: float) -> float | None:
-    """Seconds of libcosim stepping the near-empty `fmu` (FLOOR_SOURCE), the best of REPEATS fresh Pythons."""
-    runs = [fresh_python_run(FLOOR_SOURCE, f"libcosim alone on {fmu.name}", fmu, h, stop) for _ in range(REPEATS)]
+def libcosim_alone(fmu: Path, h: float, stop: float, series: int) -> float | None:
+    """Seconds of libcosim stepping the near-empty `fmu` and recording `series` of its variables
+    (FLOOR_SOURCE), the best of REPEATS fresh Pythons."""
+    runs = [fresh_python_run(FLOOR_SOURCE, f"libcosim alone on {fmu.name}", fmu, h, stop, series)
+            for _ in range(REPEATS)]
     return min((r for r in runs if r is not None), default=None)
 
 
@@ -235,8 +244,9 @@ def measure(fmus: dict[str, Path], payload: Path, stop: float, folder: Path) -> 
     host = compile_host(folder)
     events = events_file(folder, fmus["standalone"], stop)
     model_file = unpack(fmus["standalone"], folder / "standalone") / "resources" / standalone.MODEL_FILE
+    series = len(hosts.fmu_interface(fmus["standalone"]).observed())   # what a scenario's run records
     out: dict = {"library": {h: library_run(stop, h) for h in sorted(set(STEPS + C_HOST_STEPS))},
-                 "libcosim alone": libcosim_alone(payload, 1e-3, stop)}
+                 "libcosim alone": {k: libcosim_alone(payload, 1e-3, stop, k) for k in (0, series)}}
     for kind, fmu in fmus.items():
         unpacked = (folder / "standalone" if kind == "standalone"
                     else unpack(fmu, folder / kind.replace(" ", "_"))).resolve()
@@ -272,12 +282,14 @@ def report(figures: dict, stop: float) -> None:
         wall = pair["step_us"] * round(stop * 30) * 1e-6
         print(f"  {kind}: {wall:.3f} s in the C host ({(wall / lib30 - 1) * 100:+.0f} % against the library), "
               f"doStep {pair['step_us']:.1f} us beside its integration {pair['raw_step_us']:.1f} us")
-    alone = figures.get("libcosim alone")
-    if alone:
-        steps = round(stop / 1e-3)
-        print(f"\nlibcosim alone (the payload's standalone FMU, no observer) at 1 ms: {alone:.3f} s, "
-              f"{alone / steps * 1e6:.1f} us a step; 25x real time leaves the arm's doStep and its outputs "
-              f"{(stop / 25 - alone) / steps * 1e6:.1f} us a step")
+    steps = round(stop / 1e-3)
+    print()
+    for series, alone in figures.get("libcosim alone", {}).items():
+        if alone:
+            what = f"recording {series} variables, as a scenario's run records the arm's" if series else "no observer"
+            print(f"libcosim alone (the payload's standalone FMU, {what}) at 1 ms: "
+                  f"{alone:.3f} s, {alone / steps * 1e6:.1f} us a step; 25x real time leaves the arm's doStep "
+                  f"and its outputs {(stop / 25 - alone) / steps * 1e6:.1f} us a step")
     counted = figures.get("standalone", {}).get("instructions")
     if counted:
         print(f"\ninstructions (callgrind, {CALLGRIND_TIME:g} s at 1 ms): a standalone doStep {counted['doStep']:.0f}, "

@@ -8,9 +8,10 @@ The package is in layers, one subpackage each, whose docstring says what it hold
 it): `kernel` (the C and its ctypes binding), `tables` (the modal tables), `model`, `simulation`, `fmu`,
 `cosim` (FMI hosts and engines), `scenarios`, `control`, `identification` and `tools` (developer
 commands, which only `cli` imports). Beside them: `cli`, the command line (imports every layer), and
-the shared helpers, which import no layer.
+the shared helpers, which import no layer: `plotting` (what the figures share), `checkout` (the source
+checkout) and `names` (the task frame's axes and the FMU variable names built from them).
 
-Shared by every layer: plotting, checkout.
+Shared by every layer: plotting, checkout, names.
 """
 from .model.arm import ContinuumArm
 from .model.parameters import ArmParameters, SectionParameters

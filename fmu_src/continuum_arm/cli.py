@@ -32,6 +32,7 @@ import sys
 import textwrap
 from pathlib import Path
 
+from .names import AXES
 from .tables.cache import DEFAULT_ORDER   # the modal order of the shipped tables and of every default FMU
 
 BUILD_DIR = Path("build")
@@ -468,7 +469,7 @@ def build_parser() -> argparse.ArgumentParser:
                  description="Prints the pressures (bar), the rest pose and the tips; exit code 1 when the target "
                              "is missed (out of reach, or not found by the search: then the nearest rest pose "
                              "found is given, and its distance).")
-    for axis in "xyz":
+    for axis in AXES:
         p.add_argument(axis, type=float, help=f"target {axis} (m, task frame)")
     p.add_argument("--section", type=int, default=3, help="the section whose tip goes there (1-based, default %(default)s)")
     p.add_argument("--params", metavar="FILE", help="ArmParameters JSON of the arm, e.g. identify's FITTED.json "

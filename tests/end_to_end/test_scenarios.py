@@ -151,8 +151,7 @@ def test_every_scenario_is_defined_as_the_paper_says():
         s = definitions.load_scenario(name)
         outputs = {v.name for v in fmu_vars.variables(s.n_sections) if v.is_output}
         if s.payload is not None:   # the system's columns too
-            outputs |= {fmt.format(section=s.coupled_section, axis=a) for fmt in runner.PAYLOAD_COLUMNS.values()
-                        for a in fmu_vars.AXES}
+            outputs |= {name for names in runner.payload_columns(s.coupled_section).values() for name in names}
         assert 0 < len(s.reference) <= definitions.MAX_REF_VARIABLES and set(s.reference) <= outputs, name
 
 

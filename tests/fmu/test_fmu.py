@@ -37,6 +37,7 @@ from continuum_arm import ArmParameters
 from continuum_arm.model import statics  # noqa: E402
 from continuum_arm.fmu import slave, standalone  # noqa: E402
 from continuum_arm.fmu import variables as fmu_vars  # noqa: E402
+from continuum_arm.names import AXES  # noqa: E402
 from continuum_arm.simulation.integration import DEFAULT_ATOL, DEFAULT_RTOL, simulate  # noqa: E402
 from fmi_helpers import FMI2_DISCARD, FMI2_ERROR, FMI2_LAST_SUCCESSFUL_TIME, FMI2_OK, H, Instance  # noqa: E402
 
@@ -66,7 +67,7 @@ def instances():
 
 
 def _tip_names(n_sections: int) -> list[str]:
-    return [f"tip[{i + 1}].{a}" for i in range(n_sections) for a in fmu_vars.AXES]
+    return [f"tip[{i + 1}].{a}" for i in range(n_sections) for a in AXES]
 
 
 def _input_signal(times, columns: dict[str, list[float]]) -> np.ndarray:
@@ -271,7 +272,7 @@ TIP_FORCES = np.array([[0.0, 0.0, 0.0], [0.3, 0.0, 0.0], [0.1, 0.2, -0.49]])   #
 
 def _port_names(n_sections: int, kind: str) -> list[str]:
     """The FMI names of the tip ports: kind "F" (forces in), "v" (velocities out) or "R" (frames out)."""
-    parts = {"F": [f"F{a}" for a in fmu_vars.AXES], "v": [f"v{a}" for a in fmu_vars.AXES],
+    parts = {"F": [f"F{a}" for a in AXES], "v": [f"v{a}" for a in AXES],
              "R": [f"R{r + 1}{c + 1}" for r, c in fmu_vars.FRAME]}[kind]
     return [f"tip[{i + 1}].{part}" for i in range(n_sections) for part in parts]
 

@@ -50,6 +50,7 @@ from ..fmu.controller_slave import start_values
 from ..fmu.standalone import controller_model_file, package_standalone_fmu
 from ..model.actuation import BAR
 from ..model.arm import ContinuumArm
+from ..names import AXES, tip, vector
 from . import design as control_design  # the function design() below is the tracking design
 
 __all__ = ["Design", "TrackingRun", "build_controller_fmu", "connections", "design", "run_tracking", "summary"]
@@ -65,7 +66,6 @@ T_HOLD = 8.0               # s, the controller's default t_hold (fmu/controller_
 FREQUENCIES = (0.05, 0.1, 0.2)   # Hz, the reported runs
 RMS_TARGET = 2e-3          # m, the issue's target of the RMS tracking error
 ENGINES = ("libcosim", "ecos")
-AXES = ("x", "y", "z")
 
 
 @dataclass(frozen=True)
@@ -151,7 +151,7 @@ def build_controller_fmu(output: str | Path, d: Design, settings: dict[str, floa
 
 def connections(n: int, section: int = SECTION) -> list[tuple[str, str, str, str]]:
     """(source instance, output, sink instance, input) of every connection of the loop, n pressures."""
-    return ([(ARM, f"tip[{section}].{a}", CONTROLLER, f"tip.{a}") for a in AXES] +
+    return ([(ARM, out, CONTROLLER, inp) for out, inp in zip(tip(section), vector("tip"))] +
             [(CONTROLLER, f"p[{k}]", ARM, f"p[{k}]") for k in range(1, n + 1)])
 
 
@@ -179,7 +179,7 @@ def run_tracking(arm_fmu: str | Path, controller_fmu: str | Path, stop_time: flo
         raise ValueError(f"engine = {engine!r}: expected one of {list(ENGINES)}")
     steps, t = hosts.grid(stop_time, step_size)
     links = connections(n)
-    observed = ([(ARM, f"tip[{SECTION}].{a}") for a in AXES] + [(CONTROLLER, f"target.{a}") for a in AXES] +
+    observed = ([(ARM, name) for name in tip(SECTION)] + [(CONTROLLER, name) for name in vector("target")] +
                 [(CONTROLLER, f"p[{k}]") for k in range(1, n + 1)] +
                 [(ARM, f"p_limited[{k}]") for k in range(1, n + 1)])
     fmus = {ARM: arm_fmu, CONTROLLER: controller_fmu}

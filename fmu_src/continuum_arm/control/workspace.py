@@ -17,7 +17,8 @@ from typing import Any
 
 import numpy as np
 
-from ..fmu.variables import AXES, P_MAX_DEFAULT
+from .. import names
+from ..fmu.variables import P_MAX_DEFAULT
 from ..model.parameters import ArmParameters
 from ..simulation import batch
 
@@ -67,8 +68,7 @@ def write_csv(cloud: dict[str, np.ndarray], path: str | PathLike) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
     with open(path, "w", newline="", encoding="utf-8") as f:
         writer = csv.writer(f)
-        writer.writerow(["sample", *(f"p[{k + 1}]" for k in range(n_dof)),
-                         *(f"tip[{i + 1}].{a}" for i in range(n) for a in AXES), "settled"])
+        writer.writerow(["sample", *(f"p[{k + 1}]" for k in range(n_dof)), *names.tips(n), "settled"])
         for s, (p, tips, settled) in enumerate(zip(cloud["p"], cloud["tips"], cloud["settled"])):
             writer.writerow([s, *map(repr, map(float, p)), *map(repr, map(float, tips.ravel())), int(settled)])
     return path

@@ -51,6 +51,8 @@ from xml.sax.saxutils import quoteattr
 
 import numpy as np
 
+from ..names import tips
+
 __all__ = [
     "ECOS_CLI_INSTANCE",
     "HostError",
@@ -125,7 +127,7 @@ class FmuInterface:
         return [f"p_limited[{k + 1}]" for k in range(self.n_dof)]
 
     def tip_names(self) -> list[str]:
-        return [f"tip[{i + 1}].{axis}" for i in range(self.n_sections) for axis in "xyz"]
+        return tips(self.n_sections)
 
     def observed(self) -> list[str]:
         return self.q_names() + self.p_limited_names() + self.tip_names()

@@ -49,6 +49,7 @@ from xml.sax.saxutils import quoteattr
 
 import numpy as np
 
+from ..names import FORCE, VELOCITY, tip, vector
 from . import hosts
 from .hosts import HostError, InputEvent
 
@@ -56,7 +57,6 @@ __all__ = ["ARM", "PAYLOAD", "SystemRun", "connected_ecos", "connected_libcosim"
            "run_system_ecos_cli", "run_system_libcosim", "system_structure_xml", "write_ssp"]
 
 ARM, PAYLOAD = "arm", "payload"  # instance names in both engines
-AXES = ("x", "y", "z")
 
 
 @dataclass(frozen=True)
@@ -79,10 +79,9 @@ class SystemRun:
 
 def connections(section: int) -> list[tuple[str, str, str, str]]:
     """(source instance, output, sink instance, input) of every connection, for the coupled `section`."""
-    tip = f"tip[{section}]"
-    return ([(ARM, f"{tip}.{a}", PAYLOAD, f"tip.{a}") for a in AXES] +
-            [(ARM, f"{tip}.v{a}", PAYLOAD, f"tip.v{a}") for a in AXES] +
-            [(PAYLOAD, f"F.{a}", ARM, f"{tip}.F{a}") for a in AXES])
+    return ([(ARM, out, PAYLOAD, inp) for out, inp in zip(tip(section), vector("tip"))] +
+            [(ARM, out, PAYLOAD, inp) for out, inp in zip(tip(section, VELOCITY), vector("tip", VELOCITY))] +
+            [(PAYLOAD, out, ARM, inp) for out, inp in zip(vector("F"), tip(section, FORCE))])
 
 
 def _causalities(fmu: str | os.PathLike) -> dict[str, str]:
@@ -122,12 +121,10 @@ class _CheckedSystem:
             raise ValueError("the FMUs cannot be connected:\n  " + "\n  ".join(problems))
         connected = {inp for _, _, dst, inp in links if dst == ARM}
         arm = dataclasses.replace(arm, inputs={k: v for k, v in arm.inputs.items() if k not in connected})
-        tip = f"tip[{section}]"
         dq_names = [f"dq[{k + 1}]" for k in range(arm.n_dof)]
-        observed = ([(ARM, name) for name in arm.q_names() + dq_names + arm.p_limited_names() + arm.tip_names()] +
-                    [(ARM, f"{tip}.v{a}") for a in AXES] +
-                    [(PAYLOAD, f"mass.{a}") for a in AXES] + [(PAYLOAD, f"mass.v{a}") for a in AXES] +
-                    [(PAYLOAD, f"F.{a}") for a in AXES])
+        observed = ([(ARM, name) for name in arm.q_names() + dq_names + arm.p_limited_names() + arm.tip_names()
+                     + tip(section, VELOCITY)] +
+                    [(PAYLOAD, name) for name in vector("mass") + vector("mass", VELOCITY) + vector("F")])
         return cls(arm, section, links, observed)
 
     def changes(self, events: Iterable[InputEvent], step_size: float, n: int) -> dict[int, dict[str, float]]:

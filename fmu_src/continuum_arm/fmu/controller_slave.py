@@ -8,9 +8,8 @@ pressures, in value-reference order, and their start values (written into the sl
 """
 from __future__ import annotations
 
+from ..names import AXES, vector
 from .variables import CONTINUOUS, FIXED, INPUT, OUTPUT, P_MAX_DEFAULT, PARAMETER, Variable
-
-AXES = ("x", "y", "z")
 
 # The parameters, in value-reference order after the outputs (controller_slave.c FREQUENCY ... DYNAMICS):
 # name, unit, description, default.
@@ -30,12 +29,12 @@ PARAMETERS: tuple[tuple[str, str, str, float], ...] = (
 
 def variables(n: int) -> tuple[Variable, ...]:
     """Every variable of the controller of n pressures, in value-reference order."""
-    tip = tuple(Variable(f"tip.{a}", INPUT, CONTINUOUS, "m", f"{a} of the arm's tracked tip in the task frame [m]",
-                         ()) for a in AXES)
+    tip = tuple(Variable(name, INPUT, CONTINUOUS, "m", f"{a} of the arm's tracked tip in the task frame [m]", ())
+                for a, name in zip(AXES, vector("tip")))
     p = tuple(Variable(f"p[{k}]", OUTPUT, CONTINUOUS, "bar", f"pressure command of actuator {k} [bar]", ())
               for k in range(1, n + 1))
-    target = tuple(Variable(f"target.{a}", OUTPUT, CONTINUOUS, "m", f"{a} of the target on the path in the task "
-                            "frame [m]", ()) for a in AXES)
+    target = tuple(Variable(name, OUTPUT, CONTINUOUS, "m", f"{a} of the target on the path in the task frame [m]", ())
+                   for a, name in zip(AXES, vector("target")))
     params = tuple(Variable(name, PARAMETER, FIXED, unit, f"{text} [{unit}]", ())
                    for name, unit, text, _ in PARAMETERS)
     return tip + p + target + params
@@ -50,5 +49,5 @@ def start_values(tip0, settings: dict[str, float] | None = None) -> dict[str, fl
         raise ValueError(f"controller settings {unknown}: not parameters of the controller (expected some of "
                          f"{list(defaults)})")
     values = {**defaults, **{k: float(v) for k, v in (settings or {}).items()}}
-    values.update({f"tip.{a}": float(x) for a, x in zip(AXES, tip0)})
+    values.update({name: float(x) for name, x in zip(vector("tip"), tip0)})
     return values

@@ -17,17 +17,17 @@ from __future__ import annotations
 
 from ..model import payload
 from ..model.payload import PayloadParameters
+from ..names import AXES, POSITION, VELOCITY, vector
 from .variables import CONTINUOUS, FIXED, INPUT, OUTPUT, PARAMETER, Variable
 
-AXES = ("x", "y", "z")
 GRAVITY = ("g[1]", "g[2]", "g[3]")          # the parameters of PayloadParameters.gravity
 
 
 def _vector(prefix: str, causality: str, variability: str, unit: str, text: str, velocity: bool = False):
     """The three task-frame components of one vector: prefix.x (or .vx for a velocity) ..."""
-    return tuple(Variable(f"{prefix}.{'v' if velocity else ''}{axis}", causality, variability, unit,
-                          f"{axis} of {text} in the task frame [{unit}]", ())
-                 for axis in AXES)
+    names = vector(prefix, VELOCITY if velocity else POSITION)
+    return tuple(Variable(name, causality, variability, unit, f"{axis} of {text} in the task frame [{unit}]", ())
+                 for axis, name in zip(AXES, names))
 
 
 # Every variable of the payload FMU, in value-reference order (the builder writes units from it).
@@ -50,8 +50,8 @@ VARIABLES: tuple[Variable, ...] = (
     *_vector("mass0", PARAMETER, FIXED, "m/s", "the mass's start velocity (if mass0_at_rest = 0)", velocity=True),
 )
 _NAMES = [v.name for v in VARIABLES]
-TIP_X, MASS0_X = ([f"{prefix}.{axis}" for axis in AXES] for prefix in ("tip", "mass0"))
-TIP_V, MASS0_V = ([f"{prefix}.v{axis}" for axis in AXES] for prefix in ("tip", "mass0"))
+TIP_X, MASS0_X = (vector(prefix) for prefix in ("tip", "mass0"))
+TIP_V, MASS0_V = (vector(prefix, VELOCITY) for prefix in ("tip", "mass0"))
 
 
 def start_values(params: PayloadParameters, tip0) -> dict[str, float]:

@@ -29,9 +29,9 @@ from dataclasses import dataclass
 from typing import Any
 
 from ..model.parameters import N_ACTUATORS, ArmParameters
+from ..names import AXES, FORCE, VELOCITY, tip
 
 __all__ = [
-    "AXES",
     "INPUT",
     "OUTPUT",
     "PARAMETER",
@@ -46,7 +46,6 @@ __all__ = [
 
 INPUT, OUTPUT, PARAMETER = "input", "output", "parameter"  # FMI causalities used here
 CONTINUOUS, FIXED = "continuous", "fixed"  # FMI variabilities used here
-AXES = ("x", "y", "z")  # components of a section tip in the task frame {O}
 FRAME = tuple((r, c) for r in range(3) for c in range(3))  # entries (row, column) of a tip frame, row-major
 P_MAX_DEFAULT = 9.0     # bar, the start value of p_max: the regulators of Sec. 5.1 deliver 0 - 9 bar
 
@@ -125,8 +124,8 @@ def variables(n_sections: int) -> tuple[Variable, ...]:
         add(Variable(f"p[{k + 1}]", INPUT, CONTINUOUS, "bar",
                      f"gauge pressure command of {_actuator(k)}, through the rate limiter [bar]", ("p", k)))
     for i in range(n_sections):
-        for a, axis in enumerate(AXES):
-            add(Variable(f"tip[{i + 1}].F{axis}", INPUT, CONTINUOUS, "N",
+        for a, (axis, name) in enumerate(zip(AXES, tip(i + 1, FORCE))):
+            add(Variable(name, INPUT, CONTINUOUS, "N",
                          f"{axis} of an external force applied at the tip of section {i + 1}, task frame (e.g. "
                          f"a payload's or a contact's) [N]", ("tip_force", i, a)))
     # Outputs.
@@ -136,13 +135,13 @@ def variables(n_sections: int) -> tuple[Variable, ...]:
         add(Variable(f"dq[{k + 1}]", OUTPUT, CONTINUOUS, "m/s",
                      f"rate of the length change of {_actuator(k)} [m/s]", ("dq", k)))
     for i in range(n_sections):
-        for a, axis in enumerate(AXES):
-            add(Variable(f"tip[{i + 1}].{axis}", OUTPUT, CONTINUOUS, "m",
+        for a, (axis, name) in enumerate(zip(AXES, tip(i + 1))):
+            add(Variable(name, OUTPUT, CONTINUOUS, "m",
                          f"{axis} of the tip of section {i + 1} (after its joint) in the task frame [m]",
                          ("tip", i, a)))
     for i in range(n_sections):
-        for a, axis in enumerate(AXES):
-            add(Variable(f"tip[{i + 1}].v{axis}", OUTPUT, CONTINUOUS, "m/s",
+        for a, (axis, name) in enumerate(zip(AXES, tip(i + 1, VELOCITY))):
+            add(Variable(name, OUTPUT, CONTINUOUS, "m/s",
                          f"{axis} of the velocity of the tip of section {i + 1} in the task frame [m/s]",
                          ("tip_velocity", i, a)))
     for i in range(n_sections):

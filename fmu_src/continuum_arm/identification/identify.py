@@ -43,9 +43,10 @@ import numpy as np
 from scipy import optimize, stats
 
 from ..model.parameters import ArmParameters
+from ..names import AXES
 from ..simulation import batch
 from . import fit_verdict, tunable
-from .stepdata import AXES, StepData, read_step_data
+from .stepdata import StepData, read_step_data
 
 __all__ = ["FitResult", "identify", "plot_fit", "run_identify"]
 

@@ -29,15 +29,16 @@ from pathlib import Path
 
 import numpy as np
 
+from .. import names
 from ..cosim.hosts import held_at
 from ..model.parameters import N_ACTUATORS
 
-__all__ = ["AXES", "StepData", "StepDataError", "read_step_data", "write_step_data"]
+__all__ = ["StepData", "StepDataError", "read_step_data", "write_step_data"]
 
-AXES = "xyz"
+_AXIS = f"([{''.join(names.AXES)}])"
 _INPUT = re.compile(r"^(p|tau)\[([1-9][0-9]*)\]$")
-_TIP = re.compile(r"^tip\[([1-9][0-9]*)\]\.([xyz])$")
-_TIP_FORCE = re.compile(r"^tip\[([1-9][0-9]*)\]\.F([xyz])$")
+_TIP = re.compile(rf"^tip\[([1-9][0-9]*)\]\.{_AXIS}$")
+_TIP_FORCE = re.compile(rf"^tip\[([1-9][0-9]*)\]\.{names.FORCE}{_AXIS}$")
 _Q0 = re.compile(r"^q0\[([1-9][0-9]*)\]$")
 _EXPECTED_COLUMNS = '"time", p[k] (bar), tau[k] (N), tip[i].Fx/.Fy/.Fz (N), tip[i].x/.y/.z (m), q0[k] (m)'
 
@@ -74,7 +75,7 @@ class StepData:
 
     @property
     def tip_names(self) -> list[str]:
-        return [f"tip[{i + 1}].{AXES[a]}" for i, a in self.tip_index]
+        return [names.tip(i + 1)[a] for i, a in self.tip_index]
 
     @property
     def n_measured(self) -> int:
@@ -90,10 +91,10 @@ class StepData:
                 if k >= n_dof:
                     problems.append(f"column {name}[{k + 1}]: the arm has {n_dof} actuators "
                                     f"({name}[1]..{name}[{n_dof}])")
-        for index, prefix in ((self.tip_index, ""), (self.force_index, "F")):
+        for index, kind in ((self.tip_index, names.POSITION), (self.force_index, names.FORCE)):
             for i, a in index:
                 if i >= n_sections:
-                    problems.append(f"column tip[{i + 1}].{prefix}{AXES[a]}: the arm has {n_sections} sections "
+                    problems.append(f"column {names.tip(i + 1, kind)[a]}: the arm has {n_sections} sections "
                                     f"(tip[1]..tip[{n_sections}])")
         if self.q0 is not None and self.q0.size != n_dof:
             problems.append(f"q0: {self.q0.size} values (q0[1]..q0[{self.q0.size}]), expected {n_dof}, one per "
@@ -151,9 +152,9 @@ def read_step_data(path: str | PathLike) -> StepData:
         if (m := _INPUT.match(name)):
             columns[m.group(1)][int(m.group(2)) - 1] = c
         elif (m := _TIP_FORCE.match(name)):
-            columns["F"][(int(m.group(1)) - 1, AXES.index(m.group(2)))] = c
+            columns["F"][(int(m.group(1)) - 1, names.AXES.index(m.group(2)))] = c
         elif (m := _TIP.match(name)):
-            tip_columns[(int(m.group(1)) - 1, AXES.index(m.group(2)))] = c
+            tip_columns[(int(m.group(1)) - 1, names.AXES.index(m.group(2)))] = c
         elif (m := _Q0.match(name)):
             columns["q0"][int(m.group(1)) - 1] = c
         else:
@@ -235,7 +236,7 @@ def write_step_data(path: str | PathLike, t_rows: np.ndarray, p_rows: np.ndarray
     path = Path(path)
     n_sections, n_dof = tips.shape[1], tips.shape[1] * N_ACTUATORS
     header = (["time"] + [f"p[{k + 1}]" for k in range(n_dof)]
-              + [f"tip[{i + 1}].{a}" for i in range(n_sections) for a in AXES]
+              + names.tips(n_sections)
               + ([f"q0[{k + 1}]" for k in range(n_dof)] if q0 is not None else []))
     blank_p, blank_tips = [""] * n_dof, [""] * (3 * n_sections)
     rows = [(float(t), 0, [repr(float(v)) for v in p], blank_tips) for t, p in zip(t_rows, p_rows)]

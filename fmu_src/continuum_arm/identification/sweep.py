@@ -32,10 +32,10 @@ import numpy as np
 
 from ..cosim.hosts import held_at
 from ..model.parameters import ArmParameters
+from ..names import tip
 from ..scenarios.definitions import TIME_EPS, Scenario
 from ..simulation import batch
 from . import tunable
-from .stepdata import AXES
 
 __all__ = ["Variation", "SweepJob", "check_table_path", "parse_variation", "samples", "sweep", "write_table"]
 
@@ -151,8 +151,8 @@ class SweepJob:
         except IntegrationError as err:
             return {**row, "error": str(err)}
         for i in range(n):
-            for a, axis in enumerate(AXES):
-                row[f"tip[{i + 1}].{axis}"] = float(result.tips[-1, i, a])
+            for a, name in enumerate(tip(i + 1)):
+                row[name] = float(result.tips[-1, i, a])
         record = _as_fmu_result(result, n, n_dof)
         summary = analysis.analyse(scenario, record, inputs, arm)
         for k, segment in enumerate(summary["segments"]):
@@ -168,8 +168,8 @@ def _as_fmu_result(result, n: int, n_dof: int) -> np.ndarray:
 
     columns = {"time": result.t}
     for i in range(n):
-        for a, axis in enumerate(AXES):
-            columns[f"tip[{i + 1}].{axis}"] = result.tips[:, i, a]
+        for a, name in enumerate(tip(i + 1)):
+            columns[name] = result.tips[:, i, a]
     for name, values in (("q", result.q), ("dq", result.dq), ("p_limited", result.p_limited)):
         for k in range(n_dof):
             columns[f"{name}[{k + 1}]"] = values[:, k]

@@ -11,6 +11,7 @@ import numpy as np
 from ..cosim.hosts import held_at
 from ..model import statics
 from ..model.parameters import ArmParameters
+from ..names import tip
 from .definitions import TIME_EPS, Scenario
 from .runner import fmu_sections
 
@@ -42,7 +43,7 @@ def columns(result: np.ndarray, fmt: str, count: int) -> np.ndarray:
 
 def tips_of(result: np.ndarray, n_sections: int) -> np.ndarray:
     """(n_t, N, 3) section tips (m) from the tip[i].x/.y/.z outputs."""
-    return np.stack([np.stack([np.asarray(result[f"tip[{i + 1}].{a}"], dtype=float) for a in "xyz"], axis=1)
+    return np.stack([np.stack([np.asarray(result[name], dtype=float) for name in tip(i + 1)], axis=1)
                      for i in range(n_sections)], axis=1)
 
 

@@ -8,6 +8,7 @@ from typing import Iterable
 import numpy as np
 
 from ..model.parameters import N_ACTUATORS
+from ..names import AXES, tip, vector
 from ..plotting import pyplot, section_colors, write_figure
 from .analysis import columns, tips_of
 from .definitions import _INPUT_NAME, TIME_EPS, Scenario
@@ -61,7 +62,7 @@ def plot_tips(scenario: Scenario, result: np.ndarray, inputs: np.ndarray, path: 
     if per_section:
         for i in range(n):
             ax = axes[i]
-            for a, axis in enumerate("xyz"):
+            for a, axis in enumerate(AXES):
                 ax.plot(t, tips[:, i, a], label=f"{axis}", color=("C0", "C1", "C2")[a])
             title = f"section {i + 1}" + (f" ({name[i]})" if i in name else "")
             ax.set_ylabel(f"tip {i + 1} (m)")
@@ -71,7 +72,7 @@ def plot_tips(scenario: Scenario, result: np.ndarray, inputs: np.ndarray, path: 
             ax.grid(alpha=0.3)
     else:
         colors = plt.get_cmap("viridis")(np.linspace(0.0, 0.92, n))
-        for a, axis in enumerate("xyz"):
+        for a, axis in enumerate(AXES):
             ax = axes[a]
             for i in range(n):
                 ax.plot(t, tips[:, i, a], color=colors[i], label=f"tip {i + 1}")
@@ -230,12 +231,14 @@ def plot_coupling(scenario: Scenario, result: np.ndarray, comparison: dict, path
     t = np.asarray(result["time"], dtype=float)
     s = scenario.coupled_section
     mono = comparison["monolithic"]
+    plane = [0, 2]   # the axes of the motion's plane, x and z
+    tip_names, mass_names = tip(s), vector("mass")
     fig, axes = plt.subplots(3, 1, sharex=True, figsize=(8.5, 7.2))
     for ax, label, cosim, reference in (
-            (axes[0], f"tip {s}", [result[f"tip[{s}].{a}"] for a in "xz"], mono.tips[:, s - 1][:, [0, 2]].T),
-            (axes[1], "payload mass", [result[f"mass.{a}"] for a in "xz"], mono.mass[:, [0, 2]].T)):
-        for k, axis in enumerate("xz"):
-            ax.plot(t, cosim[k], color=f"C{k}", label=f"{axis}, two FMUs in libcosim")
+            (axes[0], f"tip {s}", [result[tip_names[a]] for a in plane], mono.tips[:, s - 1][:, plane].T),
+            (axes[1], "payload mass", [result[mass_names[a]] for a in plane], mono.mass[:, plane].T)):
+        for k, a in enumerate(plane):
+            ax.plot(t, cosim[k], color=f"C{k}", label=f"{AXES[a]}, two FMUs in libcosim")
             ax.plot(t, reference[k], color="k", linestyle=(0, (2, 3)), linewidth=1.0,
                     label="one ODE (library)" if k == 0 else None)
         ax.set_ylabel(f"{label} (m)")

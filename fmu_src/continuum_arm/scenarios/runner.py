@@ -16,6 +16,7 @@ import numpy as np
 import continuum_arm
 
 from ..model.parameters import N_ACTUATORS
+from ..names import VELOCITY, tip, vector
 from .definitions import PAYLOAD_FMU, TIME_EPS, Scenario
 
 PACKAGE_DIR = Path(continuum_arm.__file__).resolve().parent
@@ -333,8 +334,13 @@ sys.stdout.flush()
 os._exit(0)
 """
 SYSTEM_FIELDS = ("t", "q", "dq", "p_limited", "tips", "tip_velocity", "mass", "mass_velocity", "force")
-PAYLOAD_COLUMNS = {"tip_velocity": "tip[{section}].v{axis}", "mass": "mass.{axis}",
-                   "mass_velocity": "mass.v{axis}", "force": "F.{axis}"}   # the system's result columns
+
+
+def payload_columns(section: int) -> dict[str, list[str]]:
+    """The system's result columns beside the arm's, per field of its run: the coupled `section`'s tip
+    velocity and the payload's mass position, velocity and force."""
+    return {"tip_velocity": tip(section, VELOCITY), "mass": vector("mass"), "mass_velocity": vector("mass", VELOCITY),
+            "force": vector("F")}
 
 
 def input_events(inputs: np.ndarray) -> list[tuple[float, str, float]]:
@@ -354,11 +360,9 @@ def simulate_system(scenario: Scenario, fmu: Path, stop: float, inputs: np.ndarr
                     progress: bool, output_interval: float) -> np.ndarray:
     """The arm FMU with the scenario's payload FMU in OSP libcosim (`system.run_system_libcosim`) at the
     scenario's coupling step; the result as a structured array, one row every `output_interval`, with the
-    arm's columns (q[k], dq[k], p_limited[k], tip[i].x ..) and the system's (`PAYLOAD_COLUMNS`)."""
+    arm's columns (q[k], dq[k], p_limited[k], tip[i].x ..) and the system's (`payload_columns`)."""
     import tempfile
     from importlib.util import find_spec
-
-    from ..fmu.variables import AXES
 
     if find_spec("libcosimpy") is None:
         raise ValueError(f"scenario {scenario.name!r} runs two FMUs in OSP libcosim, which is not installed: "
@@ -383,10 +387,9 @@ def simulate_system(scenario: Scenario, fmu: Path, stop: float, inputs: np.ndarr
     columns = {"time": run["t"][rows]}
     for key in ("q", "dq", "p_limited"):
         columns.update({f"{key}[{k + 1}]": run[key][rows, k] for k in range(n)})
-    columns.update({f"tip[{i + 1}].{axis}": run["tips"][rows, i, a] for i in range(N) for a, axis in enumerate(AXES)})
-    for key, fmt in PAYLOAD_COLUMNS.items():
-        columns.update({fmt.format(section=scenario.coupled_section, axis=axis): run[key][rows, a]
-                        for a, axis in enumerate(AXES)})
+    columns.update({name: run["tips"][rows, i, a] for i in range(N) for a, name in enumerate(tip(i + 1))})
+    for key, names in payload_columns(scenario.coupled_section).items():
+        columns.update({name: run[key][rows, a] for a, name in enumerate(names)})
     return structured(columns)
 
 

@@ -122,8 +122,8 @@ class _CheckedSystem:
         connected = {inp for _, _, dst, inp in links if dst == ARM}
         arm = dataclasses.replace(arm, inputs={k: v for k, v in arm.inputs.items() if k not in connected})
         dq_names = [f"dq[{k + 1}]" for k in range(arm.n_dof)]
-        observed = ([(ARM, name) for name in arm.q_names() + dq_names + arm.p_limited_names() + arm.tip_names()
-                     + tip(section, VELOCITY)] +
+        arm_names = arm.q_names() + dq_names + arm.p_limited_names() + arm.tip_names() + tip(section, VELOCITY)
+        observed = ([(ARM, name) for name in arm_names] +
                     [(PAYLOAD, name) for name in vector("mass") + vector("mass", VELOCITY) + vector("F")])
         return cls(arm, section, links, observed)
 

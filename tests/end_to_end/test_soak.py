@@ -89,3 +89,81 @@ def test_a_steady_leak_fails(kb_per_cycle):
 
 def test_no_verdict_without_two_samples_after_the_warm_up():
     assert soak.rss_verdict([[0, 80.0], [20, 200.0]], 20, 1.0)[1] == []
+
+
+# ------------------------------------------------------------- what a churn cycle of the pythonfmu FMU keeps
+
+CHURN_KEEPS = """
+import gc, json, os, shutil, sys, tempfile
+from pathlib import Path
+from continuum_arm.tools import soak
+
+fmu_path, cycles = Path(sys.argv[1]), int(sys.argv[2])
+root = Path(tempfile.mkdtemp())
+
+def cycle(fmu, c):
+    inst = soak.Instance(fmu, name=f"churn{c}")
+    inst.setup({})
+    inst.set({soak.CHURN_INPUT: soak.CHURN_PRESSURE})
+    inst.step(0.0, soak.H)
+    return inst.free()
+
+def new_objects(run):
+    # run(); then the objects the garbage collector tracks that were not there before, after a collection
+    gc.collect()
+    before = gc.get_objects()
+    seen = {id(o) for o in before}
+    run()
+    gc.collect()
+    new = []
+    for o in gc.get_objects():
+        if id(o) not in seen and o is not before and o is not seen and o is not new:
+            new.append(o)
+    return new
+
+def loaded_copies(library):
+    # the files (path and inode) of the copies of `library` mapped into this process
+    with open("/proc/self/maps") as f:
+        return len({(words[4], words[5]) for words in (line.split() for line in f)
+                    if len(words) > 5 and Path(words[5]).name == library})
+
+same = soak.Fmu(fmu_path, root / "same")
+for c in range(3):  # warm-up: the first instance imports the FMU's modules and loads its library
+    cycle(same, c)
+new = new_objects(lambda: [cycle(same, c) for c in range(cycles)])
+slave_class = sys.modules["continuum_arm_fmu"].ContinuumArmSlave
+library = sys.modules[slave_class.__module__].read_config(Path(same.folder) / "resources")["library"]
+
+def fresh_folders():  # a new folder for every load, removed after it (as fmpy's simulate_fmu does)
+    for c in range(cycles):
+        fmu = soak.Fmu(fmu_path, root / f"fresh{c}")
+        cycle(fmu, c)
+        shutil.rmtree(fmu.folder)
+
+fresh_folders()
+print("RESULT", json.dumps({
+    "kept": sorted({type(o).__name__ for o in new}),
+    "mro_lists": sum(1 for o in new if type(o) is list and o == list(slave_class.__mro__)),
+    "slave_classes": sum(1 for o in gc.get_objects() if isinstance(o, type) and o.__name__ == "ContinuumArmSlave"),
+    "library_copies": loaded_copies(library), "log": same.log}), flush=True)
+os._exit(0)
+"""
+
+
+def test_a_churn_cycle_of_the_pythonfmu_fmu_keeps_only_pythonfmus_list_and_loads_its_library_once(
+        pythonfmu_fmu, tmp_path):
+    """The churn's memory, in objects: over 10 cycles after a warm-up, the only Python objects left are
+    pythonfmu 0.7.0's own leak, one list of the slave class's MRO per fmi2Instantiate (builder.ENTRY_SOURCE;
+    before the entry module became two imports, each instantiation also kept a new slave class, its 23
+    functions and their code: ~35 kB); one slave class lives. Ten loads, each from a new folder removed
+    after it, map no second copy of the slave library (fmu/slave.py `slave_library`; before: one more a
+    load, ~220 kB)."""
+    cycles = 10
+    run = subprocess.run([sys.executable, "-c", CHURN_KEEPS, str(pythonfmu_fmu), str(cycles)], cwd=tmp_path,
+                         capture_output=True, text=True, timeout=TIMEOUT)
+    assert run.returncode == 0, run.stdout + run.stderr[-4000:]
+    found = json.loads(next(x for x in run.stdout.splitlines() if x.startswith("RESULT "))[len("RESULT "):])
+    assert found["log"] == [], found
+    assert found["kept"] == ["list"] and found["mro_lists"] == cycles, found
+    assert found["slave_classes"] == 1, found
+    assert found["library_copies"] == 1, found

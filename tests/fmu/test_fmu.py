@@ -122,16 +122,20 @@ def test_model_description_validates_with_units_and_start_values(arm_fmu):
 
 
 def test_the_pythonfmu_fmu_ships_the_c_slave_and_no_package(pythonfmu_fmu):
-    """Its resources: the entry module (fmu/slave.py as it is), the model file of the C slave (that of the
-    standalone FMU), the compiled slave library with SUNDIALS beside it, the configuration; no copy of
-    continuum_arm, no modal table, a requirements.txt that requires nothing (for `pythonfmu deploy`)."""
+    """Its resources: the slave module (fmu/slave.py as it is) and the entry module that imports its class,
+    the model file of the C slave (that of the standalone FMU), the compiled slave library with SUNDIALS
+    beside it, the configuration; no copy of continuum_arm, no modal table, a requirements.txt that
+    requires nothing (for `pythonfmu deploy`)."""
     with zipfile.ZipFile(pythonfmu_fmu) as z:
         names = z.namelist()
         entry = z.read("resources/continuum_arm_fmu.py").decode()
+        slave_module = z.read("resources/continuum_arm_fmu_slave.py").decode()
+        module_name = z.read("resources/slavemodule.txt").decode()
         model = z.read(f"resources/{standalone.MODEL_FILE}")
         config = json.loads(z.read(f"resources/{slave.CONFIG_NAME}"))
         requirements = z.read("resources/requirements.txt").decode()
-    assert entry == Path(slave.__file__).read_text(encoding="utf-8")
+    assert slave_module == Path(slave.__file__).read_text(encoding="utf-8")
+    assert module_name == "continuum_arm_fmu" and "from continuum_arm_fmu_slave import ContinuumArmSlave\n" in entry
     assert model == standalone.model_file(ArmParameters.prototype())
     libraries = {n.split("/")[-1] for n in names if n.startswith(f"resources/{slave.PLATFORM}/")}
     assert standalone.ARM_SLAVE.library in libraries
@@ -157,18 +161,27 @@ def test_markdown_table_lists_every_variable():
     assert "| `p[9]` | input | 0 | bar |" in text
 
 
-def test_the_pythonfmu_fmus_entry_module_imports_the_standard_library_and_pythonfmu_only(pythonfmu_fmu):
-    """What the FMU runs in a Python host needs nothing a host might lack: no numpy, scipy or continuum_arm."""
+def test_the_pythonfmu_fmus_python_imports_the_standard_library_and_pythonfmu_only(pythonfmu_fmu):
+    """What the FMU runs in a Python host needs nothing a host might lack: no numpy, scipy or continuum_arm.
+    Its entry module imports the slave module beside it and defines no class or function of its own
+    (pythonfmu 0.7.0 executes it again at every instantiation: builder.ENTRY_SOURCE)."""
     with zipfile.ZipFile(pythonfmu_fmu) as z:
-        tree = ast.parse(z.read("resources/continuum_arm_fmu.py").decode())
-    imported = set()
-    for node in ast.walk(tree):
-        if isinstance(node, ast.Import):
-            imported.update(alias.name.split(".")[0] for alias in node.names)
-        elif isinstance(node, ast.ImportFrom):
-            assert node.level == 0, ast.dump(node)
-            imported.add(node.module.split(".")[0])
-    assert imported and imported - set(sys.stdlib_module_names) == {"pythonfmu"}, imported
+        trees = {name: ast.parse(z.read(f"resources/{name}.py").decode())
+                 for name in ("continuum_arm_fmu", "continuum_arm_fmu_slave")}
+    imported = {}
+    for name, tree in trees.items():
+        imported[name] = set()
+        for node in ast.walk(tree):
+            if isinstance(node, ast.Import):
+                imported[name].update(alias.name.split(".")[0] for alias in node.names)
+            elif isinstance(node, ast.ImportFrom):
+                assert node.level == 0, ast.dump(node)
+                imported[name].add(node.module.split(".")[0])
+    stdlib = set(sys.stdlib_module_names)
+    assert imported["continuum_arm_fmu_slave"] - stdlib == {"pythonfmu"}, imported
+    assert imported["continuum_arm_fmu"] - stdlib == {"continuum_arm_fmu_slave"}, imported
+    assert not [node for node in ast.walk(trees["continuum_arm_fmu"])
+                if isinstance(node, (ast.ClassDef, ast.FunctionDef, ast.Lambda))]
 
 
 HOST_KEEPS_ITS_PACKAGE = """

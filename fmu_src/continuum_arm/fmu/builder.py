@@ -7,7 +7,8 @@ does the rest for both:
 
 1. describes the Python the FMU is for (`python`, default: the one running this; `describe_python`):
    its executable, version, standard library and shared libpython, recorded in resources/python_env.txt,
-2. stages, in a temporary folder, the slave's entry module (`fmu/slave.py` itself), the JSON
+2. stages, in a temporary folder, the slave module (`fmu/slave.py` itself), the entry module that
+   imports the slave class from it (`ENTRY_SOURCE`), the JSON
    configuration (which C slave, model identifier, variables), the model file of its C
    slave (the arm's resources/continuum_arm_model.bin, `standalone.model_file`, its modal tables derived
    with sympy if missing; the payload's resources/continuum_arm_payload.bin, `standalone.payload_model_file`)
@@ -53,11 +54,38 @@ from .standalone import (ARM_SLAVE, CONTROLLER_SLAVE, PAYLOAD_SLAVE, CSlave, bun
 DEFAULT_MODEL_IDENTIFIER = "ContinuumArm"
 PAYLOAD_MODEL_IDENTIFIER = "Payload"
 CONTROLLER_MODEL_IDENTIFIER = "TrackingController"
-# resources/<entry module>.py, named in resources/slavemodule.txt. pythonfmu imports it by this name once
-# per process, so each kind of FMU needs its own: an arm and a payload loaded in one host.
+# resources/<entry module>.py, named in resources/slavemodule.txt, and resources/<entry module>_slave.py, the
+# slave module (fmu/slave.py as it is). pythonfmu imports the entry module by this name once per process, so
+# each kind of FMU needs its own names: an arm and a payload loaded in one host.
 ENTRY_MODULE = "continuum_arm_fmu"
 PAYLOAD_ENTRY_MODULE = "continuum_arm_payload_fmu"
 CONTROLLER_ENTRY_MODULE = "continuum_arm_controller_fmu"
+SLAVE_MODULE_SUFFIX = "_slave"
+# The entry module's text. pythonfmu 0.7.0's fmi2Instantiate (findClass, in its PySlaveInstance.cpp) executes
+# the entry module's file again, in the module's dict with a new dict of locals, and never releases the list
+# it makes of the __mro__ of each class bound in those locals: each list keeps its classes alive. Were the
+# entry module fmu/slave.py, each instantiation would define the slave class anew, with its functions and
+# their code, and keep it, and lists for the ten classes the file binds (~33 kB an instantiation: the churn
+# of `continuum-arm soak` grew by 35 MB per 1000 cycles). So the entry module binds one class, the slave
+# module's, imported once per process; pythonfmu then keeps one list of its four classes an instantiation
+# (tools/soak.py's docstring has the figures).
+ENTRY_SOURCE = '''\
+"""The entry module of this FMU, which pythonfmu 0.7.0 imports once and executes again at every
+fmi2Instantiate: it binds the slave class of {slave_module}.py, imported once per process, and defines
+nothing (written by continuum_arm.fmu.builder, whose ENTRY_SOURCE says why)."""
+import ctypes
+import sys
+
+from {slave_module} import {slave_class}
+
+# pythonfmu executes this file again in the module's dict, then calls Py_DECREF on that dict, a borrowed
+# reference: one reference too few per instantiation, and the module's dict would be freed under the next
+# instance. Take one reference per execution.
+ctypes.pythonapi.Py_IncRef(ctypes.py_object(globals()))
+# pythonfmu inserts the resources folder at the front of sys.path at every instantiation; keep one entry
+# of each (a host that loads the FMU 100 times would otherwise have 100).
+sys.path[:] = list(dict.fromkeys(sys.path))
+'''
 MODEL_DESCRIPTION = "modelDescription.xml"
 LOADER_SOURCE = Path(__file__).with_name("loader.c")
 PYTHONFMU_BINARY = "libpythonfmu-export.so"  # pythonfmu's Linux binary in the FMU, beside the loader
@@ -78,12 +106,25 @@ class Recipe:
     variables: Sequence[fmu_vars.Variable]  # the interface, in value-reference order (units, outputs)
     trial_input: tuple[str, float]  # an input the trial step sets before its one step
     model: bytes                    # the C slave's model file (resources/<c_slave.model_file>)
-    slave_class: str = "ContinuumArmSlave"   # the pythonfmu slave, in the entry module (fmu/slave.py)
+    slave_class: str = "ContinuumArmSlave"   # the pythonfmu slave, in the slave module (fmu/slave.py)
     config_name: str = slave.CONFIG_NAME
 
-    def entry_source(self) -> str:
-        """The entry module's text: fmu/slave.py as it is."""
-        return Path(slave.__file__).read_text(encoding="utf-8")
+    @property
+    def slave_module(self) -> str:
+        """The name of the slave module, resources/<slave_module>.py (fmu/slave.py as it is)."""
+        return self.entry_module + SLAVE_MODULE_SUFFIX
+
+    def sources(self) -> dict[str, str]:
+        """file name in the resources -> text, of the entry module (`ENTRY_SOURCE`) and the slave module."""
+        return {f"{self.entry_module}.py": ENTRY_SOURCE.format(slave_module=self.slave_module,
+                                                               slave_class=self.slave_class),
+                f"{self.slave_module}.py": Path(slave.__file__).read_text(encoding="utf-8")}
+
+    def forget_modules(self) -> None:
+        """Drop the entry and slave modules imported from a staging folder (pythonfmu's builder imports
+        them by name), so that an FMU loaded later in this process imports its own."""
+        for name in (self.entry_module, self.slave_module):
+            sys.modules.pop(name, None)
 
 
 def build_fmu(output: Path, params: ArmParameters, order: int = 11, python: str | os.PathLike | None = None) -> Path:
@@ -163,7 +204,7 @@ def _build(output: Path, recipe: Recipe, python: str | os.PathLike | None = None
         (stage / PYTHON_ENV).write_text(python_env_text(target), encoding="utf-8")
         (stage / "requirements.txt").write_text(requirements_text(recipe), encoding="utf-8")
         files = [stage / recipe.config_name, stage / PYTHON_ENV, stage / "requirements.txt",
-                 stage / recipe.c_slave.model_file, stage / slave.PLATFORM]
+                 stage / recipe.c_slave.model_file, stage / slave.PLATFORM, stage / f"{recipe.slave_module}.py"]
         script = stage / f"{recipe.entry_module}.py"
         loader = _compile_loader(Path(tmp) / "loader.so") if _builds_linux_loader() else None
         _trial_step(stage, target, Path(tmp) / "trial_path", recipe)
@@ -175,7 +216,7 @@ def _build(output: Path, recipe: Recipe, python: str | os.PathLike | None = None
         finally:
             # FmuBuilder puts the staging folder on sys.path and imports the entry module by name.
             sys.path[:] = saved_path
-            sys.modules.pop(recipe.entry_module, None)
+            recipe.forget_modules()
         licenses = license_entries() if recipe.c_slave.sundials else []
         _postprocess(Path(built), output, model_description(stage, recipe), loader, licenses)
     return output
@@ -190,7 +231,7 @@ def requirements_text(recipe: Recipe) -> str:
 
 def stage_slave(recipe: Recipe, stage: Path) -> Path:
     """Stage in the new folder `stage` (the FMU's resources to be) what the slave of `recipe` reads: the
-    JSON configuration, the entry module, the model file, and the slave library with the SUNDIALS
+    JSON configuration, the entry and slave modules, the model file, and the slave library with the SUNDIALS
     libraries it needs (in slave.PLATFORM/). Returns `stage`."""
     stage.mkdir(parents=True)
     (stage / recipe.c_slave.model_file).write_bytes(recipe.model)
@@ -201,7 +242,8 @@ def stage_slave(recipe: Recipe, stage: Path) -> Path:
         shutil.copy2(path, binaries / path.name)
     config = stage / recipe.config_name
     config.write_text(json.dumps(recipe.config, indent=1, allow_nan=False) + "\n", encoding="utf-8")
-    (stage / f"{recipe.entry_module}.py").write_text(recipe.entry_source(), encoding="utf-8")
+    for name, text in recipe.sources().items():
+        (stage / name).write_text(text, encoding="utf-8")
     return stage
 
 
@@ -223,7 +265,7 @@ def model_description(stage: Path, recipe: Recipe) -> ET.Element:
         _, root = get_model_description(stage / f"{recipe.entry_module}.py", recipe.entry_module, recipe.slave_class)
     finally:
         sys.path[:] = saved_path
-        sys.modules.pop(recipe.entry_module, None)
+        recipe.forget_modules()
     for option, value in CAPABILITIES.items():
         root.find("CoSimulation").set(option, str(value).lower())
     table = recipe.variables

@@ -6,10 +6,12 @@ step, the outputs and the FMU state are all the C slave's; its log lines reach t
 pythonfmu's `log` with their status. One class, `ContinuumArmSlave`, serves both: the configuration
 names the C slave.
 
-This file is each FMU's entry module: the builder copies it, as it is, to resources/continuum_arm_fmu.py
-(the arm's) or resources/continuum_arm_payload_fmu.py (the payload's). So it imports the standard
-library, ctypes and pythonfmu only, never `continuum_arm`: the FMUs ship no copy of the package, need
-no numpy or scipy, and a Python host that runs them keeps importing its own installed `continuum_arm`.
+This file is each FMU's slave module: the builder copies it, as it is, to
+resources/continuum_arm_fmu_slave.py (the arm's) or resources/continuum_arm_payload_fmu_slave.py (the
+payload's), beside the entry module that pythonfmu runs (resources/continuum_arm_fmu.py, ...; builder.py
+`ENTRY_SOURCE`), which imports `ContinuumArmSlave` from it. So it imports the standard library, ctypes
+and pythonfmu only, never `continuum_arm`: the FMUs ship no copy of the package, need no numpy or
+scipy, and a Python host that runs them keeps importing its own installed `continuum_arm`.
 What a slave loads:
 
 - resources/linux64/<library>: its C slave compiled at build time (fmu/standalone.py `slave_library`;
@@ -22,28 +24,22 @@ What a slave loads:
   model identifier, description and default experiment, and the variables' causality, variability and
   description, registered only when pythonfmu writes the modelDescription at build time (`to_xml`).
 
-pythonfmu 0.7.0 imports this module once per process by name (FMUs of different arms in one process
-share it) and calls fmi2Reset by making a new slave object; each instance finds its library and model
-file through the resources folder pythonfmu hands to ``__init__``, never through this module's file.
+pythonfmu 0.7.0 imports the entry module once per process by name and executes it again at every
+fmi2Instantiate; this module is imported once per process, by the entry module's first import (FMUs of
+different arms in one process share it). pythonfmu calls fmi2Reset by making a new slave object; each
+instance finds its library and model file through the resources folder pythonfmu hands to
+``__init__``, never through this module's file.
 """
 from __future__ import annotations
 
 import ctypes
+import hashlib
 import json
-import sys
 from pathlib import Path
 from types import SimpleNamespace
 
 from pythonfmu import DefaultExperiment, Fmi2Causality, Fmi2Slave, Fmi2Variability, Real
 from pythonfmu.enums import Fmi2Status
-
-# pythonfmu 0.7.0 instantiates by importing this module and executing this file again in the module's
-# dict, then calls Py_DECREF on that dict, a borrowed reference: one reference too few per instantiation,
-# and the module's dict would be freed under the next instance. Take one reference per execution.
-ctypes.pythonapi.Py_IncRef(ctypes.py_object(globals()))
-# pythonfmu 0.7.0 inserts the resources folder at the front of sys.path at every instantiation; keep
-# one entry of each (a host that loads the FMU 100 times would otherwise have 100).
-sys.path[:] = list(dict.fromkeys(sys.path))
 
 PLATFORM = "linux64"
 CONFIG_NAME = "continuum_arm_fmu.json"   # in resources/, written by the builder
@@ -67,23 +63,28 @@ _SIGNATURES = {   # name: (restype, argtypes) of the C slave's functions called 
     "get_state": (ctypes.c_int, [ctypes.c_void_p, ctypes.c_char_p, ctypes.c_size_t]),
     "set_state": (ctypes.c_int, [ctypes.c_void_p, ctypes.c_char_p, ctypes.c_size_t]),
 }
-_LIBRARIES: dict[str, SimpleNamespace] = {}   # path -> the loaded slave library's functions, once per process
+_LIBRARIES: dict[tuple[str, str], SimpleNamespace] = {}   # (SHA-256 of a slave library, prefix) -> its functions
 _CACHED_REFS = 64                         # value-reference arrays kept per instance (hosts reuse a few lists)
 
 
 def slave_library(resources: str | Path, library: str, prefix: str) -> SimpleNamespace:
     """The functions <prefix>_<name> of the compiled slave resources/linux64/<library> of the FMU whose
-    resources folder is `resources`, as attributes <name>, their signatures declared."""
-    path = str(Path(resources).resolve() / PLATFORM / library)
-    functions = _LIBRARIES.get(path)
+    resources folder is `resources`, as attributes <name>, their signatures declared.
+
+    Loaded once per process for each content of the file, wherever it lies: a host that unpacks the FMU
+    into a new folder for every run (fmpy's `simulate_fmu`) gets the copy loaded first (its folder may be
+    gone: the mapping stays), not one more copy a run, which ctypes never unloads (about 220 kB each)."""
+    path = Path(resources).resolve() / PLATFORM / library
+    key = (hashlib.sha256(path.read_bytes()).hexdigest(), prefix)
+    functions = _LIBRARIES.get(key)
     if functions is None:
-        lib = ctypes.CDLL(path)
+        lib = ctypes.CDLL(str(path))
         functions = SimpleNamespace()
         for name, (restype, argtypes) in _SIGNATURES.items():
             function = getattr(lib, f"{prefix}_{name}")
             function.restype, function.argtypes = restype, argtypes
             setattr(functions, name, function)
-        _LIBRARIES[path] = functions
+        _LIBRARIES[key] = functions
     return functions
 
 

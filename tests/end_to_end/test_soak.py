@@ -3,7 +3,8 @@ is tested in the suite.
 
 The full run (an hour of simulated time, 1000 churn cycles: about 2.5 min) is `make soak`; its figures
 are in docs/reliability.md. Here: 60 s simulated (4 cycles of planar_bending and its rest) and 20 churn cycles,
-a refused doStep failing the run, and the verdict on the resident memory on made-up samples.
+a refused doStep failing the run, the verdict on the resident memory on made-up samples, and what churn
+cycles of the pythonfmu FMU leave behind, counted in objects and in loaded copies of its library.
 """
 from __future__ import annotations
 

@@ -3,7 +3,7 @@
 - `variables`: the table of every FMU variable of the arm, the single source of truth for its interface;
   `payload_slave`: the payload FMU's.
 - `slave`: the pythonfmu slave of both FMUs, `ContinuumArmSlave`, over their C slaves (imports pythonfmu
-  and ctypes only: it is the FMUs' entry module).
+  and ctypes only: it is the FMUs' slave module, which their entry module imports).
 - `standalone`: `build_standalone_fmu`, `build_payload_standalone_fmu`, the model files of the C slaves,
   the compiled libraries.
 - `builder`: `build_fmu(output, params, order)`, `build_payload_fmu` (imports pythonfmu's builder);

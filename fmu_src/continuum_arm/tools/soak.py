@@ -23,16 +23,25 @@ Too long for the test suite (tests/end_to_end/test_soak.py runs it tiny). Two pa
 
 Exit status 0 if everything held and the resident memory grew by at most RSS_BOUND_MB after the
 warm-up (WARMUP cycles), both from the warm-up sample to the last and as the least-squares slope per
-1000 cycles; 1 otherwise, with what failed. What the memory does (measured, fmpy and the C host of
-tests/hosts/test_native_hosts.py alike): the first ~100 cycles add ~0.1 MB each (the allocator's arenas,
-Python's caches; the C host's "0.1 MB a cycle" is this warm-up, over its first 100 cycles), then it
-grows by ~1 kB a cycle, steadily (1 MB per 1000 cycles, also over 5000), with +-1 MB of noise. That 1 kB
-is pythonfmu 0.7.0's: each fmi2Instantiate leaves one list of the slave class's MRO
-[ContinuumArmSlave, Fmi2Slave, ABC, object] that nothing refers to (its findClass does not release
-the list it makes of the class's __mro__), and 12 allocated blocks in all. The bound, 10 MB per
-1000 cycles (10 kB a cycle), is 10 times that, and 58 times below what one instance left behind a
-cycle costs (0.58 MB, measured with instances never freed): a leak of ours of a tenth of an instance
-fails it.
+1000 cycles; 1 otherwise, with what failed.
+
+What the memory does (measured with `continuum-arm soak --hours 0.01 --cycles 1000 --fmu F`, the
+prototype's FMUs): the first 100 cycles add 2.6 MB (the pythonfmu FMU; the standalone's 1.2 MB: the
+allocator's arenas, Python's caches), then the pythonfmu FMU grows by 2.8 MB per 1000 cycles, the
+standalone FMU by 2.1 MB, with +-1 MB of noise. Of the pythonfmu FMU's, 0.84 kB a cycle (12 allocated
+blocks) is pythonfmu 0.7.0's own, which the FMU cannot release: each fmi2Instantiate (findClass and
+the PySlaveInstance constructor, in its PySlaveInstance.cpp) keeps the list it makes of the slave
+class's __mro__ [ContinuumArmSlave, Fmi2Slave, ABC, object], the repr of each of the four and its
+UTF-8 bytes, the bytes of the class's name and the string of the resources folder it inserts into
+sys.path. The rest, as with the standalone FMU, is not memory in use: glibc's heap in use grows by
+0.04 kB a cycle and Python's allocated blocks by pythonfmu's 12 alone (mallinfo2,
+sys.getallocatedblocks). Until the FMU's entry module became two imports (fmu/builder.py
+`ENTRY_SOURCE`), pythonfmu's list also kept a new slave class a cycle, with its functions and their
+code: 35 MB per 1000 cycles. The bound, 10 MB per 1000 cycles (10 kB a cycle), is 12 times
+pythonfmu's part, and 58 times below what one instance left behind a cycle costs (0.58 MB, measured
+with instances never freed): a leak of ours of a tenth of an instance fails it. The churn unpacks the
+FMU once; a host that unpacks it into a new folder for each load (fmpy's `simulate_fmu`) loads its
+slave library once all the same (fmu/slave.py `slave_library`).
 """
 from __future__ import annotations
 

@@ -65,7 +65,7 @@ SLAVE_MODULE_SUFFIX = "_slave"
 # the entry module's file again, in the module's dict with a new dict of locals, and never releases the list
 # it makes of the __mro__ of each class bound in those locals: each list keeps its classes alive. Were the
 # entry module fmu/slave.py, each instantiation would define the slave class anew, with its functions and
-# their code, and keep it, and lists for the ten classes the file binds (~33 kB an instantiation: the churn
+# their code, and keep it, and lists for the twelve classes the file binds (~33 kB an instantiation: the churn
 # of `continuum-arm soak` grew by 35 MB per 1000 cycles). So the entry module binds one class, the slave
 # module's, imported once per process; pythonfmu then keeps one list of its four classes an instantiation
 # (tools/soak.py's docstring has the figures).

@@ -13,7 +13,6 @@ from continuum_arm import names
 
 PACKAGE_DIR = Path(continuum_arm.__file__).resolve().parent
 HOME = PACKAGE_DIR / "names.py"
-NOT_YET = {PACKAGE_DIR / "tools" / "soak.py"}   # still spells "xyz"; to import continuum_arm.names instead
 
 
 def own_axes(path: Path) -> list[str]:
@@ -34,11 +33,9 @@ def own_axes(path: Path) -> list[str]:
 
 def test_no_module_but_names_defines_the_axes():
     found = {str(path.relative_to(PACKAGE_DIR)): own_axes(path) for path in sorted(PACKAGE_DIR.rglob("*.py"))
-             if path != HOME and path not in NOT_YET}
+             if path != HOME}
     found = {path: lines for path, lines in found.items() if lines}
     assert not found, "define the axes in continuum_arm/names.py only, import them from there: " + str(found)
-    fixed = [str(path.relative_to(PACKAGE_DIR)) for path in NOT_YET if not own_axes(path)]
-    assert not fixed, f"{fixed} no longer define the axes: take them out of NOT_YET"
 
 
 def test_the_scan_finds_each_way_of_spelling_the_axes(tmp_path):

@@ -58,6 +58,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ..names import tips
+
 H = 1.0 / 30.0             # s, communication step (the paper's 30 Hz)
 SCENARIO = "planar_bending"
 REST = 3.0                 # s, every pressure 0 after the scenario's 12 s, before the next cycle
@@ -239,7 +241,7 @@ def soak(fmu: Fmu, hours: float, figures: Figures, start_values: dict[str, float
     dof = 3 * n
     names = ([f"q[{k + 1}]" for k in range(dof)] + [f"dq[{k + 1}]" for k in range(dof)]
              + [f"p_limited[{k + 1}]" for k in range(dof)]
-             + [f"tip[{i + 1}].{a}" for i in range(n) for a in "xyz"])
+             + tips(n))
     vrs = fmu.vrs(names)
     values = {**fmu.start, **start_values}
     lmin = np.array([values[f"section[{k // 3 + 1}].lmin"] for k in range(dof)])

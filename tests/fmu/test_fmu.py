@@ -334,6 +334,25 @@ def test_the_velocity_outputs_are_the_time_derivative_of_the_positions(standalon
     assert errors[1] / errors[0] > 3.0                      # second order: 4 at h -> 0 (measured 3.8)
 
 
+def test_tips_read_alone_are_those_read_with_their_velocities(arm_fmu, instances):
+    """A host that reads only the tip positions gets them from a pass that carries no derivatives; read
+    with the velocities and frames (one full pass), or the velocities after the positions, they are the
+    same to the bit, and so is every other output."""
+    names = _tip_names(3) + _port_names(3, "v") + _port_names(3, "R")
+    inputs = {"p[9]": 6.0, "p[2]": 3.0} | dict(zip(_port_names(3, "F"), TIP_FORCES.ravel()))
+    alone, together = instances(arm_fmu), instances(arm_fmu)
+    for inst in (alone, together):
+        inst.set(inputs)
+    for _ in range(12):
+        assert alone.step(0.01) == FMI2_OK and together.step(0.01) == FMI2_OK
+        everything = together.get(names)
+        positions = alone.get(_tip_names(3))
+        assert np.array_equal(positions, everything[:9])
+        assert np.array_equal(alone.get(names[9:]), everything[9:])   # velocities after the positions
+        assert np.array_equal(alone.all_outputs(), together.all_outputs())
+    assert np.abs(everything[9:18]).max() > 1e-3                       # m/s: the tips move
+
+
 def test_the_tip_ports_are_in_the_variable_table_with_units(arm_fmu):
     md = read_model_description(str(arm_fmu))
     by_name = {v.name: v for v in md.modelVariables}

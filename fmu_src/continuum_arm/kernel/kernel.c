@@ -629,10 +629,12 @@ static void section_terms(ca_model *M, const tables_t *tp, int i, const double *
 
 /* Algorithm 1 in w-coordinates: with dynamics M->Mw, M->Gw, and with coriolis (which needs dynamics) M->Md,
  * M->grad (for C dw, velocity M->dw); with F (N x 3) the generalized force of the tip forces in M->Fw; the
- * tip outputs asked for in out (without dynamics, only the frame chain is carried: the tips alone). */
+ * tip outputs asked for in out. Without dynamics only the frame chain's rows are evaluated, and without
+ * dynamics, F, J and v only the frames themselves are carried, not their derivatives: the tips alone. */
 HOT static void recursion(ca_model *M, int dynamics, int coriolis, const double *F, const tip_outputs *out)
 {
     const int N = M->N, n = M->n;
+    const int derivatives = dynamics || F || out->J || out->v;
     memset(M->Mw, 0, sizeof(double) * (size_t)n * n);
     memset(M->Gw, 0, sizeof(double) * n);
     memset(M->Md, 0, sizeof(double) * n);
@@ -665,7 +667,7 @@ HOT static void recursion(ca_model *M, int dynamics, int coriolis, const double 
         mm(tp->Rt, RJ, E);
         mv(tp->Rt, pJ, e0);
         axpy(1.0, tp->pt, e0, 3);
-        for (int k = 0; k < 3; k++) {
+        for (int k = 0; k < 3 && derivatives; k++) {
             mm(tp->Rtk[k], RJ, Ek[k]);
             mv(tp->Rtk[k], pJ, ek[k]);
             axpy(1.0, tp->ptk[k], ek[k], 3);
@@ -685,7 +687,7 @@ HOT static void recursion(ca_model *M, int dynamics, int coriolis, const double 
             }
         }
         double *a2 = M->a2, *A2 = M->A2, *ad2 = M->ad2, *Ad2 = M->Ad2, Adt[9] = {0}, v3[3];
-        for (int j = 0; j < P; j++) {
+        for (int j = 0; j < P && derivatives; j++) {
             const double *Aj = A + 9 * j;
             mv(Aj, e0, a2 + 3 * j);
             axpy(1.0, a + 3 * j, a2 + 3 * j, 3);
@@ -700,7 +702,7 @@ HOT static void recursion(ca_model *M, int dynamics, int coriolis, const double 
             mm(Aj, Ed, m33);
             axpy(1.0, m33, Ad2 + 9 * j, 9);
         }
-        for (int k = 0; k < 3; k++) {
+        for (int k = 0; k < 3 && derivatives; k++) {
             mv(Th, ek[k], a2 + 3 * (P + k));
             mm(Th, Ek[k], A2 + 9 * (P + k));
             if (!coriolis) continue;

@@ -582,7 +582,7 @@ static void tip_terms(ca_model *M, int i, const double *Th, const double *Psi, c
 
 /* Section i's share of M->Mw and M->Gw (Eq. 39-51, 55), of *Pg (Eq. 25) and with coriolis of C dw, from its
  * tables tp and the base frame (Th, Psi) and its derivatives (M->a, M->A) carried up to it. */
-static void section_terms(ca_model *M, const tables_t *tp, int i, const double *Th, const double *Psi, double *Pg,
+HOT static void section_terms(ca_model *M, const tables_t *tp, int i, const double *Th, const double *Psi, double *Pg,
                           int coriolis)
 {
     const int n = M->n, P = 3 * i;

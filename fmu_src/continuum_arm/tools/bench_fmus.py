@@ -5,7 +5,8 @@ Measured in one run, on the planar_bending inputs (Sec. 5.4, 12 s; 1 s with --qu
 - the standalone FMU (C only), the pythonfmu FMU of this checkout and the pythonfmu FMU of the baseline
   commit (REV, default BASELINE: main before the C slave), each built here;
 - in OSP libcosim and in fmpy (each run in a fresh Python, so that the FMUs' slave modules never meet),
-  as times real time, at communication steps STEPS;
+  as times real time, at communication steps STEPS, and in libcosim at 1 ms with the process pinned to
+  one CPU;
 - in a C host (bench_host.c, compiled here with the kernel, the CVODE driver and the C slave), best of
   REPEATS runs: the time from dlopen to the end of the first doStep, the resident memory with one
   instance, and the time of a doStep beside the time of the integration it runs (the same CVODE solver
@@ -47,9 +48,12 @@ TIMEOUT = 1800                              # s, for one measurement in a subpro
 REPEATS = 3                                 # runs of each C host measurement, the best kept
 CALLGRIND_TIME = 0.5                        # s of the scenario counted by callgrind (it runs ~50x slower)
 
-# A measurement in a fresh Python: argv = host, FMU, step, stop; prints the wall time of the run.
+# A measurement in a fresh Python: argv = host ("fmpy", "libcosim" or "libcosim pinned": the process, and so
+# libcosim's worker thread, kept on one CPU), FMU, step, stop; prints the wall time of the run.
 RUN_SOURCE = """
-import sys, time
+import os, sys, time
+if sys.argv[1] == "libcosim pinned":
+    os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})
 from continuum_arm.cosim import hosts
 from continuum_arm.scenarios import definitions
 host, fmu, h, stop = sys.argv[1], sys.argv[2], float(sys.argv[3]), float(sys.argv[4])
@@ -251,6 +255,7 @@ def measure(fmus: dict[str, Path], payload: Path, stop: float, folder: Path) -> 
         unpacked = (folder / "standalone" if kind == "standalone"
                     else unpack(fmu, folder / kind.replace(" ", "_"))).resolve()
         out[kind] = {"libcosim": {h: in_fresh_python("libcosim", fmu, h, stop) for h in STEPS},
+                     "libcosim pinned": in_fresh_python("libcosim pinned", fmu, 1e-3, stop),
                      "fmpy": in_fresh_python("fmpy", fmu, FMPY_STEP, stop),
                      "alone": c_host(host, "fmu", unpacked, "ContinuumArm", repr(1.0 / 30.0), repr(stop), events),
                      "pair": {h: c_host(host, "pair", unpacked, "ContinuumArm", model_file, repr(h), repr(stop), events)
@@ -275,6 +280,9 @@ def report(figures: dict, stop: float) -> None:
               f"{alone['load_first_ms']:16.1f} {alone['hwm_kb'] / 1024:6.1f} {ms['step_us']:8.1f} "
               f"{ms['raw_step_us']:8.1f} {ms['step_us'] - ms['raw_step_us']:8.1f}")
     print(f"{'library ArmSimulator':22} | " + " ".join(x(figures["library"][h]) for h in STEPS) + " |")
+    print("\nlibcosim at 1 ms with the process pinned to one CPU (its worker thread, which runs the doSteps, "
+          "beside the thread that observes): " + ", ".join(f"{kind} {x(figures[kind]['libcosim pinned']).strip()}"
+                                                          for kind in kinds))
     lib30 = figures["library"][1.0 / 30.0]
     print(f"\nat h = 1/30 s: the library's ArmSimulator {lib30:.3f} s")
     for kind in kinds:

@@ -104,7 +104,7 @@ def library() -> ctypes.CDLL:
     lib.ca_state_jacobian.restype = ctypes.c_int32
     lib.ca_solver_new.restype = ctypes.c_void_p
     lib.ca_solver_new.argtypes = [ctypes.c_void_p, _double_p, ctypes.c_double, ctypes.c_double, ctypes.c_double,
-                                  ctypes.c_double, ctypes.c_long, ctypes.c_int, ctypes.c_long]
+                                  ctypes.c_double, ctypes.c_long, ctypes.c_int]
     lib.ca_solver_free.argtypes = [ctypes.c_void_p]
     lib.ca_solver_free.restype = None
     lib.ca_solver_set_state.argtypes = [ctypes.c_void_p, ctypes.c_double, _double_p]
@@ -460,14 +460,6 @@ def payload_propagator(stiffness: float, damping: float, h: float) -> np.ndarray
     return phi.reshape(2, 2)
 
 
-def jacobian_interval(n: int) -> int:
-    """Steps allowed between two of CVODE's Jacobians: its default, 51, for the prototype (n = 9), growing
-    as n^2 (a Jacobian costs 2n right-hand sides, each growing with n). Measured (`make bench`, 3 s of
-    the 10-section arm): 51 steps gave 308 Jacobians and 1.3x real time, 566 gave 2.1x for 5 % more steps;
-    on the prototype a longer interval costs more steps than it saves."""
-    return max(51, round(51 * (n / 9) ** 2))
-
-
 class Solver:
     """SUNDIALS CVODE (BDF) on Eq. 58 with inputs held between calls (`kernel/solver.c`); its calls go
     through its model's `Model.run` (an advance works in the model's workspace): one thread at a time."""
@@ -479,8 +471,7 @@ class Solver:
         self.model = model   # the solver uses it: keep it alive as long as the solver
         self._lib = model._lib
         self._ptr = self._lib.ca_solver_new(model._ptr, np.ascontiguousarray(area, dtype=float), rate, rtol,
-                                            atol, first_step, max_steps, JACOBIANS.index(jacobian),
-                                            jacobian_interval(model.n))
+                                            atol, first_step, max_steps, JACOBIANS.index(jacobian))
         if not self._ptr:
             raise RuntimeError("ca_solver_new failed (SUNDIALS could not create the CVODE solver)")
         self.x = np.zeros(2 * model.n)

@@ -660,9 +660,6 @@ static void sync_solver(ca_slave *s)
     ca_solver_set_inputs(s->solver, s->sim.t_ref, s->sim.tau_cmd, s->sim.p_cmd, s->sim.p_ref, s->sim.F);
 }
 
-/* CVODE steps allowed between two Jacobians (binding.jacobian_interval). */
-static long jacobian_interval(int n) { return (long)fmax(51.0, nearbyint(51.0 * pow(n / 9.0, 2.0))); }
-
 /* A new solver for the model and the parameters `key`, at the sim state; NULL if CVODE cannot be made. */
 static ca_solver *new_solver(ca_slave *s, ca_model *model, const double *key)
 {
@@ -670,7 +667,7 @@ static ca_solver *new_solver(ca_slave *s, ca_model *model, const double *key)
     const double budget = param(s, key, a->max_steps);
     const long max_steps = budget >= (double)LONG_MAX ? LONG_MAX : (long)budget;
     return ca_solver_new(model, key + (a->area - a->params), param(s, key, a->rate), param(s, key, a->rtol),
-                         param(s, key, a->atol), FIRST_STEP, max_steps, 0, jacobian_interval(s->n));
+                         param(s, key, a->atol), FIRST_STEP, max_steps, 0);
 }
 
 static void outputs_of_sim(ca_slave *s)

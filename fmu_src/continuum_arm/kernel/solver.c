@@ -117,8 +117,15 @@ static void end_run(ca_solver *s)
     s->live = 0;
 }
 
+/* Steps allowed between two of CVODE's Jacobians (its msbj): its default, 51, for the prototype (n = 9),
+ * growing as n^2 (a Jacobian costs 2n right-hand sides, each growing with n). Measured: on 3 s of the
+ * 10-section arm 51 steps gave 308 Jacobians and 1.3x real time, 566 gave 2.1x for 5 % more steps; on
+ * the prototype's 12 s of planar_bending 102 steps would save 3.9 % of the instructions (269 Jacobians
+ * instead of 482) for 2.6 % more steps. */
+static long jacobian_interval(int n) { return (long)fmax(51.0, nearbyint(51.0 * pow(n / 9.0, 2.0))); }
+
 ca_solver *ca_solver_new(ca_model *model, const double *area, double rate, double rtol, double atol,
-                         double first_step, long max_steps, int central, long jacobian_interval)
+                         double first_step, long max_steps, int central)
 {
     ca_solver *s = calloc(1, sizeof *s);
     if (!s) return NULL;
@@ -153,7 +160,7 @@ ca_solver *ca_solver_new(ca_model *model, const double *area, double rate, doubl
     if (!s->LS || CVodeInit(s->mem, rhs, 0.0, s->y) || CVodeSetUserData(s->mem, s)
         || CVodeSStolerances(s->mem, rtol, atol) || CVodeSetLinearSolver(s->mem, s->LS, s->A)
         || CVodeSetJacFn(s->mem, jacobian) || CVodeSetMaxNumSteps(s->mem, max_steps)
-        || CVodeSetJacEvalFrequency(s->mem, jacobian_interval)) {
+        || CVodeSetJacEvalFrequency(s->mem, jacobian_interval(n))) {
         ca_solver_free(s);
         return NULL;
     }

@@ -16,10 +16,9 @@ double ca_limited_pressure(double dt, double p_start, double p_cmd, double rate)
 
 /* A BDF solver on the model (which must outlive it); area (n) in m^2, rate in bar/s (0: no limit).
  * max_steps: CVODE steps allowed within one advance; central: the Jacobian by central differences
- * instead of forward ones (ca_state_jacobian); jacobian_interval: at most that many steps between two
- * Jacobians (CVODE's msbj). NULL on failure. */
+ * instead of forward ones (ca_state_jacobian). NULL on failure. */
 ca_solver *ca_solver_new(ca_model *model, const double *area, double rate, double rtol, double atol,
-                         double first_step, long max_steps, int central, long jacobian_interval);
+                         double first_step, long max_steps, int central);
 void ca_solver_free(ca_solver *s);
 /* Jump to the state x = [q, dq] at time t; the next advance starts a new run there. */
 void ca_solver_set_state(ca_solver *s, double t, const double *x);

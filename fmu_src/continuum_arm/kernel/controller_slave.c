@@ -310,12 +310,6 @@ int ca_controller_terminate(ca_controller *c)
 
 /* --------------------------------------------------------------------------- initialization */
 
-static void problem(text *b, int *count, const char *name, double x, const char *rule)
-{
-    add(b, "\n  %s = %s: expected %s", name, repr(x).s, rule);
-    ++*count;
-}
-
 static int parameter_problems(const ca_controller *c, text *b)
 {
     static const struct { int k; const char *rule; } RULE[] = {
@@ -344,15 +338,7 @@ int ca_controller_exit_initialization(ca_controller *c)
     text problems = {0};
     const int count = parameter_problems(c, &problems);
     if (count) {
-        text b = {0};
-        add(&b, "parameters refused at the end of initialization (%d problem%s):%s", count, count != 1 ? "s" : "",
-            problems.failed ? " (out of memory for the list)" : problems.p);
-        free(problems.p);
-        c->refused = malloc(b.len + 1);
-        if (c->refused && !b.failed) memcpy(c->refused, b.p, b.len + 1);
-        else if (c->refused) strcpy(c->refused, "parameters refused");
-        add(&b, "\nEvery doStep of this instance will be discarded.");
-        emit(c->log, c->env, CA_ERROR, &b);
+        c->refused = refusal(c->log, c->env, count, &problems, "\nEvery doStep of this instance will be discarded.");
         return CA_ERROR;
     }
     c->initialized = 1;

@@ -286,13 +286,6 @@ int ca_payload_terminate(ca_payload *p)
 
 /* --------------------------------------------------------------------------- initialization */
 
-/* One line of a refusal: "\n  <name> = <value>: expected <rule>". */
-static void problem(text *b, int *count, const char *name, double x, const char *rule)
-{
-    add(b, "\n  %s = %s: expected %s", name, repr(x).s, rule);
-    ++*count;
-}
-
 /* Every problem of the parameters and the start of the mass, each naming the variable, its value and
  * the rule, in the order and words of payload.py PayloadParameters (the finite numbers, then their
  * ranges, then the gravity), then the start flag, the start of the mass and the start time. Returns
@@ -333,15 +326,7 @@ int ca_payload_exit_initialization(ca_payload *p)
     text problems = {0};
     const int count = parameter_problems(p, &problems);
     if (count) {
-        text b = {0};
-        add(&b, "parameters refused at the end of initialization (%d problem%s):%s", count, count != 1 ? "s" : "",
-            problems.failed ? " (out of memory for the list)" : problems.p);
-        free(problems.p);
-        p->refused = malloc(b.len + 1);
-        if (p->refused && !b.failed) memcpy(p->refused, b.p, b.len + 1);
-        else if (p->refused) strcpy(p->refused, "parameters refused");
-        add(&b, "\nEvery doStep of this instance will be discarded.");
-        emit(p->log, p->env, CA_ERROR, &b);
+        p->refused = refusal(p->log, p->env, count, &problems, "\nEvery doStep of this instance will be discarded.");
         return CA_ERROR;
     }
     const params q = params_of(p->value);

@@ -682,26 +682,6 @@ static void outputs_of_sim(ca_slave *s)
 
 /* --------------------------------------------------------------------------- initialization */
 
-static char *copy_text(const char *t)
-{
-    const size_t n = strlen(t) + 1;
-    char *c = malloc(n);
-    return c ? memcpy(c, t, n) : NULL;
-}
-
-static void refuse(ca_slave *s, int count, text *problems)
-{
-    text b = {0};
-    add(&b, "parameters refused at the end of initialization (%d problem%s):%s", count, count != 1 ? "s" : "",
-        problems->p ? problems->p : "");
-    free(s->refused);
-    s->refused = b.failed ? NULL : copy_text(b.p);
-    add(&b, "\nEvery doStep of this instance will be discarded; set valid parameters in a new instance (or "
-        "after fmi2Reset).");
-    say(s, CA_ERROR, &b);
-    if (!s->refused) s->refused = copy_text("parameters refused (out of memory for the message)");
-}
-
 static int all_finite(const double *x, int n)
 {
     for (int k = 0; k < n; k++) if (!isfinite(x[k])) return 0;
@@ -741,8 +721,8 @@ int ca_slave_exit_initialization(ca_slave *s)
         count = 1;
     }
     if (count) {
-        refuse(s, count, &problems);
-        free(problems.p);
+        s->refused = refusal(s->log, s->env, count, &problems, "\nEvery doStep of this instance will be discarded; "
+                             "set valid parameters in a new instance (or after fmi2Reset).");
         return CA_ERROR;
     }
     memcpy(s->solver_key, key, sizeof(double) * n_keys(s));

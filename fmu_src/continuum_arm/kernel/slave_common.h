@@ -63,6 +63,30 @@ static inline void emit(ca_fmi2_log_fn log, void *env, int status, text *b)
     *b = (text){0};
 }
 
+static inline char *copy_text(const char *t)
+{
+    const size_t n = strlen(t) + 1;
+    char *c = malloc(n);
+    return c ? memcpy(c, t, n) : NULL;
+}
+
+/* The parameters refused at the end of initialization: logs "parameters refused at the end of
+ * initialization (<count> problems):" with the problems (then emptied) and `advice` after them, at
+ * error level, and returns that message without the advice (malloc'ed), the reason every doStep of
+ * the instance then gives. */
+static inline char *refusal(ca_fmi2_log_fn log, void *env, int count, text *problems, const char *advice)
+{
+    text b = {0};
+    add(&b, "parameters refused at the end of initialization (%d problem%s):%s", count, count != 1 ? "s" : "",
+        problems->failed ? " (out of memory for the list)" : problems->p ? problems->p : "");
+    free(problems->p);
+    *problems = (text){0};
+    char *reason = b.failed ? NULL : copy_text(b.p);
+    add(&b, "%s", advice);
+    emit(log, env, CA_ERROR, &b);
+    return reason ? reason : copy_text("parameters refused (out of memory for the message)");
+}
+
 static inline void emitf(ca_fmi2_log_fn log, void *env, int status, const char *fmt, ...)
     __attribute__((format(printf, 4, 5)));
 
@@ -120,6 +144,13 @@ static inline number repr(double x)
         sprintf(o, "e%c%02d", e < 0 ? '-' : '+', abs(e));
     }
     return out;
+}
+
+/* One line of a refusal of the parameters, counted: "\n  <name> = <value>: expected <rule>". */
+static inline void problem(text *b, int *count, const char *name, double x, const char *rule)
+{
+    add(b, "\n  %s = %s: expected %s", name, repr(x).s, rule);
+    ++*count;
 }
 
 /* ------------------------------------------------------------------------------------ variables */

@@ -235,13 +235,11 @@ ca_controller *ca_controller_new(const void *file, size_t size, ca_fmi2_log_fn l
     }
     c->log = log;
     c->env = env;
-    c->file = malloc(size ? size : 1);
-    if (!c->file || !file) {
-        emitf(log, env, CA_ERROR, "instantiate: %s", file ? "out of memory" : "no model file (NULL)");
+    c->file = copy_model_file(file, size, log, env);
+    if (!c->file) {
         ca_controller_free(c);
         return NULL;
     }
-    memcpy(c->file, file, size);
     c->file_size = size;
     char why[512];
     if (parse_file(c, why, sizeof why)) {
@@ -257,12 +255,8 @@ ca_controller *ca_controller_new(const void *file, size_t size, ca_fmi2_log_fn l
 ca_controller *ca_controller_new_from_file(const char *path, ca_fmi2_log_fn log, void *env)
 {
     size_t size;
-    unsigned char *bytes = read_file(path, &size);
-    if (!bytes) {
-        emitf(log, env, CA_ERROR, "instantiate: cannot read the model file %s (missing or unreadable: rebuild the FMU)",
-              path ? path : "(NULL)");
-        return NULL;
-    }
+    unsigned char *bytes = read_model_file(path, &size, log, env);
+    if (!bytes) return NULL;
     ca_controller *c = ca_controller_new(bytes, size, log, env);
     free(bytes);
     return c;

@@ -208,13 +208,11 @@ ca_payload *ca_payload_new(const void *file, size_t size, ca_fmi2_log_fn log, vo
     }
     p->log = log;
     p->env = env;
-    p->file = malloc(size ? size : 1);
-    if (!p->file || !file) {
-        emitf(log, env, CA_ERROR, "instantiate: %s", file ? "out of memory" : "no model file (NULL)");
+    p->file = copy_model_file(file, size, log, env);
+    if (!p->file) {
         ca_payload_free(p);
         return NULL;
     }
-    memcpy(p->file, file, size);
     p->file_size = size;
     char why[512];
     if (parse_file(p, why, sizeof why)) {
@@ -230,12 +228,8 @@ ca_payload *ca_payload_new(const void *file, size_t size, ca_fmi2_log_fn log, vo
 ca_payload *ca_payload_new_from_file(const char *path, ca_fmi2_log_fn log, void *env)
 {
     size_t size;
-    unsigned char *bytes = read_file(path, &size);
-    if (!bytes) {
-        emitf(log, env, CA_ERROR, "instantiate: cannot read the model file %s (missing or unreadable: rebuild the FMU)",
-              path ? path : "(NULL)");
-        return NULL;
-    }
+    unsigned char *bytes = read_model_file(path, &size, log, env);
+    if (!bytes) return NULL;
     ca_payload *p = ca_payload_new(bytes, size, log, env);
     free(bytes);
     return p;

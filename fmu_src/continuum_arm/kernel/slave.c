@@ -523,13 +523,11 @@ ca_slave *ca_slave_new(const void *model, size_t size, ca_log_fn log, void *env)
     }
     s->log = log;
     s->env = env;
-    s->file = malloc(size ? size : 1);
-    if (!s->file || !model) {
-        sayf(s, CA_ERROR, "instantiate: %s", model ? "out of memory" : "no model file (NULL)");
+    s->file = copy_model_file(model, size, log, env);
+    if (!s->file) {
         ca_slave_free(s);
         return NULL;
     }
-    memcpy(s->file, model, size);
     s->file_size = size;
     char why[512];
     if (parse_model(s, why, sizeof why)) {
@@ -556,12 +554,8 @@ ca_slave *ca_slave_new(const void *model, size_t size, ca_log_fn log, void *env)
 ca_slave *ca_slave_new_from_file(const char *path, ca_log_fn log, void *env)
 {
     size_t size;
-    unsigned char *bytes = read_file(path, &size);
-    if (!bytes) {
-        emitf(log, env, CA_ERROR, "instantiate: cannot read the model file %s (missing or unreadable: rebuild the FMU)",
-              path ? path : "(NULL)");
-        return NULL;
-    }
+    unsigned char *bytes = read_model_file(path, &size, log, env);
+    if (!bytes) return NULL;
     ca_slave *s = ca_slave_new(bytes, size, log, env);
     free(bytes);
     return s;

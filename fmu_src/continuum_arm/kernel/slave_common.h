@@ -412,4 +412,26 @@ static inline unsigned char *read_file(const char *path, size_t *size)
     return bytes;
 }
 
+/* A slave's own copy of its model file (size bytes at file), malloc'ed; NULL, said to log, if there is
+ * none or no memory for it. */
+static inline unsigned char *copy_model_file(const void *file, size_t size, ca_fmi2_log_fn log, void *env)
+{
+    unsigned char *copy = file ? malloc(size ? size : 1) : NULL;
+    if (!copy) {
+        emitf(log, env, CA_ERROR, "instantiate: %s", file ? "out of memory" : "no model file (NULL)");
+        return NULL;
+    }
+    return memcpy(copy, file, size);
+}
+
+/* The model file at path, read whole (read_file); NULL, said to log, if it cannot be read. */
+static inline unsigned char *read_model_file(const char *path, size_t *size, ca_fmi2_log_fn log, void *env)
+{
+    unsigned char *bytes = read_file(path, size);
+    if (!bytes)
+        emitf(log, env, CA_ERROR, "instantiate: cannot read the model file %s (missing or unreadable: rebuild the FMU)",
+              path ? path : "(NULL)");
+    return bytes;
+}
+
 #endif

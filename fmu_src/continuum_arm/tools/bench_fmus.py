@@ -4,8 +4,8 @@ Measured in one run, on the planar_bending inputs (Sec. 5.4, 12 s; 1 s with --qu
 
 - the standalone FMU (C only), the pythonfmu FMU of this checkout and the pythonfmu FMU of the baseline
   commit (REV, default BASELINE: main before the C slave), each built here;
-- in OSP libcosim and in fmpy (each run in a fresh Python, so that the FMUs' slave modules never meet),
-  as times real time, at communication steps STEPS, and in libcosim at 1 ms with the process pinned to
+- in OSP libcosim and in fmpy (each run in a fresh Python, so that the FMUs' slave modules never meet,
+  best of REPEATS), as times real time, at communication steps STEPS, and in libcosim at 1 ms with the process pinned to
   one CPU;
 - in a C host (bench_host.c, compiled here with the kernel, the CVODE driver and the C slave), best of
   REPEATS runs: the time from dlopen to the end of the first doStep, the resident memory with one
@@ -45,7 +45,7 @@ FMPY_STEP = 1e-3                            # s
 C_HOST_STEPS = (1.0 / 30.0, 1e-3)           # s, in the C host and the library
 HOST_SOURCE = Path(__file__).with_name("bench_host.c")
 TIMEOUT = 1800                              # s, for one measurement in a subprocess
-REPEATS = 3                                 # runs of each C host measurement, the best kept
+REPEATS = 3                                 # runs of each measurement, the best kept
 CALLGRIND_TIME = 0.5                        # s of the scenario counted by callgrind (it runs ~50x slower)
 
 # A measurement in a fresh Python: argv = host ("fmpy", "libcosim" or "libcosim pinned": the process, and so
@@ -127,16 +127,14 @@ def library_run(stop: float, h: float) -> float:
 
 
 def in_fresh_python(host: str, fmu: Path, h: float, stop: float) -> float | None:
-    """Seconds of the scenario on `fmu` in `host` (RUN_SOURCE), in a fresh Python."""
-    return fresh_python_run(RUN_SOURCE, f"{host} on {fmu.name} at h = {h:g} s", host, fmu, h, stop, SCENARIO)
+    """Seconds of the scenario on `fmu` in `host` (RUN_SOURCE), the best of REPEATS fresh Pythons."""
+    return best_fresh_python_run(RUN_SOURCE, f"{host} on {fmu.name} at h = {h:g} s", host, fmu, h, stop, SCENARIO)
 
 
 def libcosim_alone(fmu: Path, h: float, stop: float, series: int) -> float | None:
     """Seconds of libcosim stepping the near-empty `fmu` and recording `series` of its variables
     (FLOOR_SOURCE), the best of REPEATS fresh Pythons."""
-    runs = [fresh_python_run(FLOOR_SOURCE, f"libcosim alone on {fmu.name}", fmu, h, stop, series)
-            for _ in range(REPEATS)]
-    return min((r for r in runs if r is not None), default=None)
+    return best_fresh_python_run(FLOOR_SOURCE, f"libcosim alone on {fmu.name}", fmu, h, stop, series)
 
 
 def fresh_python_run(source: str, what: str, *args) -> float | None:
@@ -147,6 +145,13 @@ def fresh_python_run(source: str, what: str, *args) -> float | None:
         print(f"  {what} failed: {run.stderr.strip().splitlines()[-1:]}")
         return None
     return float(run.stdout.split()[-1])
+
+
+def best_fresh_python_run(source: str, what: str, *args) -> float | None:
+    """The smallest of REPEATS `fresh_python_run`s (the machine is shared: the others were slowed down
+    by other work), None if every one failed."""
+    runs = [fresh_python_run(source, what, *args) for _ in range(REPEATS)]
+    return min((r for r in runs if r is not None), default=None)
 
 
 def compile_host(folder: Path) -> Path:

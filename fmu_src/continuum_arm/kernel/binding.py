@@ -33,8 +33,7 @@ REDUCED_ROWS = 408          # CA_REDUCED_ROWS of kernel.h
 STATS = ("steps", "rhs_evaluations", "jacobians", "newton_iterations", "newton_failures",
          "error_test_failures", "linear_setups", "runs")   # the order of ca_solver_stats
 # SUNDIALS libraries, in load order (each needs only those before it), as scikit-sundae names them.
-SUNDIALS_LIBRARIES = ("sundials_core", "sundials_nvecserial", "sundials_sunmatrixdense",
-                      "sundials_sunlinsoldense", "sundials_cvode")
+SUNDIALS_LIBRARIES = ("sundials_core", "sundials_nvecserial", "sundials_sunmatrixdense", "sundials_cvode")
 JACOBIANS = ("forward", "central")   # finite differences of the solver's Jacobian (ca_state_jacobian)
 PAIRS = ((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2))   # the order of PAIR in kernel.c
 

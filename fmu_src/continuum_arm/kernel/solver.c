@@ -84,6 +84,124 @@ static int jacobian(double t, N_Vector y, N_Vector fy, SUNMatrix Jac, void *user
     return 0;
 }
 
+/* CVODE's linear systems, (I - gamma J) x = b with J = [[0, I], [Jq, Jdq]] (`jacobian`), solved through
+ * the Schur complement of their identity block: in A = I - gamma J as CVODE forms it, A11 = I and
+ * A12 = -gamma I, so x1 = b1 + gamma x2 and S x2 = b2 - A21 b1 with S = A22 + gamma A21 (n x n), factored
+ * once a setup (LU with partial pivoting): an n x n factorization and solve instead of CVODE's dense
+ * 2n x 2n ones. A SUNDIALS linear solver of its own (sundials_api.h); `probe` checks its operations at
+ * creation, A = NULL in setup and solve marking the calls of SUNDIALS' dispatchers. */
+typedef struct {
+    int n, probe;
+    double gamma, *S, *y;    /* S: the LU factors of the Schur complement, row-major; y: n doubles */
+    int *pivot;
+} schur_t;
+
+static int schur_type(SUNLinearSolver LS) { (void)LS; return SUNLINEARSOLVER_DIRECT; }
+
+static int schur_initialize(SUNLinearSolver LS)
+{
+    ((schur_t *)LS->content)->probe |= 1;
+    return 0;
+}
+
+static int schur_setup(SUNLinearSolver LS, SUNMatrix A)
+{
+    schur_t *c = LS->content;
+    if (!A) { c->probe |= 2; return 0; }
+    const int n = c->n, m = 2 * n;
+    const double *a = SUNDenseMatrix_Data(A);                 /* column-major, a[col * m + row] */
+    c->gamma = -a[(size_t)n * m];
+    for (int i = 0; i < n; i++)
+        for (int j = 0; j < n; j++)
+            c->S[i * n + j] = a[(size_t)(n + j) * m + n + i] + c->gamma * a[(size_t)j * m + n + i];
+    for (int k = 0; k < n; k++) {                             /* Doolittle, partial pivoting */
+        int p = k;
+        for (int i = k + 1; i < n; i++)
+            if (fabs(c->S[i * n + k]) > fabs(c->S[p * n + k])) p = i;
+        c->pivot[k] = p;
+        if (!(c->S[p * n + k] != 0.0)) return SUNLS_LUFACT_FAIL;
+        if (p != k)
+            for (int j = 0; j < n; j++) {
+                const double t = c->S[k * n + j];
+                c->S[k * n + j] = c->S[p * n + j];
+                c->S[p * n + j] = t;
+            }
+        for (int i = k + 1; i < n; i++) {
+            const double l = c->S[i * n + k] /= c->S[k * n + k];
+            for (int j = k + 1; j < n; j++) c->S[i * n + j] -= l * c->S[k * n + j];
+        }
+    }
+    return 0;
+}
+
+static int schur_solve(SUNLinearSolver LS, SUNMatrix A, N_Vector x, N_Vector b, double tol)
+{
+    (void)tol;
+    schur_t *c = LS->content;
+    if (!A) { c->probe |= 4; return 0; }
+    const int n = c->n, m = 2 * n;
+    const double *a = SUNDenseMatrix_Data(A), *bb = N_VGetArrayPointer(b);
+    double *xx = N_VGetArrayPointer(x), *y = c->y;
+    memcpy(y, bb + n, sizeof(double) * n);                     /* y = b2 - A21 b1, column by column */
+    for (int j = 0; j < n; j++)
+        for (int i = 0; i < n; i++) y[i] -= a[(size_t)j * m + n + i] * bb[j];
+    for (int k = 0; k < n; k++) {                             /* the pivots, L, then U */
+        const double t = y[k];
+        y[k] = y[c->pivot[k]];
+        y[c->pivot[k]] = t;
+    }
+    for (int i = 0; i < n; i++)
+        for (int j = 0; j < i; j++) y[i] -= c->S[i * n + j] * y[j];
+    for (int i = n - 1; i >= 0; i--) {
+        for (int j = i + 1; j < n; j++) y[i] -= c->S[i * n + j] * y[j];
+        y[i] /= c->S[i * n + i];
+    }
+    for (int i = 0; i < n; i++) {
+        xx[n + i] = y[i];
+        xx[i] = bb[i] + c->gamma * y[i];
+    }
+    return 0;
+}
+
+static int schur_free(SUNLinearSolver LS)
+{
+    if (!LS) return 0;
+    if (LS->content) free(((schur_t *)LS->content)->S);
+    free(LS->content);
+    LS->content = NULL;
+    SUNLinSolFreeEmpty(LS);
+    return 0;
+}
+
+/* The solver for n (2n states), NULL if out of memory or if SUNDIALS dispatches its operations to other
+ * places than sundials_api.h declares. */
+static SUNLinearSolver schur_new(int n, SUNContext ctx)
+{
+    SUNLinearSolver LS = SUNLinSolNewEmpty(ctx);
+    if (!LS) return NULL;
+    if (LS->sunctx != ctx || !LS->ops) return NULL;           /* another layout: not ours to fill (or free) */
+    LS->ops->gettype = schur_type;
+    LS->ops->initialize = schur_initialize;
+    LS->ops->setup = schur_setup;
+    LS->ops->solve = schur_solve;
+    LS->ops->free = schur_free;
+    schur_t *c = calloc(1, sizeof *c);
+    LS->content = c;
+    if (c) {
+        c->n = n;
+        c->S = malloc(sizeof(double) * ((size_t)n * n + n) + sizeof(int) * (size_t)n);
+    }
+    if (!c || !c->S) { schur_free(LS); return NULL; }
+    c->y = c->S + (size_t)n * n;
+    c->pivot = (int *)(c->y + n);
+    if (SUNLinSolGetType(LS) != SUNLINEARSOLVER_DIRECT || SUNLinSolInitialize(LS) || SUNLinSolSetup(LS, NULL)
+        || SUNLinSolSolve(LS, NULL, NULL, NULL, 0.0) || c->probe != 7) {
+        schur_free(LS);
+        return NULL;
+    }
+    return LS;
+}
+
 static void keep_error(int line, const char *func, const char *file, const char *msg, SUNErrCode code,
                        void *user_data, SUNContext ctx)
 {
@@ -156,7 +274,7 @@ ca_solver *ca_solver_new(ca_model *model, const double *area, double rate, doubl
     s->A = SUNDenseMatrix(2 * n, 2 * n, s->ctx);
     s->mem = CVodeCreate(CV_BDF, s->ctx);
     if (!s->y || !s->A || !s->mem) { ca_solver_free(s); return NULL; }
-    s->LS = SUNLinSol_Dense(s->y, s->A, s->ctx);
+    s->LS = schur_new(n, s->ctx);
     if (!s->LS || CVodeInit(s->mem, rhs, 0.0, s->y) || CVodeSetUserData(s->mem, s)
         || CVodeSStolerances(s->mem, rtol, atol) || CVodeSetLinearSolver(s->mem, s->LS, s->A)
         || CVodeSetJacFn(s->mem, jacobian) || CVodeSetMaxNumSteps(s->mem, max_steps)

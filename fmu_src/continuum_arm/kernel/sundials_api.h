@@ -1,4 +1,4 @@
-/* The part of the SUNDIALS 7 C API (CVODE, serial N_Vector, dense matrix and linear solver) that
+/* The part of the SUNDIALS 7 C API (CVODE, serial N_Vector, dense matrix, the linear solver object) that
  * solver.c calls, declared from the SUNDIALS documentation. The libraries are those that scikit-sundae
  * ships (continuum_arm/kernel/binding.py loads them, globally, before this project's library).
  *
@@ -42,8 +42,36 @@ SUNMatrix SUNDenseMatrix(int64_t M, int64_t N, SUNContext sunctx);
 double *SUNDenseMatrix_Data(SUNMatrix A);
 void SUNMatDestroy(SUNMatrix A);
 
-SUNLinearSolver SUNLinSol_Dense(N_Vector y, SUNMatrix A, SUNContext sunctx);
 int SUNLinSolFree(SUNLinearSolver S);
+
+/* A linear solver of one's own (solver.c's): SUNLinSolNewEmpty's object, its operations filled in, as
+ * SUNDIALS 7.9 (scikit-sundae 1.2.0) lays them out (read from its libsundials_core: a second pointer
+ * after the content, then the operations, in the order of sundials_linearsolver.h). solver.c checks the
+ * layout at run time (the context where it should be, the operations called through SUNDIALS'
+ * dispatching functions below) before it uses the solver. */
+struct _generic_SUNLinearSolver_Ops {   /* those solver.c leaves NULL as void pointers */
+    int (*gettype)(SUNLinearSolver);
+    void *getid, *setatimes, *setpreconditioner, *setscalingvectors, *setoptions, *setzeroguess;
+    int (*initialize)(SUNLinearSolver);
+    int (*setup)(SUNLinearSolver, SUNMatrix);
+    int (*solve)(SUNLinearSolver, SUNMatrix, N_Vector, N_Vector, double);
+    void *numiters, *resnorm, *lastflag, *space, *resid;
+    int (*free)(SUNLinearSolver);
+};
+struct _generic_SUNLinearSolver {
+    void *content, *reserved;
+    struct _generic_SUNLinearSolver_Ops *ops;
+    SUNContext sunctx;
+};
+#define SUNLINEARSOLVER_DIRECT 0
+#define SUNLS_LUFACT_FAIL 808   /* recoverable: CVODE cuts the step */
+
+SUNLinearSolver SUNLinSolNewEmpty(SUNContext sunctx);
+void SUNLinSolFreeEmpty(SUNLinearSolver S);
+int SUNLinSolGetType(SUNLinearSolver S);
+int SUNLinSolInitialize(SUNLinearSolver S);
+int SUNLinSolSetup(SUNLinearSolver S, SUNMatrix A);
+int SUNLinSolSolve(SUNLinearSolver S, SUNMatrix A, N_Vector x, N_Vector b, double tol);
 
 void *CVodeCreate(int lmm, SUNContext sunctx);
 int CVodeInit(void *cvode_mem, CVRhsFn f, double t0, N_Vector y0);

@@ -664,13 +664,15 @@ HOT static void recursion(ca_model *M, int dynamics, int coriolis, const double 
         const double *dl = M->dw + P;
         for (int r = 0; r < 3; r++) pJ[r] = Q[r] * M->pJ[3 * i] + Q[3 + r] * M->pJ[3 * i + 1] + Q[6 + r] * M->pJ[3 * i + 2];
         double E[9], e0[3], Ek[3][9], ek[3][3], Ed[9] = {0}, ed[3] = {0}, Ekd[3][9] = {{0}}, ekd[3][3] = {{0}};
+        const int carry = derivatives && i + 1 < N;     /* past the last section only a is read (tip_terms) */
         mm(tp->Rt, RJ, E);
         mv(tp->Rt, pJ, e0);
         axpy(1.0, tp->pt, e0, 3);
         for (int k = 0; k < 3 && derivatives; k++) {
-            mm(tp->Rtk[k], RJ, Ek[k]);
             mv(tp->Rtk[k], pJ, ek[k]);
             axpy(1.0, tp->ptk[k], ek[k], 3);
+            if (!carry) continue;
+            mm(tp->Rtk[k], RJ, Ek[k]);
             if (!coriolis) continue;
             axpy(dl[k], Ek[k], Ed, 9);
             axpy(dl[k], ek[k], ed, 3);
@@ -691,6 +693,7 @@ HOT static void recursion(ca_model *M, int dynamics, int coriolis, const double 
             const double *Aj = A + 9 * j;
             mv(Aj, e0, a2 + 3 * j);
             axpy(1.0, a + 3 * j, a2 + 3 * j, 3);
+            if (!carry) continue;
             mm(Aj, E, A2 + 9 * j);
             if (!coriolis) continue;
             axpy(M->dw[j], Aj, Adt, 9);
@@ -704,6 +707,7 @@ HOT static void recursion(ca_model *M, int dynamics, int coriolis, const double 
         }
         for (int k = 0; k < 3 && derivatives; k++) {
             mv(Th, ek[k], a2 + 3 * (P + k));
+            if (!carry) continue;
             mm(Th, Ek[k], A2 + 9 * (P + k));
             if (!coriolis) continue;
             mv(Adt, ek[k], ad2 + 3 * (P + k));           /* ad <- (sum_j dw_j A_j) ek + Theta ekd */

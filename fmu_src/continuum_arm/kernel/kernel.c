@@ -128,6 +128,12 @@ static inline void axpy(double s, const double *x, double *y, int len)  /* y += 
     for (int i = 0; i < len; i++) y[i] += s * x[i];
 }
 
+static inline void add_outer(double s, const double *x, const double *y, double *out)   /* out += s x y^T */
+{
+    for (int r = 0; r < 3; r++)
+        for (int c = 0; c < 3; c++) out[3 * r + c] += s * x[r] * y[c];
+}
+
 /* -- the model -- */
 static void *copy_of(const void *src, size_t bytes)
 {
@@ -458,84 +464,79 @@ HOT static void coriolis_terms(ca_model *M, const tables_t *t, int P, double mi,
         axpy(d[j], had + 3 * j, hdd, 3);
         axpy(d[j], hAd + 9 * j, Hdd, 9);
     }
-    double Ud[9];
-    mtm(Ad, Th, Ud);
-    double ipd[3] = {0}, Xs[3][9], Xd[9] = {0}, Yd[9] = {0}, ipdd[3] = {0}, Ydd[9] = {0};
-    double ipk_d[3][3] = {{0}}, Yk_d[3][9] = {{0}}, Yd_s[3][9] = {{0}}, Zdd[9] = {0};
+    double ipd[3] = {0}, Yd[9] = {0}, ipk_d[3][3] = {{0}}, Yk_d[3][9] = {{0}}, Yd_s[3][9] = {{0}}, Sd[3][9] = {{0}};
     for (int s = 0; s < 3; s++) {                        /* ... and over the local ones */
         axpy(dl[s], t->Ipk[s], ipd, 3);
-        for (int r = 0; r < 3; r++)
-            for (int q = 0; q < 3; q++) Xs[s][3 * r + q] = t->Y[s][3 * r + q] + t->Y[s][3 * q + r];
-        axpy(dl[s], Xs[s], Xd, 9);
         axpy(dl[s], t->Y[s], Yd, 9);
         for (int k = 0; k < 3; k++) {
             axpy(dl[s], t->Ipks[k][s], ipk_d[k], 3);
             axpy(dl[s], t->Yks[k][s], Yk_d[k], 9);
             axpy(dl[k], t->Yks[k][s], Yd_s[s], 9);       /* Y_ks is not symmetric in k, s */
-            axpy(2.0 * dl[s] * dl[k], t->S[s][k], Zdd, 9);
+            axpy(dl[s], t->S[k][s], Sd[k], 9);
         }
     }
+    double ipdd[3] = {0}, Ydd[9] = {0}, Zdd[9] = {0};   /* twice contracted; Zdd symmetric */
     for (int k = 0; k < 3; k++) {
         axpy(dl[k], ipk_d[k], ipdd, 3);
         axpy(dl[k], Yk_d[k], Ydd, 9);
+        axpy(2.0 * dl[k], Sd[k], Zdd, 9);
     }
-    double alpha[3], Gam[9], AdXd[9], ThYd[9], AdYd[9], Ad_ipd[3], cd[3], Th_ipdd[3], Hdd_Ip[3], v3[3], m33[9];
-    double HddX[9], AdYdT[9], ThYdd[9], ThZdd[9];        /* <A_j, .> replaces a product with A_j inside the loop */
-    mv(Ad, t->Ip, alpha);
-    axpy(1.0, beta, alpha, 3);
-    mm(Ad, t->X, Gam);                                   /* X is symmetric */
-    mm(Ad, Xd, AdXd);
-    mmt(Th, Yd, ThYd);
-    mmt(Ad, Yd, AdYd);
-    mv(Ad, ipd, Ad_ipd);
-    mv(Th, ipd, cd);
-    mv(Th, ipdd, Th_ipdd);
-    mv(Hdd, t->Ip, Hdd_Ip);
-    mm(Hdd, t->X, HddX);                                 /* <Hdd, A_j X> = <A_j, Hdd X> */
-    mm(Ad, Yd, AdYdT);                                   /* <Ad, A_j Yd^T> = <A_j, Ad Yd> */
-    mmt(Th, Ydd, ThYdd);                                 /* <A_j^T Th, Ydd> = <A_j, Th Ydd^T> */
-    mmt(Th, Zdd, ThZdd);
+    /* Every entry of the loop over j below pairs h_j, Ad_j (the prior ad_j, Ad_j), a_j or A_j with one
+     * vector or matrix made once here: dot3(x, A_j y) = <A_j, x y^T>, <Z, A_j Y> = <A_j, Z Y^T> and
+     * <A_j^T Th, Y> = <A_j, Th Y^T> move every product with a prior out of the loop. */
+    double v3[3], m33[9], h[3], u[3], WH[9], WA[9], WG[9], Xd2[9];
+    mv(Ad, t->Ip, h);                                    /* h = m (beta + Ad Ip + Th ipd) */
+    axpy(1.0, beta, h, 3);
+    mv(Th, ipd, v3);
+    axpy(1.0, v3, h, 3);
+    for (int r = 0; r < 3; r++) h[r] *= mi;
+    mm(Ad, t->X, WH);                                    /* WH = Ad X + Th Yd^T + m beta Ip^T (X symmetric) */
+    mmt(Th, Yd, m33);
+    axpy(1.0, m33, WH, 9);
+    add_outer(mi, beta, t->Ip, WH);
+    mv(Hdd, t->Ip, u);                                   /* u = m (hdd + Hdd Ip + 2 Ad ipd + Th ipdd) */
+    axpy(1.0, hdd, u, 3);
+    mv(Ad, ipd, v3);
+    axpy(2.0, v3, u, 3);
+    mv(Th, ipdd, v3);
+    axpy(1.0, v3, u, 3);
+    for (int r = 0; r < 3; r++) u[r] *= mi;
+    for (int r = 0; r < 3; r++)                          /* WA = Hdd X + Ad (Yd + 2 Yd^T) + Th Ydd^T */
+        for (int q = 0; q < 3; q++) Xd2[3 * r + q] = Yd[3 * r + q] + 2.0 * Yd[3 * q + r];   /* + m (hdd Ip^T + beta ipd^T) */
+    mm(Hdd, t->X, WA);
+    mm(Ad, Xd2, m33);
+    axpy(1.0, m33, WA, 9);
+    mmt(Th, Ydd, m33);
+    axpy(1.0, m33, WA, 9);
+    add_outer(mi, hdd, t->Ip, WA);
+    add_outer(mi, beta, ipd, WA);
+    mm(Th, Zdd, WG);                                     /* WG = Th Zdd + 2 Ad Yd + 2 m beta ipd^T */
+    mm(Ad, Yd, m33);
+    axpy(2.0, m33, WG, 9);
+    add_outer(2.0 * mi, beta, ipd, WG);
     for (int j = 0; j < P; j++) {
-        const double *aj = a + 3 * j, *Aj = A + 9 * j, *hj = had + 3 * j, *Hj = hAd + 9 * j;
-        /* Case 1, prior s */
-        mv(Hj, t->Ip, v3);
-        const double tau1 = mi * (dot3(hj, alpha) + dot3(v3, beta)) + frob(Hj, Gam);
-        mv(Aj, t->Ip, v3);
-        axpy(1.0, aj, v3, 3);
-        Md[j] += tau1 + mi * (dot3(hdd, v3) + dot3(Hdd_Ip, aj)) + frob(Aj, HddX);
-        grad[j] += 2.0 * tau1;
-        /* Case 1, local s */
-        mv(Aj, ipd, v3);
-        Md[j] += mi * (dot3(aj, Ad_ipd) + dot3(beta, v3)) + frob(Aj, AdXd);
-        /* Case 2, prior s: the entries dM[j, P+k, s] (into Md[j]) and both into grad[s] */
-        const double shared = mi * dot3(hj, cd) + frob(Hj, ThYd);
-        Md[j] += shared + mi * dot3(aj, Ad_ipd) + frob(Aj, AdYd);
-        grad[j] += 2.0 * (shared + mi * dot3(beta, v3) + frob(Aj, AdYdT));
-        /* Case 2, local s */
-        Md[j] += mi * dot3(aj, Th_ipdd) + frob(Aj, ThYdd);
-        /* Case 3, prior s */
-        grad[j] += frob(Aj, ThZdd);
+        const double *aj = a + 3 * j, *Aj = A + 9 * j;
+        /* Case 1 and 2, prior s, from h_j and Ad_j: the entries of both halves (twice in grad) */
+        const double tau = dot3(had + 3 * j, h) + frob(hAd + 9 * j, WH);
+        Md[j] += tau + dot3(aj, u) + frob(Aj, WA);       /* Cases 1-2, prior and local s */
+        grad[j] += 2.0 * tau + frob(Aj, WG);             /* Cases 1-3 */
     }
-    double SU[3][3];                                     /* <S_ks, Ud>, symmetric in k, s */
-    for (int k = 0; k < 3; k++)
-        for (int s = k; s < 3; s++) SU[k][s] = SU[s][k] = frob(t->S[k][s], Ud);
+    /* The local entries: with Ud = Ad^T Th, GA = Ad^T Ad + Hdd^T Th (<Ad, Ad Y^T> = <Ad^T Ad, Y>, and
+     * <Ad, Ad (Y + Y^T)> = 2 <Ad^T Ad, Y>, Ad^T Ad symmetric), bA = Ad^T beta, bT = Th^T beta. */
+    double Ud[9], G[9], GA[9], bA[3], bT[3];
+    mtm(Ad, Th, Ud);
+    mtm(Ad, Ad, G);
+    mtm(Hdd, Th, GA);
+    axpy(1.0, G, GA, 9);
+    for (int r = 0; r < 3; r++) {
+        bA[r] = Ad[r] * beta[0] + Ad[3 + r] * beta[1] + Ad[6 + r] * beta[2];
+        bT[r] = Th[r] * beta[0] + Th[3 + r] * beta[1] + Th[6 + r] * beta[2];
+    }
     for (int k = 0; k < 3; k++) {
-        /* Case 1, local s */
-        mv(Ad, t->Ipk[k], v3);
-        mm(Ad, Xs[k], m33);
-        grad[P + k] += 2.0 * mi * dot3(beta, v3) + frob(Ad, m33);
-        /* Case 2, prior s: the entries dM[P+k, j, s] */
-        mmt(Th, t->Y[k], m33);
-        Md[P + k] += mi * (dot3(hdd, c[k]) + dot3(beta, v3)) + frob(Hdd, m33);
-        mmt(Ad, t->Y[k], m33);
-        Md[P + k] += frob(Ad, m33);
-        /* Case 2, local s (Ip_ks is symmetric in k, s: a second derivative) */
-        mv(Th, ipk_d[k], v3);
-        const double shared = mi * dot3(beta, v3);
-        Md[P + k] += shared + frob(Ud, Yk_d[k]);
-        grad[P + k] += 2.0 * (shared + frob(Ud, Yd_s[k]));
-        /* Case 3, prior s */
-        for (int s = 0; s < 3; s++) Md[P + k] += 2.0 * dl[s] * SU[k][s];
+        const double shared = mi * (dot3(bA, t->Ipk[k]) + dot3(bT, ipk_d[k]));
+        for (int r = 0; r < 9; r++) m33[r] = Yk_d[k][r] + 2.0 * Sd[k][r];
+        Md[P + k] += shared + mi * dot3(hdd, c[k]) + frob(GA, t->Y[k]) + frob(Ud, m33);   /* Case 2, 3 prior s */
+        grad[P + k] += 2.0 * (shared + frob(G, t->Y[k]) + frob(Ud, Yd_s[k]));             /* Case 1, 2 */
     }
 }
 

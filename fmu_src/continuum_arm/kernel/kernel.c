@@ -664,7 +664,7 @@ HOT static void recursion(ca_model *M, int dynamics, int coriolis, const double 
         else memcpy(RJ, m33, sizeof RJ);
         const double *dl = M->dw + P;
         for (int r = 0; r < 3; r++) pJ[r] = Q[r] * M->pJ[3 * i] + Q[3 + r] * M->pJ[3 * i + 1] + Q[6 + r] * M->pJ[3 * i + 2];
-        double E[9], e0[3], Ek[3][9], ek[3][3], Ed[9] = {0}, ed[3] = {0}, Ekd[3][9] = {{0}}, ekd[3][3] = {{0}};
+        double E[9], e0[3], Ek[3][9], ek[3][3], Ed[9] = {0}, ed[3] = {0}, Ekd[3][9], ekd[3][3];
         const int carry = derivatives && i + 1 < N;     /* past the last section only a is read (tip_terms) */
         mm(tp->Rt, RJ, E);
         mv(tp->Rt, pJ, e0);
@@ -677,17 +677,14 @@ HOT static void recursion(ca_model *M, int dynamics, int coriolis, const double 
             if (!coriolis) continue;
             axpy(dl[k], Ek[k], Ed, 9);
             axpy(dl[k], ek[k], ed, 3);
-            double Eks[9], eks[3];
-            for (int s = k; s < 3; s++) {                /* second derivatives: symmetric in k, s */
-                mm(tp->Rtks[k][s], RJ, Eks);
-                mv(tp->Rtks[k][s], pJ, eks);
-                axpy(1.0, tp->ptks[k][s], eks, 3);
-                axpy(dl[s], Eks, Ekd[k], 9);
-                axpy(dl[s], eks, ekd[k], 3);
-                if (s == k) continue;
-                axpy(dl[k], Eks, Ekd[s], 9);
-                axpy(dl[k], eks, ekd[s], 3);
+            double Rd[9] = {0}, rd[3] = {0};             /* the second derivatives contracted with dw first */
+            for (int s = 0; s < 3; s++) {
+                axpy(dl[s], tp->Rtks[k][s], Rd, 9);
+                axpy(dl[s], tp->ptks[k][s], rd, 3);
             }
+            mm(Rd, RJ, Ekd[k]);
+            mv(Rd, pJ, ekd[k]);
+            axpy(1.0, rd, ekd[k], 3);
         }
         double *a2 = M->a2, *A2 = M->A2, *ad2 = M->ad2, *Ad2 = M->Ad2, Adt[9] = {0}, v3[3];
         for (int j = 0; j < P && derivatives; j++) {

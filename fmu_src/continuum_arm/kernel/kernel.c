@@ -800,30 +800,31 @@ static double elastic_force(const ca_model *M, int k, double l)
 }
 
 /* Solve A x = b in place (b becomes x) for a symmetric positive definite A (n x n, overwritten by its
- * Cholesky factor). Returns 1 if A is not positive definite. */
+ * Cholesky factor L, with 1 / L_jj on the diagonal: one division a column, multiplications after it).
+ * Returns 1 if A is not positive definite. */
 HOT static int cholesky_solve(double *A, double *b, int n)
 {
     for (int j = 0; j < n; j++) {
         double d = A[j * n + j];
         for (int k = 0; k < j; k++) d -= A[j * n + k] * A[j * n + k];
         if (!(d > 0.0)) return 1;
-        d = sqrt(d);
-        A[j * n + j] = d;
+        const double inv = 1.0 / sqrt(d);
+        A[j * n + j] = inv;
         for (int i = j + 1; i < n; i++) {
             double v = A[i * n + j];
             for (int k = 0; k < j; k++) v -= A[i * n + k] * A[j * n + k];
-            A[i * n + j] = v / d;
+            A[i * n + j] = v * inv;
         }
     }
     for (int i = 0; i < n; i++) {
         double v = b[i];
         for (int k = 0; k < i; k++) v -= A[i * n + k] * b[k];
-        b[i] = v / A[i * n + i];
+        b[i] = v * A[i * n + i];
     }
     for (int i = n - 1; i >= 0; i--) {
         double v = b[i];
         for (int k = i + 1; k < n; k++) v -= A[k * n + i] * b[k];
-        b[i] = v / A[i * n + i];
+        b[i] = v * A[i * n + i];
     }
     return 0;
 }

@@ -97,6 +97,19 @@ static inline double frob(const double *X, const double *Y)
     return acc;
 }
 
+/* <S, G> of two symmetric matrices, S whole and G as its six entries (g = sym6(G)); the tables' S, Ss
+ * are symmetric by construction (one row for both halves, place_rows) */
+static inline double frob_sym(const double *S, const double *g)
+{
+    return S[0] * g[0] + S[4] * g[1] + S[8] * g[2] + S[1] * g[3] + S[2] * g[4] + S[5] * g[5];
+}
+
+static inline void sym6(const double *G, double *g)   /* the diagonal, then the off-diagonals doubled */
+{
+    const double six[6] = {G[0], G[4], G[8], 2.0 * G[1], 2.0 * G[2], 2.0 * G[5]};
+    memcpy(g, six, sizeof six);
+}
+
 static inline void mv(const double *A, const double *x, double *out)     /* A x */
 {
     for (int r = 0; r < 3; r++) out[r] = A[3 * r] * x[0] + A[3 * r + 1] * x[1] + A[3 * r + 2] * x[2];
@@ -437,7 +450,7 @@ HOT static void evaluate_tables(ca_model *M, int i, const double *w, int dynamic
 
 /* Section i's share of (dM/dt) dw (into Md) and of d(dw^T M dw)/dw (into grad), the two halves of
  * C dw = Md - grad / 2 (Eq. 9): every entry of dM/dw that Eq. 40-52 give is contracted with the velocity
- * before it is formed. P = 3 i prior variables; c_k = Theta Ip_k; gram = Theta^T Theta. */
+ * before it is formed. P = 3 i prior variables; c_k = Theta Ip_k; gram = sym6(Theta^T Theta). */
 HOT static void coriolis_terms(ca_model *M, const tables_t *t, int P, double mi, const double *Th,
                                const double *gram, const double (*c)[3])
 {
@@ -446,7 +459,7 @@ HOT static void coriolis_terms(ca_model *M, const tables_t *t, int P, double mi,
     for (int j = 0; j < 3; j++)                          /* Case 3, local s (S_jk symmetric in j, k) */
         for (int k = j; k < 3; k++)
             for (int s = 0; s < 3; s++) {
-                const double v = frob(t->Ss[j][k][s], gram);
+                const double v = frob_sym(t->Ss[j][k][s], gram);
                 Md[P + j] += v * dl[k] * dl[s];
                 if (k == j) {
                     grad[P + s] += v * dl[j] * dl[k];
@@ -589,14 +602,15 @@ HOT static void section_terms(ca_model *M, const tables_t *tp, int i, const doub
     const int n = M->n, P = 3 * i;
     const double mi = M->m[i], *g = M->g;
     double *Mw = M->Mw, *Gw = M->Gw;
-    double gram[9], c[3][3], tmp[3];
+    double gram[6], c[3][3], tmp[3], m33[9];
     const double *a = M->a, *A = M->A;
-    mtm(Th, Th, gram);
+    mtm(Th, Th, m33);
+    sym6(m33, gram);
     for (int k = 0; k < 3; k++) mv(Th, tp->Ipk[k], c[k]);
     for (int k = 0; k < 3; k++) {                    /* Case 3 (Eq. 43, 51); Eq. 55, local case */
         Gw[P + k] -= mi * dot3(c[k], g);
         for (int j = 0; j <= k; j++) {               /* S_jk = S_kj */
-            const double v = frob(tp->S[j][k], gram);
+            const double v = frob_sym(tp->S[j][k], gram);
             Mw[(P + j) * n + P + k] += v;
             if (j != k) Mw[(P + k) * n + P + j] += v;
         }

@@ -136,6 +136,25 @@ static inline void mtm(const double *A, const double *B, double *out)    /* A^T 
             out[3 * r + c] = A[r] * B[c] + A[3 + r] * B[3 + c] + A[6 + r] * B[6 + c];
 }
 
+/* Products with Q, a rotation about z (to_w: Q[2] = Q[5] = Q[6] = Q[7] = 0, Q[8] = 1), without its zeros */
+static inline void ztm(const double *Q, const double *B, double *out)   /* Q^T B */
+{
+    for (int c = 0; c < 3; c++) {
+        out[c] = Q[0] * B[c] + Q[3] * B[3 + c];
+        out[3 + c] = Q[1] * B[c] + Q[4] * B[3 + c];
+        out[6 + c] = B[6 + c];
+    }
+}
+
+static inline void mz(const double *A, const double *Q, double *out)    /* A Q */
+{
+    for (int r = 0; r < 3; r++) {
+        out[3 * r] = A[3 * r] * Q[0] + A[3 * r + 1] * Q[3];
+        out[3 * r + 1] = A[3 * r] * Q[1] + A[3 * r + 1] * Q[4];
+        out[3 * r + 2] = A[3 * r + 2];
+    }
+}
+
 static inline void axpy(double s, const double *x, double *y, int len)  /* y += s x */
 {
     for (int i = 0; i < len; i++) y[i] += s * x[i];
@@ -673,11 +692,14 @@ HOT static void recursion(ca_model *M, int dynamics, int coriolis, const double 
         if (dynamics) section_terms(M, tp, i, Th, Psi, &Pg, coriolis);
         /* Carry the base frame and its derivatives across the section and its joint (Eq. 28-33, 57) */
         double RJ[9], pJ[3], m33[9];                     /* the joint, between Q_i^T and Q_{i+1} */
-        mtm(Q, M->RJ + 9 * i, m33);
-        if (i + 1 < N) mm(m33, M->Q + 9 * (i + 1), RJ);
+        ztm(Q, M->RJ + 9 * i, m33);
+        if (i + 1 < N) mz(m33, M->Q + 9 * (i + 1), RJ);
         else memcpy(RJ, m33, sizeof RJ);
         const double *dl = M->dw + P;
-        for (int r = 0; r < 3; r++) pJ[r] = Q[r] * M->pJ[3 * i] + Q[3 + r] * M->pJ[3 * i + 1] + Q[6 + r] * M->pJ[3 * i + 2];
+        const double *p = M->pJ + 3 * i;
+        pJ[0] = Q[0] * p[0] + Q[3] * p[1];
+        pJ[1] = Q[1] * p[0] + Q[4] * p[1];
+        pJ[2] = p[2];
         double E[9], e0[3], Ek[3][9], ek[3][3], Ed[9] = {0}, ed[3] = {0}, Ekd[3][9], ekd[3][3];
         const int carry = derivatives && i + 1 < N;     /* past the last section only a is read (tip_terms) */
         mm(tp->Rt, RJ, E);
@@ -764,7 +786,7 @@ static void to_w(ca_model *M, const double *q, const double *dq)
         const double cs = phi > 0.0 ? w[0] / phi : 1.0, sn = phi > 0.0 ? w[1] / phi : 0.0;
         const double rot[9] = {cs, -sn, 0.0, sn, cs, 0.0, 0.0, 0.0, 1.0};
         memcpy(Q, rot, sizeof rot);
-        mtm(Q, M->B + 9 * i, Bp);
+        ztm(Q, M->B + 9 * i, Bp);
         M->w[3 * i] = phi;
         M->w[3 * i + 1] = 0.0;
         M->w[3 * i + 2] = w[2];

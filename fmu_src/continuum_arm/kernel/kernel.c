@@ -533,8 +533,9 @@ HOT static void coriolis_terms(ca_model *M, const tables_t *t, int P, double mi,
     mv(Th, ipdd, v3);
     axpy(1.0, v3, u, 3);
     for (int r = 0; r < 3; r++) u[r] *= mi;
-    for (int r = 0; r < 3; r++)                          /* WA = Hdd X + Ad (Yd + 2 Yd^T) + Th Ydd^T */
-        for (int q = 0; q < 3; q++) Xd2[3 * r + q] = Yd[3 * r + q] + 2.0 * Yd[3 * q + r];   /* + m (hdd Ip^T + beta ipd^T) */
+    /* WA = Hdd X + Ad (Yd + 2 Yd^T) + Th Ydd^T + m (hdd Ip^T + beta ipd^T) */
+    for (int r = 0; r < 3; r++)
+        for (int q = 0; q < 3; q++) Xd2[3 * r + q] = Yd[3 * r + q] + 2.0 * Yd[3 * q + r];
     mm(Hdd, t->X, WA);
     mm(Ad, Xd2, m33);
     axpy(1.0, m33, WA, 9);
@@ -548,10 +549,10 @@ HOT static void coriolis_terms(ca_model *M, const tables_t *t, int P, double mi,
     add_outer(2.0 * mi, beta, ipd, WG);
     for (int j = 0; j < P; j++) {
         const double *aj = a + 3 * j, *Aj = A + 9 * j;
-        /* Case 1 and 2, prior s, from h_j and Ad_j: the entries of both halves (twice in grad) */
+        /* Cases 1 and 2, prior s, through ad_j and Ad_j: in both halves (twice in grad) */
         const double tau = dot3(had + 3 * j, h) + frob(hAd + 9 * j, WH);
-        Md[j] += tau + dot3(aj, u) + frob(Aj, WA);       /* Cases 1-2, prior and local s */
-        grad[j] += 2.0 * tau + frob(Aj, WG);             /* Cases 1-3 */
+        Md[j] += tau + dot3(aj, u) + frob(Aj, WA);       /* the rest of Cases 1 and 2 */
+        grad[j] += 2.0 * tau + frob(Aj, WG);             /* Cases 2 and 3, prior s */
     }
     /* The local entries: with Ud = Ad^T Th, GA = Ad^T Ad + Hdd^T Th (<Ad, Ad Y^T> = <Ad^T Ad, Y>, and
      * <Ad, Ad (Y + Y^T)> = 2 <Ad^T Ad, Y>, Ad^T Ad symmetric), bA = Ad^T beta, bT = Th^T beta. */

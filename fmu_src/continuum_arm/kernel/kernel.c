@@ -97,6 +97,19 @@ static inline double frob(const double *X, const double *Y)
     return acc;
 }
 
+/* <S, G> of two symmetric matrices, S whole and G as its six entries (g = sym6(G)); the tables' S, Ss
+ * are symmetric by construction (one row for both halves, place_rows) */
+static inline double frob_sym(const double *S, const double *g)
+{
+    return S[0] * g[0] + S[4] * g[1] + S[8] * g[2] + S[1] * g[3] + S[2] * g[4] + S[5] * g[5];
+}
+
+static inline void sym6(const double *G, double *g)   /* the diagonal, then the off-diagonals doubled */
+{
+    const double six[6] = {G[0], G[4], G[8], 2.0 * G[1], 2.0 * G[2], 2.0 * G[5]};
+    memcpy(g, six, sizeof six);
+}
+
 static inline void mv(const double *A, const double *x, double *out)     /* A x */
 {
     for (int r = 0; r < 3; r++) out[r] = A[3 * r] * x[0] + A[3 * r + 1] * x[1] + A[3 * r + 2] * x[2];
@@ -123,9 +136,34 @@ static inline void mtm(const double *A, const double *B, double *out)    /* A^T 
             out[3 * r + c] = A[r] * B[c] + A[3 + r] * B[3 + c] + A[6 + r] * B[6 + c];
 }
 
+/* Products with Q, a rotation about z (to_w: Q[2] = Q[5] = Q[6] = Q[7] = 0, Q[8] = 1), without its zeros */
+static inline void ztm(const double *Q, const double *B, double *out)   /* Q^T B */
+{
+    for (int c = 0; c < 3; c++) {
+        out[c] = Q[0] * B[c] + Q[3] * B[3 + c];
+        out[3 + c] = Q[1] * B[c] + Q[4] * B[3 + c];
+        out[6 + c] = B[6 + c];
+    }
+}
+
+static inline void mz(const double *A, const double *Q, double *out)    /* A Q */
+{
+    for (int r = 0; r < 3; r++) {
+        out[3 * r] = A[3 * r] * Q[0] + A[3 * r + 1] * Q[3];
+        out[3 * r + 1] = A[3 * r] * Q[1] + A[3 * r + 1] * Q[4];
+        out[3 * r + 2] = A[3 * r + 2];
+    }
+}
+
 static inline void axpy(double s, const double *x, double *y, int len)  /* y += s x */
 {
     for (int i = 0; i < len; i++) y[i] += s * x[i];
+}
+
+static inline void add_outer(double s, const double *x, const double *y, double *out)   /* out += s x y^T */
+{
+    for (int r = 0; r < 3; r++)
+        for (int c = 0; c < 3; c++) out[3 * r + c] += s * x[r] * y[c];
 }
 
 /* -- the model -- */
@@ -431,7 +469,7 @@ HOT static void evaluate_tables(ca_model *M, int i, const double *w, int dynamic
 
 /* Section i's share of (dM/dt) dw (into Md) and of d(dw^T M dw)/dw (into grad), the two halves of
  * C dw = Md - grad / 2 (Eq. 9): every entry of dM/dw that Eq. 40-52 give is contracted with the velocity
- * before it is formed. P = 3 i prior variables; c_k = Theta Ip_k; gram = Theta^T Theta. */
+ * before it is formed. P = 3 i prior variables; c_k = Theta Ip_k; gram = sym6(Theta^T Theta). */
 HOT static void coriolis_terms(ca_model *M, const tables_t *t, int P, double mi, const double *Th,
                                const double *gram, const double (*c)[3])
 {
@@ -440,7 +478,7 @@ HOT static void coriolis_terms(ca_model *M, const tables_t *t, int P, double mi,
     for (int j = 0; j < 3; j++)                          /* Case 3, local s (S_jk symmetric in j, k) */
         for (int k = j; k < 3; k++)
             for (int s = 0; s < 3; s++) {
-                const double v = frob(t->Ss[j][k][s], gram);
+                const double v = frob_sym(t->Ss[j][k][s], gram);
                 Md[P + j] += v * dl[k] * dl[s];
                 if (k == j) {
                     grad[P + s] += v * dl[j] * dl[k];
@@ -458,84 +496,80 @@ HOT static void coriolis_terms(ca_model *M, const tables_t *t, int P, double mi,
         axpy(d[j], had + 3 * j, hdd, 3);
         axpy(d[j], hAd + 9 * j, Hdd, 9);
     }
-    double Ud[9];
-    mtm(Ad, Th, Ud);
-    double ipd[3] = {0}, Xs[3][9], Xd[9] = {0}, Yd[9] = {0}, ipdd[3] = {0}, Ydd[9] = {0};
-    double ipk_d[3][3] = {{0}}, Yk_d[3][9] = {{0}}, Yd_s[3][9] = {{0}}, Zdd[9] = {0};
+    double ipd[3] = {0}, Yd[9] = {0}, ipk_d[3][3] = {{0}}, Yk_d[3][9] = {{0}}, Yd_s[3][9] = {{0}}, Sd[3][9] = {{0}};
     for (int s = 0; s < 3; s++) {                        /* ... and over the local ones */
         axpy(dl[s], t->Ipk[s], ipd, 3);
-        for (int r = 0; r < 3; r++)
-            for (int q = 0; q < 3; q++) Xs[s][3 * r + q] = t->Y[s][3 * r + q] + t->Y[s][3 * q + r];
-        axpy(dl[s], Xs[s], Xd, 9);
         axpy(dl[s], t->Y[s], Yd, 9);
         for (int k = 0; k < 3; k++) {
             axpy(dl[s], t->Ipks[k][s], ipk_d[k], 3);
             axpy(dl[s], t->Yks[k][s], Yk_d[k], 9);
             axpy(dl[k], t->Yks[k][s], Yd_s[s], 9);       /* Y_ks is not symmetric in k, s */
-            axpy(2.0 * dl[s] * dl[k], t->S[s][k], Zdd, 9);
+            axpy(dl[s], t->S[k][s], Sd[k], 9);
         }
     }
+    double ipdd[3] = {0}, Ydd[9] = {0}, Zdd[9] = {0};   /* twice contracted; Zdd symmetric */
     for (int k = 0; k < 3; k++) {
         axpy(dl[k], ipk_d[k], ipdd, 3);
         axpy(dl[k], Yk_d[k], Ydd, 9);
+        axpy(2.0 * dl[k], Sd[k], Zdd, 9);
     }
-    double alpha[3], Gam[9], AdXd[9], ThYd[9], AdYd[9], Ad_ipd[3], cd[3], Th_ipdd[3], Hdd_Ip[3], v3[3], m33[9];
-    double HddX[9], AdYdT[9], ThYdd[9], ThZdd[9];        /* <A_j, .> replaces a product with A_j inside the loop */
-    mv(Ad, t->Ip, alpha);
-    axpy(1.0, beta, alpha, 3);
-    mm(Ad, t->X, Gam);                                   /* X is symmetric */
-    mm(Ad, Xd, AdXd);
-    mmt(Th, Yd, ThYd);
-    mmt(Ad, Yd, AdYd);
-    mv(Ad, ipd, Ad_ipd);
-    mv(Th, ipd, cd);
-    mv(Th, ipdd, Th_ipdd);
-    mv(Hdd, t->Ip, Hdd_Ip);
-    mm(Hdd, t->X, HddX);                                 /* <Hdd, A_j X> = <A_j, Hdd X> */
-    mm(Ad, Yd, AdYdT);                                   /* <Ad, A_j Yd^T> = <A_j, Ad Yd> */
-    mmt(Th, Ydd, ThYdd);                                 /* <A_j^T Th, Ydd> = <A_j, Th Ydd^T> */
-    mmt(Th, Zdd, ThZdd);
+    /* Every entry of the loop over j below pairs h_j, Ad_j (the prior ad_j, Ad_j), a_j or A_j with one
+     * vector or matrix made once here: dot3(x, A_j y) = <A_j, x y^T>, <Z, A_j Y> = <A_j, Z Y^T> and
+     * <A_j^T Th, Y> = <A_j, Th Y^T> move every product with a prior out of the loop. */
+    double v3[3], m33[9], h[3], u[3], WH[9], WA[9], WG[9], Xd2[9];
+    mv(Ad, t->Ip, h);                                    /* h = m (beta + Ad Ip + Th ipd) */
+    axpy(1.0, beta, h, 3);
+    mv(Th, ipd, v3);
+    axpy(1.0, v3, h, 3);
+    for (int r = 0; r < 3; r++) h[r] *= mi;
+    mm(Ad, t->X, WH);                                    /* WH = Ad X + Th Yd^T + m beta Ip^T (X symmetric) */
+    mmt(Th, Yd, m33);
+    axpy(1.0, m33, WH, 9);
+    add_outer(mi, beta, t->Ip, WH);
+    mv(Hdd, t->Ip, u);                                   /* u = m (hdd + Hdd Ip + 2 Ad ipd + Th ipdd) */
+    axpy(1.0, hdd, u, 3);
+    mv(Ad, ipd, v3);
+    axpy(2.0, v3, u, 3);
+    mv(Th, ipdd, v3);
+    axpy(1.0, v3, u, 3);
+    for (int r = 0; r < 3; r++) u[r] *= mi;
+    /* WA = Hdd X + Ad (Yd + 2 Yd^T) + Th Ydd^T + m (hdd Ip^T + beta ipd^T) */
+    for (int r = 0; r < 3; r++)
+        for (int q = 0; q < 3; q++) Xd2[3 * r + q] = Yd[3 * r + q] + 2.0 * Yd[3 * q + r];
+    mm(Hdd, t->X, WA);
+    mm(Ad, Xd2, m33);
+    axpy(1.0, m33, WA, 9);
+    mmt(Th, Ydd, m33);
+    axpy(1.0, m33, WA, 9);
+    add_outer(mi, hdd, t->Ip, WA);
+    add_outer(mi, beta, ipd, WA);
+    mm(Th, Zdd, WG);                                     /* WG = Th Zdd + 2 Ad Yd + 2 m beta ipd^T */
+    mm(Ad, Yd, m33);
+    axpy(2.0, m33, WG, 9);
+    add_outer(2.0 * mi, beta, ipd, WG);
     for (int j = 0; j < P; j++) {
-        const double *aj = a + 3 * j, *Aj = A + 9 * j, *hj = had + 3 * j, *Hj = hAd + 9 * j;
-        /* Case 1, prior s */
-        mv(Hj, t->Ip, v3);
-        const double tau1 = mi * (dot3(hj, alpha) + dot3(v3, beta)) + frob(Hj, Gam);
-        mv(Aj, t->Ip, v3);
-        axpy(1.0, aj, v3, 3);
-        Md[j] += tau1 + mi * (dot3(hdd, v3) + dot3(Hdd_Ip, aj)) + frob(Aj, HddX);
-        grad[j] += 2.0 * tau1;
-        /* Case 1, local s */
-        mv(Aj, ipd, v3);
-        Md[j] += mi * (dot3(aj, Ad_ipd) + dot3(beta, v3)) + frob(Aj, AdXd);
-        /* Case 2, prior s: the entries dM[j, P+k, s] (into Md[j]) and both into grad[s] */
-        const double shared = mi * dot3(hj, cd) + frob(Hj, ThYd);
-        Md[j] += shared + mi * dot3(aj, Ad_ipd) + frob(Aj, AdYd);
-        grad[j] += 2.0 * (shared + mi * dot3(beta, v3) + frob(Aj, AdYdT));
-        /* Case 2, local s */
-        Md[j] += mi * dot3(aj, Th_ipdd) + frob(Aj, ThYdd);
-        /* Case 3, prior s */
-        grad[j] += frob(Aj, ThZdd);
+        const double *aj = a + 3 * j, *Aj = A + 9 * j;
+        /* Cases 1 and 2, prior s, through ad_j and Ad_j: in both halves (twice in grad) */
+        const double tau = dot3(had + 3 * j, h) + frob(hAd + 9 * j, WH);
+        Md[j] += tau + dot3(aj, u) + frob(Aj, WA);       /* the rest of Cases 1 and 2 */
+        grad[j] += 2.0 * tau + frob(Aj, WG);             /* Cases 2 and 3, prior s */
     }
-    double SU[3][3];                                     /* <S_ks, Ud>, symmetric in k, s */
-    for (int k = 0; k < 3; k++)
-        for (int s = k; s < 3; s++) SU[k][s] = SU[s][k] = frob(t->S[k][s], Ud);
+    /* The local entries: with Ud = Ad^T Th, GA = Ad^T Ad + Hdd^T Th (<Ad, Ad Y^T> = <Ad^T Ad, Y>, and
+     * <Ad, Ad (Y + Y^T)> = 2 <Ad^T Ad, Y>, Ad^T Ad symmetric), bA = Ad^T beta, bT = Th^T beta. */
+    double Ud[9], G[9], GA[9], bA[3], bT[3];
+    mtm(Ad, Th, Ud);
+    mtm(Ad, Ad, G);
+    mtm(Hdd, Th, GA);
+    axpy(1.0, G, GA, 9);
+    for (int r = 0; r < 3; r++) {
+        bA[r] = Ad[r] * beta[0] + Ad[3 + r] * beta[1] + Ad[6 + r] * beta[2];
+        bT[r] = Th[r] * beta[0] + Th[3 + r] * beta[1] + Th[6 + r] * beta[2];
+    }
     for (int k = 0; k < 3; k++) {
-        /* Case 1, local s */
-        mv(Ad, t->Ipk[k], v3);
-        mm(Ad, Xs[k], m33);
-        grad[P + k] += 2.0 * mi * dot3(beta, v3) + frob(Ad, m33);
-        /* Case 2, prior s: the entries dM[P+k, j, s] */
-        mmt(Th, t->Y[k], m33);
-        Md[P + k] += mi * (dot3(hdd, c[k]) + dot3(beta, v3)) + frob(Hdd, m33);
-        mmt(Ad, t->Y[k], m33);
-        Md[P + k] += frob(Ad, m33);
-        /* Case 2, local s (Ip_ks is symmetric in k, s: a second derivative) */
-        mv(Th, ipk_d[k], v3);
-        const double shared = mi * dot3(beta, v3);
-        Md[P + k] += shared + frob(Ud, Yk_d[k]);
-        grad[P + k] += 2.0 * (shared + frob(Ud, Yd_s[k]));
-        /* Case 3, prior s */
-        for (int s = 0; s < 3; s++) Md[P + k] += 2.0 * dl[s] * SU[k][s];
+        const double shared = mi * (dot3(bA, t->Ipk[k]) + dot3(bT, ipk_d[k]));
+        for (int r = 0; r < 9; r++) m33[r] = Yk_d[k][r] + 2.0 * Sd[k][r];
+        Md[P + k] += shared + mi * dot3(hdd, c[k]) + frob(GA, t->Y[k]) + frob(Ud, m33);   /* Case 2, 3 prior s */
+        grad[P + k] += 2.0 * (shared + frob(G, t->Y[k]) + frob(Ud, Yd_s[k]));             /* Case 1, 2 */
     }
 }
 
@@ -588,14 +622,15 @@ HOT static void section_terms(ca_model *M, const tables_t *tp, int i, const doub
     const int n = M->n, P = 3 * i;
     const double mi = M->m[i], *g = M->g;
     double *Mw = M->Mw, *Gw = M->Gw;
-    double gram[9], c[3][3], tmp[3];
+    double gram[6], c[3][3], tmp[3], m33[9];
     const double *a = M->a, *A = M->A;
-    mtm(Th, Th, gram);
+    mtm(Th, Th, m33);
+    sym6(m33, gram);
     for (int k = 0; k < 3; k++) mv(Th, tp->Ipk[k], c[k]);
     for (int k = 0; k < 3; k++) {                    /* Case 3 (Eq. 43, 51); Eq. 55, local case */
         Gw[P + k] -= mi * dot3(c[k], g);
         for (int j = 0; j <= k; j++) {               /* S_jk = S_kj */
-            const double v = frob(tp->S[j][k], gram);
+            const double v = frob_sym(tp->S[j][k], gram);
             Mw[(P + j) * n + P + k] += v;
             if (j != k) Mw[(P + k) * n + P + j] += v;
         }
@@ -658,39 +693,42 @@ HOT static void recursion(ca_model *M, int dynamics, int coriolis, const double 
         if (dynamics) section_terms(M, tp, i, Th, Psi, &Pg, coriolis);
         /* Carry the base frame and its derivatives across the section and its joint (Eq. 28-33, 57) */
         double RJ[9], pJ[3], m33[9];                     /* the joint, between Q_i^T and Q_{i+1} */
-        mtm(Q, M->RJ + 9 * i, m33);
-        if (i + 1 < N) mm(m33, M->Q + 9 * (i + 1), RJ);
+        ztm(Q, M->RJ + 9 * i, m33);
+        if (i + 1 < N) mz(m33, M->Q + 9 * (i + 1), RJ);
         else memcpy(RJ, m33, sizeof RJ);
         const double *dl = M->dw + P;
-        for (int r = 0; r < 3; r++) pJ[r] = Q[r] * M->pJ[3 * i] + Q[3 + r] * M->pJ[3 * i + 1] + Q[6 + r] * M->pJ[3 * i + 2];
-        double E[9], e0[3], Ek[3][9], ek[3][3], Ed[9] = {0}, ed[3] = {0}, Ekd[3][9] = {{0}}, ekd[3][3] = {{0}};
+        const double *p = M->pJ + 3 * i;
+        pJ[0] = Q[0] * p[0] + Q[3] * p[1];
+        pJ[1] = Q[1] * p[0] + Q[4] * p[1];
+        pJ[2] = p[2];
+        double E[9], e0[3], Ek[3][9], ek[3][3], Ed[9] = {0}, ed[3] = {0}, Ekd[3][9], ekd[3][3];
+        const int carry = derivatives && i + 1 < N;     /* past the last section only a is read (tip_terms) */
         mm(tp->Rt, RJ, E);
         mv(tp->Rt, pJ, e0);
         axpy(1.0, tp->pt, e0, 3);
         for (int k = 0; k < 3 && derivatives; k++) {
-            mm(tp->Rtk[k], RJ, Ek[k]);
             mv(tp->Rtk[k], pJ, ek[k]);
             axpy(1.0, tp->ptk[k], ek[k], 3);
+            if (!carry) continue;
+            mm(tp->Rtk[k], RJ, Ek[k]);
             if (!coriolis) continue;
             axpy(dl[k], Ek[k], Ed, 9);
             axpy(dl[k], ek[k], ed, 3);
-            double Eks[9], eks[3];
-            for (int s = k; s < 3; s++) {                /* second derivatives: symmetric in k, s */
-                mm(tp->Rtks[k][s], RJ, Eks);
-                mv(tp->Rtks[k][s], pJ, eks);
-                axpy(1.0, tp->ptks[k][s], eks, 3);
-                axpy(dl[s], Eks, Ekd[k], 9);
-                axpy(dl[s], eks, ekd[k], 3);
-                if (s == k) continue;
-                axpy(dl[k], Eks, Ekd[s], 9);
-                axpy(dl[k], eks, ekd[s], 3);
+            double Rd[9] = {0}, rd[3] = {0};             /* the second derivatives contracted with dw first */
+            for (int s = 0; s < 3; s++) {
+                axpy(dl[s], tp->Rtks[k][s], Rd, 9);
+                axpy(dl[s], tp->ptks[k][s], rd, 3);
             }
+            mm(Rd, RJ, Ekd[k]);
+            mv(Rd, pJ, ekd[k]);
+            axpy(1.0, rd, ekd[k], 3);
         }
         double *a2 = M->a2, *A2 = M->A2, *ad2 = M->ad2, *Ad2 = M->Ad2, Adt[9] = {0}, v3[3];
         for (int j = 0; j < P && derivatives; j++) {
             const double *Aj = A + 9 * j;
             mv(Aj, e0, a2 + 3 * j);
             axpy(1.0, a + 3 * j, a2 + 3 * j, 3);
+            if (!carry) continue;
             mm(Aj, E, A2 + 9 * j);
             if (!coriolis) continue;
             axpy(M->dw[j], Aj, Adt, 9);
@@ -704,6 +742,7 @@ HOT static void recursion(ca_model *M, int dynamics, int coriolis, const double 
         }
         for (int k = 0; k < 3 && derivatives; k++) {
             mv(Th, ek[k], a2 + 3 * (P + k));
+            if (!carry) continue;
             mm(Th, Ek[k], A2 + 9 * (P + k));
             if (!coriolis) continue;
             mv(Adt, ek[k], ad2 + 3 * (P + k));           /* ad <- (sum_j dw_j A_j) ek + Theta ekd */
@@ -748,7 +787,7 @@ static void to_w(ca_model *M, const double *q, const double *dq)
         const double cs = phi > 0.0 ? w[0] / phi : 1.0, sn = phi > 0.0 ? w[1] / phi : 0.0;
         const double rot[9] = {cs, -sn, 0.0, sn, cs, 0.0, 0.0, 0.0, 1.0};
         memcpy(Q, rot, sizeof rot);
-        mtm(Q, M->B + 9 * i, Bp);
+        ztm(Q, M->B + 9 * i, Bp);
         M->w[3 * i] = phi;
         M->w[3 * i + 1] = 0.0;
         M->w[3 * i + 2] = w[2];
@@ -798,30 +837,31 @@ static double elastic_force(const ca_model *M, int k, double l)
 }
 
 /* Solve A x = b in place (b becomes x) for a symmetric positive definite A (n x n, overwritten by its
- * Cholesky factor). Returns 1 if A is not positive definite. */
+ * Cholesky factor L, with 1 / L_jj on the diagonal: one division a column, multiplications after it).
+ * Returns 1 if A is not positive definite. */
 HOT static int cholesky_solve(double *A, double *b, int n)
 {
     for (int j = 0; j < n; j++) {
         double d = A[j * n + j];
         for (int k = 0; k < j; k++) d -= A[j * n + k] * A[j * n + k];
         if (!(d > 0.0)) return 1;
-        d = sqrt(d);
-        A[j * n + j] = d;
+        const double inv = 1.0 / sqrt(d);
+        A[j * n + j] = inv;
         for (int i = j + 1; i < n; i++) {
             double v = A[i * n + j];
             for (int k = 0; k < j; k++) v -= A[i * n + k] * A[j * n + k];
-            A[i * n + j] = v / d;
+            A[i * n + j] = v * inv;
         }
     }
     for (int i = 0; i < n; i++) {
         double v = b[i];
         for (int k = 0; k < i; k++) v -= A[i * n + k] * b[k];
-        b[i] = v / A[i * n + i];
+        b[i] = v * A[i * n + i];
     }
     for (int i = n - 1; i >= 0; i--) {
         double v = b[i];
         for (int k = i + 1; k < n; k++) v -= A[k * n + i] * b[k];
-        b[i] = v / A[i * n + i];
+        b[i] = v * A[i * n + i];
     }
     return 0;
 }

@@ -237,9 +237,10 @@ static void end_run(ca_solver *s)
 
 /* Steps allowed between two of CVODE's Jacobians (its msbj): its default, 51, for the prototype (n = 9),
  * growing as n^2 (a Jacobian costs 2n right-hand sides, each growing with n). Measured: on 3 s of the
- * 10-section arm 51 steps gave 308 Jacobians and 1.3x real time, 566 gave 2.1x for 5 % more steps; on
- * the prototype's 12 s of planar_bending 102 steps would save 3.9 % of the instructions (269 Jacobians
- * instead of 482) for 2.6 % more steps. */
+ * 10-section arm 51 steps gave 308 Jacobians and 1.3x real time, 566 gave 2.1x for 5 % more steps. For
+ * the prototype a longer interval is not a gain on every run: 200 steps saved 7 % of planar_bending's
+ * instructions (153 Jacobians instead of 482 in 12 s, 3.5 % more steps) but took random_forces (126 input
+ * changes in 10 s) from 23 424 steps to 28 616, as the older matrices failed more Newton iterations. */
 static long jacobian_interval(int n) { return (long)fmax(51.0, nearbyint(51.0 * pow(n / 9.0, 2.0))); }
 
 ca_solver *ca_solver_new(ca_model *model, const double *area, double rate, double rtol, double atol,

@@ -45,18 +45,25 @@ static const int PAIR[3][3] = {{0, 1, 2}, {1, 3, 4}, {2, 4, 5}};   /* (j, k) -> 
 #define EXP_MAX 700.0   /* largest argument passed to exp (as actuation.EXP_MAX) */
 
 /* Up to four reduced rows of a section, evaluated together (`evaluate_tables`): the union of their
- * monomials, cols[0 .. n_cols), and for each of them the four rows' coefficients, coef[4 p + lane]
- * (zero where a row has no such term, and in the lanes of a chunk short of four rows); offsets into
- * the model's chunk_cols and chunk_coef. Lane l of chunk k gives values[4 k + l]. */
+ * monomials, cols[0 .. n_cols) (indices into the monomials at v = 0, `fold_monomials`; an even count, an
+ * odd one padded with the monomial 1 at coefficients zero), and for each of them the four rows'
+ * coefficients, coef[4 p + lane] (zero where a row has no such term); offsets into the model's
+ * chunk_cols and chunk_coef. A chunk short of four rows repeats its last row in the missing lanes.
+ * Lane l's value goes to the double to[l] of tables_t, the first place of its row. */
 typedef struct {
-    int32_t n_cols;
+    int32_t n_cols, to[4];
     int64_t cols, coef;
 } chunk_t;
 
-/* One place of a row's value in tables_t: values[from] goes to the double `to` of the struct. */
+/* A row's value copied to one of its other places in tables_t (a symmetric one): the double `from`
+ * of the struct, its first place, goes to the double `to`. */
 typedef struct {
     int32_t from, to;
 } place_t;
+
+/* The sets of rows a section's chunks and copies come in, in this order: the frame chain's (Rt, Rtk,
+ * pt, ptk: all the tips need), the rest. evaluate_tables evaluates the first `level` of them. */
+enum { SET_FRAMES, SET_REST, N_SETS };
 
 /* Section i's integrals at w, expanded from the reduced rows. */
 typedef struct {
@@ -67,19 +74,17 @@ typedef struct {
 #define N_SLOTS ((int)(sizeof(tables_t) / sizeof(double)))
 
 struct ca_model {
-    int32_t N, n, n_mono, top, top_of[4];  /* the largest exponent, and that of each of u, v, kappa, s */
-    int32_t *exponents;
-    chunk_t *chunks;                       /* the tables' rows four by four (`chunk_rows`), */
-    int32_t *first_chunk;                  /* section i's from first_chunk[i] to first_chunk[i + 1], */
-    int32_t *kinematic_chunks;             /* those of Rt, Rtk, pt, ptk before kinematic_chunks[i] */
+    int32_t N, n, top_u, top_s;            /* the largest exponents of u and s at v = 0 (`fold_monomials`) */
+    chunk_t *chunks;                       /* the tables' rows four by four (`chunk_rows`), section i's */
+    int32_t *chunk_start;                  /* set s from chunk_start[N_SETS i + s] to the next start */
     int32_t *chunk_cols;
     double *chunk_coef;
     int16_t row_of[N_SLOTS];               /* the reduced row of each double of tables_t */
-    place_t *places;                       /* section i's from first_place[i] to first_place[i + 1], */
-    int32_t *first_place, *kinematic_places;   /* those of the frame chain's rows before kinematic_places[i] */
-    tables_t *cache;                       /* each section's tables at cache_w (N of each) */
+    place_t *copies;                       /* the other places of the rows' values, section i's set s */
+    int32_t *copy_start;                   /* from copy_start[N_SETS i + s] to the next start */
+    tables_t *cache;                       /* each section's tables at cache_w (N of each), */
     double *cache_w;
-    int32_t *cached;
+    int32_t *cached;                       /* the level evaluated (`evaluate_tables`) */
     double *m, *Ixx, *RJ, *pJ, *g, *B, *c, *Kmin, *lmin, *lmax, *D, Kmax, mu;
     /* workspace */
     double *mono, *powers, *values;
@@ -158,14 +163,14 @@ static size_t parameters(ca_model *M, double *base)
     return used + 2;   /* Kmax, mu */
 }
 
-/* The workspace of the kernel (M->top must be set). */
+/* The workspace of the kernel (M->top_u, M->top_s must be set). */
 static size_t workspace(ca_model *M, double *base)
 {
     const size_t N = M->N, n = M->n;
     size_t used = 0;
-    TAKE(mono, M->n_mono);
-    TAKE(powers, 4 * (M->top + 1));
-    TAKE(values, 4 * (size_t)M->first_chunk[M->N]);
+    TAKE(mono, (M->top_u + 1) * (M->top_s + 1));
+    TAKE(powers, M->top_u + M->top_s + 2);
+    TAKE(values, 4);
     TAKE(a, 3 * n);
     TAKE(A, 9 * n);
     TAKE(ad, 3 * n);
@@ -244,8 +249,53 @@ static int place_rows(ca_model *M)
     return 0;
 }
 
-/* The rows of the frame chain without its second derivatives (Rt, Rtk, pt, ptk): all the tips need. */
-static int kinematic_row(int r) { return (r >= R_RT && r < R_RTKS) || (r >= R_PT && r < R_PTKS); }
+/* The set (N_SETS) of row r: the frame chain's rows without their second derivatives, or the rest. */
+static int row_set(int r)
+{
+    return (r >= R_RT && r < R_RTKS) || (r >= R_PT && r < R_PTKS) ? SET_FRAMES : SET_REST;
+}
+
+/* The monomials at v = 0, where the kernel evaluates the tables (`to_w`): there u^a v^b kappa^c s^d is
+ * u^(a + 2 c) s^d (kappa = u^2 + v^2), or zero for b > 0. Sets M->top_u, M->top_s, their largest
+ * exponents of u and s, and grid_of[k], monomial k's index in the model's monomials u^a s^d, the index
+ * a (top_s + 1) + d (-1: zero). The monomial 1 is the index 0. */
+static void fold_monomials(ca_model *M, int32_t n_mono, const int32_t *exponents, int32_t *grid_of)
+{
+    for (int32_t k = 0; k < n_mono; k++) {
+        const int32_t *e = exponents + 4 * k;
+        if (e[1] > 0) continue;
+        if (e[0] + 2 * e[2] > M->top_u) M->top_u = e[0] + 2 * e[2];
+        if (e[3] > M->top_s) M->top_s = e[3];
+    }
+    for (int32_t k = 0; k < n_mono; k++) {
+        const int32_t *e = exponents + 4 * k;
+        grid_of[k] = e[1] > 0 ? -1 : (e[0] + 2 * e[2]) * (M->top_s + 1) + e[3];
+    }
+}
+
+/* A section's CSR rows (ip, idx, val over ca_model_new's monomials) over the monomials at v = 0
+ * (grid_of, `fold_monomials`), into fip, fidx, fval: the zero terms left out, each row's terms
+ * sorted by monomial. */
+static void fold_rows(const int32_t *grid_of, const int32_t *ip, const int32_t *idx, const double *val,
+                      int32_t *fip, int32_t *fidx, double *fval)
+{
+    int32_t used = 0;
+    fip[0] = 0;
+    for (int r = 0; r < CA_REDUCED_ROWS; r++) {
+        for (int32_t p = ip[r]; p < ip[r + 1]; p++) {
+            const int32_t g = grid_of[idx[p]];
+            if (g < 0) continue;
+            int32_t k = used++;                          /* insertion into the row's sorted terms */
+            for (; k > fip[r] && fidx[k - 1] > g; k--) {
+                fidx[k] = fidx[k - 1];
+                fval[k] = fval[k - 1];
+            }
+            fidx[k] = g;
+            fval[k] = val[p];
+        }
+        fip[r + 1] = used;
+    }
+}
 
 /* Whether row a's monomials (CSR ip, idx) come before row b's: in lexicographic order, a prefix first. */
 static int row_before(const int32_t *ip, const int32_t *idx, int a, int b)
@@ -256,59 +306,57 @@ static int row_before(const int32_t *ip, const int32_t *idx, int a, int b)
     return la < lb;
 }
 
-/* Section i's CSR rows (ca_model_new's) in chunks of four (chunk_t), appended to the model's: the
- * kinematic rows' chunks first, each set sorted by its monomials so that the rows of a chunk share
- * most of theirs; *used counts the columns and coefficients taken so far. Then the section's places,
- * the frame chain's first (needs M->row_of, `place_rows`). A row without coefficients has no place:
- * its doubles stay at the zero the cache starts with. */
+/* Section i's rows (`fold_rows`) in chunks of four (chunk_t), appended to the model's set after set,
+ * each set sorted by its monomials so that the rows of a chunk share most of theirs; *used counts the
+ * columns and coefficients taken so far. Then each set's copies to the other places of its rows
+ * (needs M->row_of, `place_rows`). A row without coefficients has no place: its doubles stay at the
+ * zero the cache starts with. */
 static void chunk_rows(ca_model *M, int i, const int32_t *ip, const int32_t *idx, const double *val, int64_t *used)
 {
     const int R = CA_REDUCED_ROWS;
-    int32_t order[CA_REDUCED_ROWS], value_of[CA_REDUCED_ROWS];
-    int32_t count = M->first_chunk[i], placed = M->first_place[i];
-    for (int pass = 0; pass < 2; pass++) {               /* the kinematic rows, then the others */
+    int32_t order[CA_REDUCED_ROWS], first[CA_REDUCED_ROWS];
+    for (int k = N_SLOTS - 1; k >= 0; k--) first[M->row_of[k]] = k;   /* each row's first place */
+    int32_t count = M->chunk_start[N_SETS * i], copied = M->copy_start[N_SETS * i];
+    for (int set = 0; set < N_SETS; set++) {
         int n = 0;
         for (int r = 0; r < R; r++) {
-            if (kinematic_row(r) != !pass) continue;
-            value_of[r] = -1;
-            if (ip[r + 1] == ip[r]) continue;
+            if (row_set(r) != set || ip[r + 1] == ip[r]) continue;
             int k = n++;                                 /* insertion into the sorted order */
             for (; k > 0 && row_before(ip, idx, r, order[k - 1]); k--) order[k] = order[k - 1];
             order[k] = r;
         }
         for (int c = 0; c < n; c += 4, count++) {
-            const int lanes = n - c < 4 ? n - c : 4;
-            int32_t at[4] = {0, 0, 0, 0};                /* merge the lanes' monomials */
+            int32_t row[4], at[4] = {0, 0, 0, 0};       /* merge the lanes' monomials */
             chunk_t *ch = M->chunks + count;
-            *ch = (chunk_t){0, used[0], used[1]};
+            *ch = (chunk_t){.n_cols = 0, .cols = used[0], .coef = used[1]};
+            for (int l = 0; l < 4; l++) {
+                row[l] = order[c + l < n ? c + l : n - 1];
+                ch->to[l] = first[row[l]];
+            }
             for (;;) {
                 int32_t next = INT32_MAX;
-                for (int l = 0; l < lanes; l++) {
-                    const int r = order[c + l];
+                for (int l = 0; l < 4; l++) {
+                    const int r = row[l];
                     if (ip[r] + at[l] < ip[r + 1] && idx[ip[r] + at[l]] < next) next = idx[ip[r] + at[l]];
                 }
-                if (next == INT32_MAX) break;
-                M->chunk_cols[used[0]++] = next;
+                const int pad = next == INT32_MAX;
+                if (pad && ch->n_cols % 2 == 0) break;
+                M->chunk_cols[used[0]++] = pad ? 0 : next;
                 for (int l = 0; l < 4; l++) {
-                    const int r = l < lanes ? order[c + l] : -1;
-                    const int has = r >= 0 && ip[r] + at[l] < ip[r + 1] && idx[ip[r] + at[l]] == next;
+                    const int r = row[l];
+                    const int has = !pad && ip[r] + at[l] < ip[r + 1] && idx[ip[r] + at[l]] == next;
                     M->chunk_coef[used[1]++] = has ? val[ip[r] + at[l]++] : 0.0;
                 }
                 ch->n_cols++;
             }
-            for (int l = 0; l < lanes; l++) value_of[order[c + l]] = 4 * count + l;
         }
-        for (int k = 0; k < N_SLOTS; k++) {              /* the places of this set's values */
+        for (int k = 0; k < N_SLOTS; k++) {              /* the other places of this set's values */
             const int r = M->row_of[k];
-            if (kinematic_row(r) == !pass && value_of[r] >= 0) M->places[placed++] = (place_t){value_of[r], k};
+            if (row_set(r) == set && ip[r + 1] > ip[r] && first[r] != k) M->copies[copied++] = (place_t){first[r], k};
         }
-        if (!pass) {
-            M->kinematic_chunks[i] = count;
-            M->kinematic_places[i] = placed;
-        }
+        M->chunk_start[N_SETS * i + set + 1] = count;
+        M->copy_start[N_SETS * i + set + 1] = copied;
     }
-    M->first_chunk[i + 1] = count;
-    M->first_place[i + 1] = placed;
 }
 
 ca_model *ca_model_new(int32_t n_sections, int32_t n_mono, const int32_t *exponents, const int32_t *indptr,
@@ -320,43 +368,54 @@ ca_model *ca_model_new(int32_t n_sections, int32_t n_mono, const int32_t *expone
     const int N = n_sections, n = 3 * n_sections, R = CA_REDUCED_ROWS;
     M->N = N;
     M->n = n;
-    M->n_mono = n_mono;
-    M->exponents = copy_of(exponents, sizeof(int32_t) * 4 * (size_t)n_mono);
-    M->first_chunk = malloc(sizeof(int32_t) * (size_t)(N + 1));
-    M->kinematic_chunks = malloc(sizeof(int32_t) * (size_t)N);
-    M->chunks = malloc(sizeof(chunk_t) * (size_t)N * (R / 4 + 2));   /* each set of rows: a chunk short at most */
-    M->places = malloc(sizeof(place_t) * (size_t)N * N_SLOTS);
-    M->first_place = malloc(sizeof(int32_t) * (size_t)(N + 1));
-    M->kinematic_places = malloc(sizeof(int32_t) * (size_t)N);
+    int64_t nnz = 0, widest = 1;   /* the coefficients of all sections, and the most of one */
+    for (int i = 0; i < N; i++) {
+        const int64_t k = indptr[(size_t)i * (R + 1) + R];
+        nnz += k;
+        if (k > widest) widest = k;
+    }
+    const int64_t chunks = (int64_t)N * (R / 4 + N_SETS);   /* each set of rows: a chunk short at most */
+    int32_t *grid_of = malloc(sizeof(int32_t) * (size_t)n_mono), *fip = malloc(sizeof(int32_t) * (R + 1));
+    int32_t *fidx = malloc(sizeof(int32_t) * (size_t)widest);
+    double *fval = malloc(sizeof(double) * (size_t)widest);
+    M->chunks = malloc(sizeof(chunk_t) * (size_t)chunks);
+    M->chunk_start = malloc(sizeof(int32_t) * (size_t)(N_SETS * N + 1));
+    M->chunk_cols = malloc(sizeof(int32_t) * (size_t)(nnz + chunks));       /* a union has at most its */
+    M->chunk_coef = malloc(sizeof(double) * 4 * (size_t)(nnz + chunks));   /* rows' monomials, and a pad */
+    M->copies = malloc(sizeof(place_t) * (size_t)N * N_SLOTS);
+    M->copy_start = malloc(sizeof(int32_t) * (size_t)(N_SETS * N + 1));
     M->cache = calloc((size_t)N, sizeof(tables_t));   /* zero: the places of rows without coefficients */
     M->cache_w = malloc(sizeof(double) * 3 * (size_t)N);
     M->cached = calloc((size_t)N, sizeof(int32_t));
-    if (!M->exponents || !M->first_chunk || !M->kinematic_chunks || !M->chunks || !M->places
-        || !M->first_place || !M->kinematic_places || !M->cache || !M->cache_w || !M->cached || place_rows(M)) {
+    const size_t n_params = parameters(M, NULL);
+    double *p = copy_of(params, sizeof(double) * n_params);
+    const int ok = grid_of && fip && fidx && fval && M->chunks && M->chunk_start && M->chunk_cols
+                   && M->chunk_coef && M->copies && M->copy_start && M->cache && M->cache_w && M->cached && p
+                   && !place_rows(M);
+    if (ok) {
+        fold_monomials(M, n_mono, exponents, grid_of);
+        int64_t used[2] = {0, 0}, start = 0;   /* columns, coefficients */
+        M->chunk_start[0] = 0;
+        M->copy_start[0] = 0;
+        for (int i = 0; i < N; i++) {
+            const int32_t *ip = indptr + (size_t)i * (R + 1);
+            fold_rows(grid_of, ip, indices + start, data + start, fip, fidx, fval);
+            chunk_rows(M, i, fip, fidx, fval, used);
+            start += ip[R];
+        }
+        parameters(M, p);
+        M->Kmax = p[n_params - 2];
+        M->mu = p[n_params - 1];
+    }
+    free(grid_of);
+    free(fip);
+    free(fidx);
+    free(fval);
+    if (!ok) {
+        free(p);
         ca_model_free(M);
         return NULL;
     }
-    for (int k = 0; k < 4 * n_mono; k++)
-        if (exponents[k] > M->top_of[k % 4]) M->top_of[k % 4] = exponents[k];
-    for (int v = 0; v < 4; v++) if (M->top_of[v] > M->top) M->top = M->top_of[v];
-    int64_t nnz = 0;
-    for (int i = 0; i < N; i++) nnz += indptr[(size_t)i * (R + 1) + R];
-    M->chunk_cols = malloc(sizeof(int32_t) * (size_t)(nnz ? nnz : 1));       /* a union has at most */
-    M->chunk_coef = malloc(sizeof(double) * 4 * (size_t)(nnz ? nnz : 1));   /* its rows' monomials */
-    size_t n_params = parameters(M, NULL);
-    double *p = copy_of(params, sizeof(double) * n_params);
-    if (!M->chunk_cols || !M->chunk_coef || !p) { free(p); ca_model_free(M); return NULL; }
-    int64_t used[2] = {0, 0}, start = 0;   /* columns, coefficients */
-    M->first_chunk[0] = 0;
-    M->first_place[0] = 0;
-    for (int i = 0; i < N; i++) {
-        const int32_t *ip = indptr + (size_t)i * (R + 1);
-        chunk_rows(M, i, ip, indices + start, data + start, used);
-        start += ip[R];
-    }
-    parameters(M, p);
-    M->Kmax = p[n_params - 2];
-    M->mu = p[n_params - 1];
     double *s = calloc(workspace(M, NULL), sizeof(double));
     if (!s) { ca_model_free(M); return NULL; }
     workspace(M, s);
@@ -366,18 +425,15 @@ ca_model *ca_model_new(int32_t n_sections, int32_t n_mono, const int32_t *expone
 void ca_model_free(ca_model *M)
 {
     if (!M) return;
-    free(M->exponents);
-    free(M->first_chunk);
-    free(M->kinematic_chunks);
     free(M->chunks);
-    free(M->places);
-    free(M->first_place);
-    free(M->kinematic_places);
+    free(M->chunk_start);
+    free(M->chunk_cols);
+    free(M->chunk_coef);
+    free(M->copies);
+    free(M->copy_start);
     free(M->cache);
     free(M->cache_w);
     free(M->cached);
-    free(M->chunk_cols);
-    free(M->chunk_coef);
     free(M->m);      /* the packed parameters */
     free(M->mono);   /* the workspace */
     free(M);
@@ -387,44 +443,35 @@ int32_t ca_model_dof(const ca_model *M) { return M->n; }
 
 /* -- the tables -- */
 
-/* The reduced rows of section i at w, the section's table times the monomials in (u, v, kappa = u^2 + v^2,
- * s) (see `symbolic`), put in their places in t: every row, or without dynamics only those of the frame
- * chain (Rt, Rtk, pt, ptk; the rest of t is left as it was). */
-HOT static void evaluate_tables(ca_model *M, int i, const double *w, int dynamics, tables_t *t)
+/* The reduced rows of section i at w = (u, 0, s) (`to_w`), the section's table times the monomials u^a s^b
+ * (`fold_monomials`), put in their places in t: those of the first `level` sets of rows (N_SETS: every
+ * row; the rest of t is left as it was). */
+HOT static void evaluate_tables(ca_model *M, int i, const double *w, int level, tables_t *t)
 {
-    const double x[4] = {w[0], w[1], w[0] * w[0] + w[1] * w[1], w[2]};
-    const int stride = M->top + 1;
-    double *pw = M->powers;
-    for (int v = 0; v < 4; v++) {
-        pw[v * stride] = 1.0;
-        for (int d = 1; d <= M->top_of[v]; d++) pw[v * stride + d] = pw[v * stride + d - 1] * x[v];
-    }
-    const int32_t *e = M->exponents;
-    for (int k = 0; k < M->n_mono; k++, e += 4)
-        M->mono[k] = pw[e[0]] * pw[stride + e[1]] * pw[2 * stride + e[2]] * pw[3 * stride + e[3]];
-    const double *mono = M->mono;
-    const int32_t end = dynamics ? M->first_chunk[i + 1] : M->kinematic_chunks[i];
-    for (int32_t k = M->first_chunk[i]; k < end; k++) {   /* four rows at a time, a monomial after another */
-        const chunk_t *ch = M->chunks + k;
+    double *pu = M->powers, *ps = M->powers + M->top_u + 1, *mono = M->mono;
+    pu[0] = ps[0] = 1.0;
+    for (int d = 1; d <= M->top_u; d++) pu[d] = pu[d - 1] * w[0];
+    for (int d = 1; d <= M->top_s; d++) ps[d] = ps[d - 1] * w[2];
+    for (int a = 0; a <= M->top_u; a++)
+        for (int b = 0; b <= M->top_s; b++) mono[a * (M->top_s + 1) + b] = pu[a] * ps[b];
+    double *slot = (double *)t, *value = M->values;
+    const chunk_t *ch = M->chunks + M->chunk_start[N_SETS * i], *end = M->chunks + M->chunk_start[N_SETS * i + level];
+    for (; ch < end; ch++) {                             /* four rows at a time, a monomial after another */
         const int32_t *cols = M->chunk_cols + ch->cols;
         const double *coef = M->chunk_coef + ch->coef;
         double a[4] = {0.0, 0.0, 0.0, 0.0}, b[4] = {0.0, 0.0, 0.0, 0.0};   /* even and odd monomials: */
-        int32_t p = 0;                                                      /* two chains of additions */
-        for (; p + 2 <= ch->n_cols; p += 2, coef += 8) {
+        for (int32_t p = 0; p < ch->n_cols; p += 2, coef += 8) {            /* two chains of additions */
             const double m0 = mono[cols[p]], m1 = mono[cols[p + 1]];
             for (int l = 0; l < 4; l++) {
                 a[l] += coef[l] * m0;
                 b[l] += coef[4 + l] * m1;
             }
         }
-        if (p < ch->n_cols)
-            for (int l = 0; l < 4; l++) a[l] += coef[l] * mono[cols[p]];
-        double *value = M->values + 4 * (int64_t)k;
         for (int l = 0; l < 4; l++) value[l] = a[l] + b[l];
+        for (int l = 0; l < 4; l++) slot[ch->to[l]] = value[l];
     }
-    double *slot = (double *)t;
-    const int32_t last = dynamics ? M->first_place[i + 1] : M->kinematic_places[i];
-    for (int32_t k = M->first_place[i]; k < last; k++) slot[M->places[k].to] = M->values[M->places[k].from];
+    const place_t *c = M->copies + M->copy_start[N_SETS * i], *last = M->copies + M->copy_start[N_SETS * i + level];
+    for (; c < last; c++) slot[c->to] = slot[c->from];
 }
 
 /* -- the recursion -- */
@@ -645,11 +692,11 @@ HOT static void recursion(ca_model *M, int dynamics, int coriolis, const double 
     for (int i = 0; i < N; i++) {
         const int P = 3 * i;
         const double *wi = M->w + 3 * i;                 /* tables depend on w only: the Jacobian's dq */
-        const int32_t need = dynamics ? 2 : 1;           /* cached: 1 the frame chain's rows, 2 all */
-        if (M->cached[i] < need || memcmp(M->cache_w + 3 * i, wi, 3 * sizeof(double))) {   /* columns reuse them */
-            evaluate_tables(M, i, wi, dynamics, M->cache + i);
+        const int32_t level = dynamics ? N_SETS : SET_FRAMES + 1;   /* the sets of rows needed */
+        if (M->cached[i] < level || memcmp(M->cache_w + 3 * i, wi, 3 * sizeof(double))) {   /* columns reuse them */
+            evaluate_tables(M, i, wi, level, M->cache + i);
             memcpy(M->cache_w + 3 * i, wi, 3 * sizeof(double));
-            M->cached[i] = need;
+            M->cached[i] = level;
         }
         const tables_t *tp = M->cache + i;
         const double *Q = M->Q + 9 * i;

@@ -257,8 +257,8 @@ static int row_set(int r)
 
 /* The monomials at v = 0, where the kernel evaluates the tables (`to_w`): there u^a v^b kappa^c s^d is
  * u^(a + 2 c) s^d (kappa = u^2 + v^2), or zero for b > 0. Sets M->top_u, M->top_s, their largest
- * exponents of u and s, and grid_of[k], monomial k's index in the model's monomials u^a s^d, the index
- * a (top_s + 1) + d (-1: zero). The monomial 1 is the index 0. */
+ * exponents of u and s, and grid_of[k], monomial k's key a (top_s + 1) + d as u^a s^d (-1: zero), the
+ * order of the chunks' columns. */
 static void fold_monomials(ca_model *M, int32_t n_mono, const int32_t *exponents, int32_t *grid_of)
 {
     for (int32_t k = 0; k < n_mono; k++) {
@@ -295,6 +295,13 @@ static void fold_rows(const int32_t *grid_of, const int32_t *ip, const int32_t *
         }
         fip[r + 1] = used;
     }
+}
+
+/* The index of the monomial of key g (`fold_monomials`) in the workspace's: by powers of s, u^a s^d at
+ * d (top_u + 1) + a, each power's run formed by one loop (`evaluate_tables`). The monomial 1 is 0. */
+static int32_t mono_index(const ca_model *M, int32_t g)
+{
+    return g % (M->top_s + 1) * (M->top_u + 1) + g / (M->top_s + 1);
 }
 
 /* Whether row a's monomials (CSR ip, idx) come before row b's: in lexicographic order, a prefix first. */
@@ -341,7 +348,7 @@ static void chunk_rows(ca_model *M, int i, const int32_t *ip, const int32_t *idx
                 }
                 const int pad = next == INT32_MAX;
                 if (pad && ch->n_cols % 2 == 0) break;
-                M->chunk_cols[used[0]++] = pad ? 0 : next;
+                M->chunk_cols[used[0]++] = pad ? 0 : mono_index(M, next);
                 for (int l = 0; l < 4; l++) {
                     const int r = row[l];
                     const int has = !pad && ip[r] + at[l] < ip[r + 1] && idx[ip[r] + at[l]] == next;
@@ -452,8 +459,8 @@ HOT static void evaluate_tables(ca_model *M, int i, const double *w, int level, 
     pu[0] = ps[0] = 1.0;
     for (int d = 1; d <= M->top_u; d++) pu[d] = pu[d - 1] * w[0];
     for (int d = 1; d <= M->top_s; d++) ps[d] = ps[d - 1] * w[2];
-    for (int a = 0; a <= M->top_u; a++)
-        for (int b = 0; b <= M->top_s; b++) mono[a * (M->top_s + 1) + b] = pu[a] * ps[b];
+    for (int b = 0; b <= M->top_s; b++)
+        for (int a = 0; a <= M->top_u; a++) mono[b * (M->top_u + 1) + a] = pu[a] * ps[b];
     double *slot = (double *)t, *value = M->values;
     const chunk_t *ch = M->chunks + M->chunk_start[N_SETS * i], *end = M->chunks + M->chunk_start[N_SETS * i + level];
     for (; ch < end; ch++) {                             /* four rows at a time, a monomial after another */

@@ -44,14 +44,18 @@ _Static_assert(R_END == CA_REDUCED_ROWS, "reduced table layout");
 static const int PAIR[3][3] = {{0, 1, 2}, {1, 3, 4}, {2, 4, 5}};   /* (j, k) -> index of j <= k */
 #define EXP_MAX 700.0   /* largest argument passed to exp (as actuation.EXP_MAX) */
 
-/* Up to four reduced rows of a section, evaluated together (`evaluate_tables`): the union of their
+/* Up to LANES reduced rows of a section, evaluated together (`evaluate_tables`): the union of their
  * monomials, cols[0 .. n_cols) (indices into the monomials at v = 0, `fold_monomials`; an even count, an
- * odd one padded with the monomial 1 at coefficients zero), and for each of them the four rows'
- * coefficients, coef[4 p + lane] (zero where a row has no such term); offsets into the model's
- * chunk_cols and chunk_coef. A chunk short of four rows repeats its last row in the missing lanes.
- * Lane l's value goes to the double to[l] of tables_t, the first place of its row. */
+ * odd one padded with the monomial 1 at coefficients zero), and for each of them the rows'
+ * coefficients, coef[LANES p + lane] (zero where a row has no such term); offsets into the model's
+ * chunk_cols and chunk_coef. A chunk short of LANES rows repeats its last row in the missing lanes.
+ * Lane l's value goes to the double to[l] of tables_t, the first place of its row. Eight lanes, two
+ * AVX2 vectors: the rows sorted by their monomials share most of them eight by eight too, and a column
+ * costs one index and one load of its monomial for twice the rows. */
+enum { LANES = 8 };
+
 typedef struct {
-    int32_t n_cols, to[4];
+    int32_t n_cols, to[LANES];
     int64_t cols, coef;
 } chunk_t;
 
@@ -75,7 +79,7 @@ typedef struct {
 
 struct ca_model {
     int32_t N, n, top_u, top_s;            /* the largest exponents of u and s at v = 0 (`fold_monomials`) */
-    chunk_t *chunks;                       /* the tables' rows four by four (`chunk_rows`), section i's */
+    chunk_t *chunks;                       /* the tables' rows LANES at a time (`chunk_rows`), section i's */
     int32_t *chunk_start;                  /* set s from chunk_start[N_SETS i + s] to the next start */
     int32_t *chunk_cols;
     double *chunk_coef;
@@ -170,7 +174,7 @@ static size_t workspace(ca_model *M, double *base)
     size_t used = 0;
     TAKE(mono, (M->top_u + 1) * (M->top_s + 1));
     TAKE(powers, M->top_u + M->top_s + 2);
-    TAKE(values, 4);
+    TAKE(values, LANES);
     TAKE(a, 3 * n);
     TAKE(A, 9 * n);
     TAKE(ad, 3 * n);
@@ -313,7 +317,7 @@ static int row_before(const int32_t *ip, const int32_t *idx, int a, int b)
     return la < lb;
 }
 
-/* Section i's rows (`fold_rows`) in chunks of four (chunk_t), appended to the model's set after set,
+/* Section i's rows (`fold_rows`) in chunks of LANES (chunk_t), appended to the model's set after set,
  * each set sorted by its monomials so that the rows of a chunk share most of theirs; *used counts the
  * columns and coefficients taken so far. Then each set's copies to the other places of its rows
  * (needs M->row_of, `place_rows`). A row without coefficients has no place: its doubles stay at the
@@ -332,24 +336,24 @@ static void chunk_rows(ca_model *M, int i, const int32_t *ip, const int32_t *idx
             for (; k > 0 && row_before(ip, idx, r, order[k - 1]); k--) order[k] = order[k - 1];
             order[k] = r;
         }
-        for (int c = 0; c < n; c += 4, count++) {
-            int32_t row[4], at[4] = {0, 0, 0, 0};       /* merge the lanes' monomials */
+        for (int c = 0; c < n; c += LANES, count++) {
+            int32_t row[LANES], at[LANES] = {0};        /* merge the lanes' monomials */
             chunk_t *ch = M->chunks + count;
             *ch = (chunk_t){.n_cols = 0, .cols = used[0], .coef = used[1]};
-            for (int l = 0; l < 4; l++) {
+            for (int l = 0; l < LANES; l++) {
                 row[l] = order[c + l < n ? c + l : n - 1];
                 ch->to[l] = first[row[l]];
             }
             for (;;) {
                 int32_t next = INT32_MAX;
-                for (int l = 0; l < 4; l++) {
+                for (int l = 0; l < LANES; l++) {
                     const int r = row[l];
                     if (ip[r] + at[l] < ip[r + 1] && idx[ip[r] + at[l]] < next) next = idx[ip[r] + at[l]];
                 }
                 const int pad = next == INT32_MAX;
                 if (pad && ch->n_cols % 2 == 0) break;
                 M->chunk_cols[used[0]++] = pad ? 0 : mono_index(M, next);
-                for (int l = 0; l < 4; l++) {
+                for (int l = 0; l < LANES; l++) {
                     const int r = row[l];
                     const int has = !pad && ip[r] + at[l] < ip[r + 1] && idx[ip[r] + at[l]] == next;
                     M->chunk_coef[used[1]++] = has ? val[ip[r] + at[l]++] : 0.0;
@@ -381,14 +385,14 @@ ca_model *ca_model_new(int32_t n_sections, int32_t n_mono, const int32_t *expone
         nnz += k;
         if (k > widest) widest = k;
     }
-    const int64_t chunks = (int64_t)N * (R / 4 + N_SETS);   /* each set of rows: a chunk short at most */
+    const int64_t chunks = (int64_t)N * (R / LANES + N_SETS);   /* each set of rows: a chunk short at most */
     int32_t *grid_of = malloc(sizeof(int32_t) * (size_t)n_mono), *fip = malloc(sizeof(int32_t) * (R + 1));
     int32_t *fidx = malloc(sizeof(int32_t) * (size_t)widest);
     double *fval = malloc(sizeof(double) * (size_t)widest);
     M->chunks = malloc(sizeof(chunk_t) * (size_t)chunks);
     M->chunk_start = malloc(sizeof(int32_t) * (size_t)(N_SETS * N + 1));
     M->chunk_cols = malloc(sizeof(int32_t) * (size_t)(nnz + chunks));       /* a union has at most its */
-    M->chunk_coef = malloc(sizeof(double) * 4 * (size_t)(nnz + chunks));   /* rows' monomials, and a pad */
+    M->chunk_coef = malloc(sizeof(double) * LANES * (size_t)(nnz + chunks));   /* rows' monomials, and a pad */
     M->copies = malloc(sizeof(place_t) * (size_t)N * N_SLOTS);
     M->copy_start = malloc(sizeof(int32_t) * (size_t)(N_SETS * N + 1));
     M->cache = calloc((size_t)N, sizeof(tables_t));   /* zero: the places of rows without coefficients */
@@ -463,19 +467,19 @@ HOT static void evaluate_tables(ca_model *M, int i, const double *w, int level, 
         for (int a = 0; a <= M->top_u; a++) mono[b * (M->top_u + 1) + a] = pu[a] * ps[b];
     double *slot = (double *)t, *value = M->values;
     const chunk_t *ch = M->chunks + M->chunk_start[N_SETS * i], *end = M->chunks + M->chunk_start[N_SETS * i + level];
-    for (; ch < end; ch++) {                             /* four rows at a time, a monomial after another */
+    for (; ch < end; ch++) {                             /* LANES rows at a time, a monomial after another */
         const int32_t *cols = M->chunk_cols + ch->cols;
         const double *coef = M->chunk_coef + ch->coef;
-        double a[4] = {0.0, 0.0, 0.0, 0.0}, b[4] = {0.0, 0.0, 0.0, 0.0};   /* even and odd monomials: */
-        for (int32_t p = 0; p < ch->n_cols; p += 2, coef += 8) {            /* two chains of additions */
+        double a[LANES] = {0.0}, b[LANES] = {0.0};          /* even and odd monomials: */
+        for (int32_t p = 0; p < ch->n_cols; p += 2, coef += 2 * LANES) {   /* two chains of additions */
             const double m0 = mono[cols[p]], m1 = mono[cols[p + 1]];
-            for (int l = 0; l < 4; l++) {
+            for (int l = 0; l < LANES; l++) {
                 a[l] += coef[l] * m0;
-                b[l] += coef[4 + l] * m1;
+                b[l] += coef[LANES + l] * m1;
             }
         }
-        for (int l = 0; l < 4; l++) value[l] = a[l] + b[l];
-        for (int l = 0; l < 4; l++) slot[ch->to[l]] = value[l];
+        for (int l = 0; l < LANES; l++) value[l] = a[l] + b[l];
+        for (int l = 0; l < LANES; l++) slot[ch->to[l]] = value[l];
     }
     const place_t *c = M->copies + M->copy_start[N_SETS * i], *last = M->copies + M->copy_start[N_SETS * i + level];
     for (; c < last; c++) slot[c->to] = slot[c->from];

@@ -308,34 +308,57 @@ static int32_t mono_index(const ca_model *M, int32_t g)
     return g % (M->top_s + 1) * (M->top_u + 1) + g / (M->top_s + 1);
 }
 
-/* Whether row a's monomials (CSR ip, idx) come before row b's: in lexicographic order, a prefix first. */
-static int row_before(const int32_t *ip, const int32_t *idx, int a, int b)
+/* The rows of set `set` with coefficients (CSR ip, idx) in the order of their chunks, LANES rows a
+ * chunk (the last fewer), into order; returns their count. Greedy, so that the rows of a chunk share
+ * most of their monomials: the longest row left, then one after another the rows adding the fewest
+ * monomials to the chunk's (the longer first, then the first). in[] marks them: one zero per
+ * monomial key (`fold_monomials`), zero again on return. */
+static int group_rows(const int32_t *ip, const int32_t *idx, int set, char *in, int32_t *order)
 {
-    const int32_t la = ip[a + 1] - ip[a], lb = ip[b + 1] - ip[b];
-    for (int32_t p = 0; p < la && p < lb; p++)
-        if (idx[ip[a] + p] != idx[ip[b] + p]) return idx[ip[a] + p] < idx[ip[b] + p];
-    return la < lb;
+    int32_t left[CA_REDUCED_ROWS];
+    int n_left = 0, n = 0;
+    for (int r = 0; r < CA_REDUCED_ROWS; r++)
+        if (row_set(r) == set && ip[r + 1] > ip[r]) left[n_left++] = r;
+    while (n_left > 0) {
+        const int start = n;
+        for (; n - start < LANES && n_left > 0; n++) {
+            int best = 0;
+            int32_t best_key = INT32_MAX, best_len = 0;
+            for (int k = 0; k < n_left; k++) {
+                const int r = left[k];
+                const int32_t len = ip[r + 1] - ip[r];
+                int32_t fresh = 0;
+                for (int32_t p = ip[r]; p < ip[r + 1]; p++) fresh += !in[idx[p]];
+                const int32_t key = n == start ? -len : fresh;
+                if (key < best_key || (key == best_key && len > best_len)) {
+                    best = k;
+                    best_key = key;
+                    best_len = len;
+                }
+            }
+            order[n] = left[best];
+            for (int32_t p = ip[order[n]]; p < ip[order[n] + 1]; p++) in[idx[p]] = 1;
+            memmove(left + best, left + best + 1, sizeof(int32_t) * (size_t)(n_left - best - 1));
+            n_left--;
+        }
+        for (int c = start; c < n; c++)
+            for (int32_t p = ip[order[c]]; p < ip[order[c] + 1]; p++) in[idx[p]] = 0;
+    }
+    return n;
 }
 
 /* Section i's rows (`fold_rows`) in chunks of LANES (chunk_t), appended to the model's set after set,
- * each set sorted by its monomials so that the rows of a chunk share most of theirs; *used counts the
- * columns and coefficients taken so far. Then each set's copies to the other places of its rows
- * (needs M->row_of, `place_rows`). A row without coefficients has no place: its doubles stay at the
- * zero the cache starts with. */
-static void chunk_rows(ca_model *M, int i, const int32_t *ip, const int32_t *idx, const double *val, int64_t *used)
+ * (`group_rows`, in[] its marks); *used counts the columns and coefficients taken so far. Then each
+ * set's copies to the other places of its rows (needs M->row_of, `place_rows`). A row without
+ * coefficients has no place: its doubles stay at the zero the cache starts with. */
+static void chunk_rows(ca_model *M, int i, const int32_t *ip, const int32_t *idx, const double *val, char *in,
+                       int64_t *used)
 {
-    const int R = CA_REDUCED_ROWS;
     int32_t order[CA_REDUCED_ROWS], first[CA_REDUCED_ROWS];
     for (int k = N_SLOTS - 1; k >= 0; k--) first[M->row_of[k]] = k;   /* each row's first place */
     int32_t count = M->chunk_start[N_SETS * i], copied = M->copy_start[N_SETS * i];
     for (int set = 0; set < N_SETS; set++) {
-        int n = 0;
-        for (int r = 0; r < R; r++) {
-            if (row_set(r) != set || ip[r + 1] == ip[r]) continue;
-            int k = n++;                                 /* insertion into the sorted order */
-            for (; k > 0 && row_before(ip, idx, r, order[k - 1]); k--) order[k] = order[k - 1];
-            order[k] = r;
-        }
+        const int n = group_rows(ip, idx, set, in, order);
         for (int c = 0; c < n; c += LANES, count++) {
             int32_t row[LANES], at[LANES] = {0};        /* merge the lanes' monomials */
             chunk_t *ch = M->chunks + count;
@@ -400,18 +423,22 @@ ca_model *ca_model_new(int32_t n_sections, int32_t n_mono, const int32_t *expone
     M->cached = calloc((size_t)N, sizeof(int32_t));
     const size_t n_params = parameters(M, NULL);
     double *p = copy_of(params, sizeof(double) * n_params);
-    const int ok = grid_of && fip && fidx && fval && M->chunks && M->chunk_start && M->chunk_cols
-                   && M->chunk_coef && M->copies && M->copy_start && M->cache && M->cache_w && M->cached && p
-                   && !place_rows(M);
+    int ok = grid_of && fip && fidx && fval && M->chunks && M->chunk_start && M->chunk_cols && M->chunk_coef
+             && M->copies && M->copy_start && M->cache && M->cache_w && M->cached && p && !place_rows(M);
+    char *in = NULL;                       /* group_rows' marks */
     if (ok) {
         fold_monomials(M, n_mono, exponents, grid_of);
+        in = calloc((size_t)(M->top_u + 1) * (size_t)(M->top_s + 1), 1);
+        ok = in != NULL;
+    }
+    if (ok) {
         int64_t used[2] = {0, 0}, start = 0;   /* columns, coefficients */
         M->chunk_start[0] = 0;
         M->copy_start[0] = 0;
         for (int i = 0; i < N; i++) {
             const int32_t *ip = indptr + (size_t)i * (R + 1);
             fold_rows(grid_of, ip, indices + start, data + start, fip, fidx, fval);
-            chunk_rows(M, i, fip, fidx, fval, used);
+            chunk_rows(M, i, fip, fidx, fval, in, used);
             start += ip[R];
         }
         parameters(M, p);
@@ -422,6 +449,7 @@ ca_model *ca_model_new(int32_t n_sections, int32_t n_mono, const int32_t *expone
     free(fip);
     free(fidx);
     free(fval);
+    free(in);
     if (!ok) {
         free(p);
         ca_model_free(M);

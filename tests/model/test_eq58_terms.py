@@ -93,14 +93,23 @@ def distinct_arm() -> ArmParameters:
     return ArmParameters(sections=(proximal, middle, distal), gravity=(0.8, -1.7, -9.6), Kmax=5e5, mu=3000.0)
 
 
+def shared_arm() -> ArmParameters:
+    """Three sections, the first and the last alike (the kernel evaluates their tables from the same
+    chunks), the middle one of another mass and inertia (another table)."""
+    proximal = ArmParameters.prototype().sections[0]
+    middle = dataclasses.replace(proximal, m=0.10, Ixx=2.0e-5)
+    return ArmParameters(sections=(proximal, middle, proximal))
+
+
 ARMS = {
     "prototype": ArmParameters.prototype,
     "uniform1": lambda: ArmParameters.uniform(1),
     "uniform2": lambda: ArmParameters.uniform(2),
     "uniform4": lambda: ArmParameters.uniform(4),
     "distinct3": distinct_arm,
+    "shared3": shared_arm,
 }
-N_INSIDE = {"prototype": 8, "uniform1": 8, "uniform2": 8, "uniform4": 4, "distinct3": 8}
+N_INSIDE = {"prototype": 8, "uniform1": 8, "uniform2": 8, "uniform4": 4, "distinct3": 8, "shared3": 4}
 
 INSIDE = [(a, f"inside{k}") for a in ARMS for k in range(N_INSIDE[a])]
 STIFF = [(a, "stiff") for a in ARMS]

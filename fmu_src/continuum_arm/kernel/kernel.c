@@ -80,12 +80,13 @@ typedef struct {
 struct ca_model {
     int32_t N, n, top_u, top_s;            /* the largest exponents of u and s at v = 0 (`fold_monomials`) */
     chunk_t *chunks;                       /* the tables' rows LANES at a time (`chunk_rows`), section i's */
-    int32_t *chunk_start;                  /* set s from chunk_start[N_SETS i + s] to the next start */
+    int32_t *chunk_at;                     /* set s from chunk_at[(N_SETS + 1) i + s] to the next entry; */
     int32_t *chunk_cols;
     double *chunk_coef;
     int16_t row_of[N_SLOTS];               /* the reduced row of each double of tables_t */
     place_t *copies;                       /* the other places of the rows' values, section i's set s */
-    int32_t *copy_start;                   /* from copy_start[N_SETS i + s] to the next start */
+    int32_t *copy_at;                      /* from copy_at[(N_SETS + 1) i + s] to the next entry; sections */
+                                           /* of the same table share them (`same_rows`) */
     tables_t *cache;                       /* each section's tables at cache_w (N of each), */
     double *cache_w;
     int32_t *cached;                       /* the level evaluated (`evaluate_tables`) */
@@ -347,16 +348,17 @@ static int group_rows(const int32_t *ip, const int32_t *idx, int set, char *in, 
     return n;
 }
 
-/* Section i's rows (`fold_rows`) in chunks of LANES (chunk_t), appended to the model's set after set,
- * (`group_rows`, in[] its marks); *used counts the columns and coefficients taken so far. Then each
- * set's copies to the other places of its rows (needs M->row_of, `place_rows`). A row without
- * coefficients has no place: its doubles stay at the zero the cache starts with. */
+/* Section i's rows (`fold_rows`) in chunks of LANES (chunk_t, `group_rows` with its marks in[]),
+ * appended to the model's set after set, and each set's copies to the other places of its rows (needs
+ * M->row_of, `place_rows`). A row without coefficients has no place: its doubles stay at the zero the
+ * cache starts with. used counts the columns, coefficients, chunks and copies taken so far. */
 static void chunk_rows(ca_model *M, int i, const int32_t *ip, const int32_t *idx, const double *val, char *in,
                        int64_t *used)
 {
     int32_t order[CA_REDUCED_ROWS], first[CA_REDUCED_ROWS];
     for (int k = N_SLOTS - 1; k >= 0; k--) first[M->row_of[k]] = k;   /* each row's first place */
-    int32_t count = M->chunk_start[N_SETS * i], copied = M->copy_start[N_SETS * i];
+    int32_t *chunk_at = M->chunk_at + (N_SETS + 1) * i, *copy_at = M->copy_at + (N_SETS + 1) * i;
+    int32_t count = chunk_at[0] = (int32_t)used[2], copied = copy_at[0] = (int32_t)used[3];
     for (int set = 0; set < N_SETS; set++) {
         const int n = group_rows(ip, idx, set, in, order);
         for (int c = 0; c < n; c += LANES, count++) {
@@ -388,9 +390,20 @@ static void chunk_rows(ca_model *M, int i, const int32_t *ip, const int32_t *idx
             const int r = M->row_of[k];
             if (row_set(r) == set && ip[r + 1] > ip[r] && first[r] != k) M->copies[copied++] = (place_t){first[r], k};
         }
-        M->chunk_start[N_SETS * i + set + 1] = count;
-        M->copy_start[N_SETS * i + set + 1] = copied;
+        chunk_at[set + 1] = count;
+        copy_at[set + 1] = copied;
     }
+    used[2] = count;
+    used[3] = copied;
+}
+
+/* Whether two sections' CSR rows (ca_model_new's) are the same, to the bit. */
+static int same_rows(const int32_t *ip, const int32_t *idx, const double *val, const int32_t *ip2,
+                     const int32_t *idx2, const double *val2)
+{
+    return !memcmp(ip, ip2, sizeof(int32_t) * (CA_REDUCED_ROWS + 1))
+           && !memcmp(idx, idx2, sizeof(int32_t) * (size_t)ip[CA_REDUCED_ROWS])
+           && !memcmp(val, val2, sizeof(double) * (size_t)ip[CA_REDUCED_ROWS]);
 }
 
 ca_model *ca_model_new(int32_t n_sections, int32_t n_mono, const int32_t *exponents, const int32_t *indptr,
@@ -412,19 +425,20 @@ ca_model *ca_model_new(int32_t n_sections, int32_t n_mono, const int32_t *expone
     int32_t *grid_of = malloc(sizeof(int32_t) * (size_t)n_mono), *fip = malloc(sizeof(int32_t) * (R + 1));
     int32_t *fidx = malloc(sizeof(int32_t) * (size_t)widest);
     double *fval = malloc(sizeof(double) * (size_t)widest);
+    int64_t *start_of = malloc(sizeof(int64_t) * (size_t)N);   /* where each section's coefficients begin */
     M->chunks = malloc(sizeof(chunk_t) * (size_t)chunks);
-    M->chunk_start = malloc(sizeof(int32_t) * (size_t)(N_SETS * N + 1));
+    M->chunk_at = malloc(sizeof(int32_t) * (size_t)((N_SETS + 1) * N));
     M->chunk_cols = malloc(sizeof(int32_t) * (size_t)(nnz + chunks));       /* a union has at most its */
     M->chunk_coef = malloc(sizeof(double) * LANES * (size_t)(nnz + chunks));   /* rows' monomials, and a pad */
     M->copies = malloc(sizeof(place_t) * (size_t)N * N_SLOTS);
-    M->copy_start = malloc(sizeof(int32_t) * (size_t)(N_SETS * N + 1));
+    M->copy_at = malloc(sizeof(int32_t) * (size_t)((N_SETS + 1) * N));
     M->cache = calloc((size_t)N, sizeof(tables_t));   /* zero: the places of rows without coefficients */
     M->cache_w = malloc(sizeof(double) * 3 * (size_t)N);
     M->cached = calloc((size_t)N, sizeof(int32_t));
     const size_t n_params = parameters(M, NULL);
     double *p = copy_of(params, sizeof(double) * n_params);
-    int ok = grid_of && fip && fidx && fval && M->chunks && M->chunk_start && M->chunk_cols && M->chunk_coef
-             && M->copies && M->copy_start && M->cache && M->cache_w && M->cached && p && !place_rows(M);
+    int ok = grid_of && fip && fidx && fval && start_of && M->chunks && M->chunk_at && M->chunk_cols && M->chunk_coef
+             && M->copies && M->copy_at && M->cache && M->cache_w && M->cached && p && !place_rows(M);
     char *in = NULL;                       /* group_rows' marks */
     if (ok) {
         fold_monomials(M, n_mono, exponents, grid_of);
@@ -432,13 +446,20 @@ ca_model *ca_model_new(int32_t n_sections, int32_t n_mono, const int32_t *expone
         ok = in != NULL;
     }
     if (ok) {
-        int64_t used[2] = {0, 0}, start = 0;   /* columns, coefficients */
-        M->chunk_start[0] = 0;
-        M->copy_start[0] = 0;
+        int64_t used[4] = {0, 0, 0, 0}, start = 0;   /* columns, coefficients, chunks, copies */
         for (int i = 0; i < N; i++) {
             const int32_t *ip = indptr + (size_t)i * (R + 1);
-            fold_rows(grid_of, ip, indices + start, data + start, fip, fidx, fval);
-            chunk_rows(M, i, fip, fidx, fval, in, used);
+            int j = 0;                                   /* an earlier section of the same table */
+            while (j < i && !same_rows(ip, indices + start, data + start, indptr + (size_t)j * (R + 1),
+                                       indices + start_of[j], data + start_of[j])) j++;
+            start_of[i] = start;
+            if (j < i) {                                 /* shares its chunks and copies */
+                memcpy(M->chunk_at + (N_SETS + 1) * i, M->chunk_at + (N_SETS + 1) * j, sizeof(int32_t) * (N_SETS + 1));
+                memcpy(M->copy_at + (N_SETS + 1) * i, M->copy_at + (N_SETS + 1) * j, sizeof(int32_t) * (N_SETS + 1));
+            } else {
+                fold_rows(grid_of, ip, indices + start, data + start, fip, fidx, fval);
+                chunk_rows(M, i, fip, fidx, fval, in, used);
+            }
             start += ip[R];
         }
         parameters(M, p);
@@ -449,6 +470,7 @@ ca_model *ca_model_new(int32_t n_sections, int32_t n_mono, const int32_t *expone
     free(fip);
     free(fidx);
     free(fval);
+    free(start_of);
     free(in);
     if (!ok) {
         free(p);
@@ -465,11 +487,11 @@ void ca_model_free(ca_model *M)
 {
     if (!M) return;
     free(M->chunks);
-    free(M->chunk_start);
+    free(M->chunk_at);
     free(M->chunk_cols);
     free(M->chunk_coef);
     free(M->copies);
-    free(M->copy_start);
+    free(M->copy_at);
     free(M->cache);
     free(M->cache_w);
     free(M->cached);
@@ -494,7 +516,8 @@ HOT static void evaluate_tables(ca_model *M, int i, const double *w, int level, 
     for (int b = 0; b <= M->top_s; b++)
         for (int a = 0; a <= M->top_u; a++) mono[b * (M->top_u + 1) + a] = pu[a] * ps[b];
     double *slot = (double *)t, *value = M->values;
-    const chunk_t *ch = M->chunks + M->chunk_start[N_SETS * i], *end = M->chunks + M->chunk_start[N_SETS * i + level];
+    const int32_t *chunk_at = M->chunk_at + (N_SETS + 1) * i, *copy_at = M->copy_at + (N_SETS + 1) * i;
+    const chunk_t *ch = M->chunks + chunk_at[0], *end = M->chunks + chunk_at[level];
     for (; ch < end; ch++) {                             /* LANES rows at a time, a monomial after another */
         const int32_t *cols = M->chunk_cols + ch->cols;
         const double *coef = M->chunk_coef + ch->coef;
@@ -509,7 +532,7 @@ HOT static void evaluate_tables(ca_model *M, int i, const double *w, int level, 
         for (int l = 0; l < LANES; l++) value[l] = a[l] + b[l];
         for (int l = 0; l < LANES; l++) slot[ch->to[l]] = value[l];
     }
-    const place_t *c = M->copies + M->copy_start[N_SETS * i], *last = M->copies + M->copy_start[N_SETS * i + level];
+    const place_t *c = M->copies + copy_at[0], *last = M->copies + copy_at[level];
     for (; c < last; c++) slot[c->to] = slot[c->from];
 }
 

@@ -49,18 +49,19 @@ static const int PAIR[3][3] = {{0, 1, 2}, {1, 3, 4}, {2, 4, 5}};   /* (j, k) -> 
  * odd one padded with the monomial 1 at coefficients zero), and for each of them the rows'
  * coefficients, coef[LANES p + lane] (zero where a row has no such term); offsets into the model's
  * chunk_cols and chunk_coef. A chunk short of LANES rows repeats its last row in the missing lanes.
- * Lane l's value goes to the double to[l] of tables_t, the first place of its row. Eight lanes, two
+ * Lane l's value goes to the double to[l] of tables_t, the first place of its row, and the n_copies
+ * copies from `copies` on (in the model's) to the other places of the rows. Eight lanes, two
  * AVX2 vectors: the rows sorted by their monomials share most of them eight by eight too, and a column
  * costs one index and one load of its monomial for twice the rows. */
 enum { LANES = 8 };
 
 typedef struct {
-    int32_t n_cols, to[LANES];
-    int64_t cols, coef;
+    int32_t n_cols, n_copies, to[LANES];
+    int64_t cols, coef, copies;
 } chunk_t;
 
-/* A row's value copied to one of its other places in tables_t (a symmetric one): the double `from`
- * of the struct, its first place, goes to the double `to`. */
+/* A row's value copied to one of its other places in tables_t (a symmetric one): the chunk's lane
+ * `from` goes to the double `to` of the struct. */
 typedef struct {
     int32_t from, to;
 } place_t;
@@ -80,13 +81,12 @@ typedef struct {
 struct ca_model {
     int32_t N, n, top_u, top_s;            /* the largest exponents of u and s at v = 0 (`fold_monomials`) */
     chunk_t *chunks;                       /* the tables' rows LANES at a time (`chunk_rows`), section i's */
-    int32_t *chunk_at;                     /* set s from chunk_at[(N_SETS + 1) i + s] to the next entry; */
+    int32_t *chunk_at;                     /* set s from chunk_at[(N_SETS + 1) i + s] to the next entry */
     int32_t *chunk_cols;
     double *chunk_coef;
     int16_t row_of[N_SLOTS];               /* the reduced row of each double of tables_t */
-    place_t *copies;                       /* the other places of the rows' values, section i's set s */
-    int32_t *copy_at;                      /* from copy_at[(N_SETS + 1) i + s] to the next entry; sections */
-                                           /* of the same table share them (`same_rows`) */
+                                           /* (sections of the same table share them, `same_rows`) */
+    place_t *copies;                       /* the other places of the rows' values, the chunks' */
     tables_t *cache;                       /* each section's tables at cache_w (N of each), */
     double *cache_w;
     int32_t *cached;                       /* the level evaluated (`evaluate_tables`) */
@@ -349,7 +349,7 @@ static int group_rows(const int32_t *ip, const int32_t *idx, int set, char *in, 
 }
 
 /* Section i's rows (`fold_rows`) in chunks of LANES (chunk_t, `group_rows` with its marks in[]),
- * appended to the model's set after set, and each set's copies to the other places of its rows (needs
+ * appended to the model's set after set, with their copies to the other places of their rows (needs
  * M->row_of, `place_rows`). A row without coefficients has no place: its doubles stay at the zero the
  * cache starts with. used counts the columns, coefficients, chunks and copies taken so far. */
 static void chunk_rows(ca_model *M, int i, const int32_t *ip, const int32_t *idx, const double *val, char *in,
@@ -357,14 +357,13 @@ static void chunk_rows(ca_model *M, int i, const int32_t *ip, const int32_t *idx
 {
     int32_t order[CA_REDUCED_ROWS], first[CA_REDUCED_ROWS];
     for (int k = N_SLOTS - 1; k >= 0; k--) first[M->row_of[k]] = k;   /* each row's first place */
-    int32_t *chunk_at = M->chunk_at + (N_SETS + 1) * i, *copy_at = M->copy_at + (N_SETS + 1) * i;
-    int32_t count = chunk_at[0] = (int32_t)used[2], copied = copy_at[0] = (int32_t)used[3];
+    int32_t *chunk_at = M->chunk_at + (N_SETS + 1) * i, count = chunk_at[0] = (int32_t)used[2];
     for (int set = 0; set < N_SETS; set++) {
         const int n = group_rows(ip, idx, set, in, order);
         for (int c = 0; c < n; c += LANES, count++) {
             int32_t row[LANES], at[LANES] = {0};        /* merge the lanes' monomials */
             chunk_t *ch = M->chunks + count;
-            *ch = (chunk_t){.n_cols = 0, .cols = used[0], .coef = used[1]};
+            *ch = (chunk_t){.n_cols = 0, .n_copies = 0, .cols = used[0], .coef = used[1], .copies = used[3]};
             for (int l = 0; l < LANES; l++) {
                 row[l] = order[c + l < n ? c + l : n - 1];
                 ch->to[l] = first[row[l]];
@@ -385,16 +384,16 @@ static void chunk_rows(ca_model *M, int i, const int32_t *ip, const int32_t *idx
                 }
                 ch->n_cols++;
             }
-        }
-        for (int k = 0; k < N_SLOTS; k++) {              /* the other places of this set's values */
-            const int r = M->row_of[k];
-            if (row_set(r) == set && ip[r + 1] > ip[r] && first[r] != k) M->copies[copied++] = (place_t){first[r], k};
+            for (int l = 0; l < LANES && c + l < n; l++)   /* the other places of the lanes' rows */
+                for (int k = 0; k < N_SLOTS; k++)
+                    if (M->row_of[k] == row[l] && k != first[row[l]]) {
+                        M->copies[used[3]++] = (place_t){l, k};
+                        ch->n_copies++;
+                    }
         }
         chunk_at[set + 1] = count;
-        copy_at[set + 1] = copied;
     }
     used[2] = count;
-    used[3] = copied;
 }
 
 /* Whether two sections' CSR rows (ca_model_new's) are the same, to the bit. */
@@ -431,14 +430,13 @@ ca_model *ca_model_new(int32_t n_sections, int32_t n_mono, const int32_t *expone
     M->chunk_cols = malloc(sizeof(int32_t) * (size_t)(nnz + chunks));       /* a union has at most its */
     M->chunk_coef = malloc(sizeof(double) * LANES * (size_t)(nnz + chunks));   /* rows' monomials, and a pad */
     M->copies = malloc(sizeof(place_t) * (size_t)N * N_SLOTS);
-    M->copy_at = malloc(sizeof(int32_t) * (size_t)((N_SETS + 1) * N));
     M->cache = calloc((size_t)N, sizeof(tables_t));   /* zero: the places of rows without coefficients */
     M->cache_w = malloc(sizeof(double) * 3 * (size_t)N);
     M->cached = calloc((size_t)N, sizeof(int32_t));
     const size_t n_params = parameters(M, NULL);
     double *p = copy_of(params, sizeof(double) * n_params);
     int ok = grid_of && fip && fidx && fval && start_of && M->chunks && M->chunk_at && M->chunk_cols && M->chunk_coef
-             && M->copies && M->copy_at && M->cache && M->cache_w && M->cached && p && !place_rows(M);
+             && M->copies && M->cache && M->cache_w && M->cached && p && !place_rows(M);
     char *in = NULL;                       /* group_rows' marks */
     if (ok) {
         fold_monomials(M, n_mono, exponents, grid_of);
@@ -453,9 +451,8 @@ ca_model *ca_model_new(int32_t n_sections, int32_t n_mono, const int32_t *expone
             while (j < i && !same_rows(ip, indices + start, data + start, indptr + (size_t)j * (R + 1),
                                        indices + start_of[j], data + start_of[j])) j++;
             start_of[i] = start;
-            if (j < i) {                                 /* shares its chunks and copies */
+            if (j < i) {                                 /* shares its chunks */
                 memcpy(M->chunk_at + (N_SETS + 1) * i, M->chunk_at + (N_SETS + 1) * j, sizeof(int32_t) * (N_SETS + 1));
-                memcpy(M->copy_at + (N_SETS + 1) * i, M->copy_at + (N_SETS + 1) * j, sizeof(int32_t) * (N_SETS + 1));
             } else {
                 fold_rows(grid_of, ip, indices + start, data + start, fip, fidx, fval);
                 chunk_rows(M, i, fip, fidx, fval, in, used);
@@ -491,7 +488,6 @@ void ca_model_free(ca_model *M)
     free(M->chunk_cols);
     free(M->chunk_coef);
     free(M->copies);
-    free(M->copy_at);
     free(M->cache);
     free(M->cache_w);
     free(M->cached);
@@ -516,7 +512,7 @@ HOT static void evaluate_tables(ca_model *M, int i, const double *w, int level, 
     for (int b = 0; b <= M->top_s; b++)
         for (int a = 0; a <= M->top_u; a++) mono[b * (M->top_u + 1) + a] = pu[a] * ps[b];
     double *slot = (double *)t, *value = M->values;
-    const int32_t *chunk_at = M->chunk_at + (N_SETS + 1) * i, *copy_at = M->copy_at + (N_SETS + 1) * i;
+    const int32_t *chunk_at = M->chunk_at + (N_SETS + 1) * i;
     const chunk_t *ch = M->chunks + chunk_at[0], *end = M->chunks + chunk_at[level];
     for (; ch < end; ch++) {                             /* LANES rows at a time, a monomial after another */
         const int32_t *cols = M->chunk_cols + ch->cols;
@@ -531,9 +527,9 @@ HOT static void evaluate_tables(ca_model *M, int i, const double *w, int level, 
         }
         for (int l = 0; l < LANES; l++) value[l] = a[l] + b[l];
         for (int l = 0; l < LANES; l++) slot[ch->to[l]] = value[l];
+        const place_t *c = M->copies + ch->copies;
+        for (int32_t q = 0; q < ch->n_copies; q++) slot[c[q].to] = value[c[q].from];
     }
-    const place_t *c = M->copies + copy_at[0], *last = M->copies + copy_at[level];
-    for (; c < last; c++) slot[c->to] = slot[c->from];
 }
 
 /* -- the recursion -- */

@@ -50,10 +50,11 @@ static const int PAIR[3][3] = {{0, 1, 2}, {1, 3, 4}, {2, 4, 5}};   /* (j, k) -> 
  * coefficients, coef[LANES p + lane] (zero where a row has no such term); offsets into the model's
  * chunk_cols and chunk_coef. A chunk short of LANES rows repeats its last row in the missing lanes.
  * Lane l's value goes to the double to[l] of tables_t, the first place of its row, and the n_copies
- * copies from `copies` on (in the model's) to the other places of the rows. Eight lanes, two
- * AVX2 vectors: the rows sorted by their monomials share most of them eight by eight too, and a column
- * costs one index and one load of its monomial for twice the rows. */
-enum { LANES = 8 };
+ * copies from `copies` on (in the model's) to the other places of the rows. Twelve lanes, three
+ * AVX2 vectors: grouped (`group_rows`), the rows share most of their monomials twelve by twelve too,
+ * and a column's index and monomial serve three times the rows of four lanes (measured: fewer
+ * instructions and less time than 4, 8 or 16 lanes). */
+enum { LANES = 12 };
 
 typedef struct {
     int32_t n_cols, n_copies, to[LANES];

@@ -67,7 +67,7 @@ typedef struct {
     int32_t from, to;
 } place_t;
 
-/* The sets of rows a section's chunks and copies come in, in this order: the frame chain's (Rt, Rtk,
+/* The sets of rows a section's chunks come in, in this order: the frame chain's (Rt, Rtk,
  * pt, ptk: all the tips need), the rest. evaluate_tables evaluates the first `level` of them. */
 enum { SET_FRAMES, SET_REST, N_SETS };
 
@@ -83,11 +83,11 @@ struct ca_model {
     int32_t N, n, top_u, top_s;            /* the largest exponents of u and s at v = 0 (`fold_monomials`) */
     chunk_t *chunks;                       /* the tables' rows LANES at a time (`chunk_rows`), section i's */
     int32_t *chunk_at;                     /* set s from chunk_at[(N_SETS + 1) i + s] to the next entry */
+                                           /* (sections of the same table share them, `same_rows`) */
     int32_t *chunk_cols;
     double *chunk_coef;
+    place_t *copies;                       /* the chunks' copies of their rows' values */
     int16_t row_of[N_SLOTS];               /* the reduced row of each double of tables_t */
-                                           /* (sections of the same table share them, `same_rows`) */
-    place_t *copies;                       /* the other places of the rows' values, the chunks' */
     tables_t *cache;                       /* each section's tables at cache_w (N of each), */
     double *cache_w;
     int32_t *cached;                       /* the level evaluated (`evaluate_tables`) */
@@ -263,9 +263,9 @@ static int row_set(int r)
 
 /* The monomials at v = 0, where the kernel evaluates the tables (`to_w`): there u^a v^b kappa^c s^d is
  * u^(a + 2 c) s^d (kappa = u^2 + v^2), or zero for b > 0. Sets M->top_u, M->top_s, their largest
- * exponents of u and s, and grid_of[k], monomial k's key a (top_s + 1) + d as u^a s^d (-1: zero), the
+ * exponents of u and s, and key_of[k], monomial k's key a (top_s + 1) + d as u^a s^d (-1: zero), the
  * order of the chunks' columns. */
-static void fold_monomials(ca_model *M, int32_t n_mono, const int32_t *exponents, int32_t *grid_of)
+static void fold_monomials(ca_model *M, int32_t n_mono, const int32_t *exponents, int32_t *key_of)
 {
     for (int32_t k = 0; k < n_mono; k++) {
         const int32_t *e = exponents + 4 * k;
@@ -275,21 +275,21 @@ static void fold_monomials(ca_model *M, int32_t n_mono, const int32_t *exponents
     }
     for (int32_t k = 0; k < n_mono; k++) {
         const int32_t *e = exponents + 4 * k;
-        grid_of[k] = e[1] > 0 ? -1 : (e[0] + 2 * e[2]) * (M->top_s + 1) + e[3];
+        key_of[k] = e[1] > 0 ? -1 : (e[0] + 2 * e[2]) * (M->top_s + 1) + e[3];
     }
 }
 
 /* A section's CSR rows (ip, idx, val over ca_model_new's monomials) over the monomials at v = 0
- * (grid_of, `fold_monomials`), into fip, fidx, fval: the zero terms left out, each row's terms
+ * (key_of, `fold_monomials`), into fip, fidx, fval: the zero terms left out, each row's terms
  * sorted by monomial. */
-static void fold_rows(const int32_t *grid_of, const int32_t *ip, const int32_t *idx, const double *val,
+static void fold_rows(const int32_t *key_of, const int32_t *ip, const int32_t *idx, const double *val,
                       int32_t *fip, int32_t *fidx, double *fval)
 {
     int32_t used = 0;
     fip[0] = 0;
     for (int r = 0; r < CA_REDUCED_ROWS; r++) {
         for (int32_t p = ip[r]; p < ip[r + 1]; p++) {
-            const int32_t g = grid_of[idx[p]];
+            const int32_t g = key_of[idx[p]];
             if (g < 0) continue;
             int32_t k = used++;                          /* insertion into the row's sorted terms */
             for (; k > fip[r] && fidx[k - 1] > g; k--) {
@@ -422,7 +422,7 @@ ca_model *ca_model_new(int32_t n_sections, int32_t n_mono, const int32_t *expone
         if (k > widest) widest = k;
     }
     const int64_t chunks = (int64_t)N * (R / LANES + N_SETS);   /* each set of rows: a chunk short at most */
-    int32_t *grid_of = malloc(sizeof(int32_t) * (size_t)n_mono), *fip = malloc(sizeof(int32_t) * (R + 1));
+    int32_t *key_of = malloc(sizeof(int32_t) * (size_t)n_mono), *fip = malloc(sizeof(int32_t) * (R + 1));
     int32_t *fidx = malloc(sizeof(int32_t) * (size_t)widest);
     double *fval = malloc(sizeof(double) * (size_t)widest);
     int64_t *start_of = malloc(sizeof(int64_t) * (size_t)N);   /* where each section's coefficients begin */
@@ -436,11 +436,11 @@ ca_model *ca_model_new(int32_t n_sections, int32_t n_mono, const int32_t *expone
     M->cached = calloc((size_t)N, sizeof(int32_t));
     const size_t n_params = parameters(M, NULL);
     double *p = copy_of(params, sizeof(double) * n_params);
-    int ok = grid_of && fip && fidx && fval && start_of && M->chunks && M->chunk_at && M->chunk_cols && M->chunk_coef
+    int ok = key_of && fip && fidx && fval && start_of && M->chunks && M->chunk_at && M->chunk_cols && M->chunk_coef
              && M->copies && M->cache && M->cache_w && M->cached && p && !place_rows(M);
     char *in = NULL;                       /* group_rows' marks */
     if (ok) {
-        fold_monomials(M, n_mono, exponents, grid_of);
+        fold_monomials(M, n_mono, exponents, key_of);
         in = calloc((size_t)(M->top_u + 1) * (size_t)(M->top_s + 1), 1);
         ok = in != NULL;
     }
@@ -455,7 +455,7 @@ ca_model *ca_model_new(int32_t n_sections, int32_t n_mono, const int32_t *expone
             if (j < i) {                                 /* shares its chunks */
                 memcpy(M->chunk_at + (N_SETS + 1) * i, M->chunk_at + (N_SETS + 1) * j, sizeof(int32_t) * (N_SETS + 1));
             } else {
-                fold_rows(grid_of, ip, indices + start, data + start, fip, fidx, fval);
+                fold_rows(key_of, ip, indices + start, data + start, fip, fidx, fval);
                 chunk_rows(M, i, fip, fidx, fval, in, used);
             }
             start += ip[R];
@@ -464,7 +464,7 @@ ca_model *ca_model_new(int32_t n_sections, int32_t n_mono, const int32_t *expone
         M->Kmax = p[n_params - 2];
         M->mu = p[n_params - 1];
     }
-    free(grid_of);
+    free(key_of);
     free(fip);
     free(fidx);
     free(fval);

@@ -44,19 +44,32 @@ _Static_assert(R_END == CA_REDUCED_ROWS, "reduced table layout");
 static const int PAIR[3][3] = {{0, 1, 2}, {1, 3, 4}, {2, 4, 5}};   /* (j, k) -> index of j <= k */
 #define EXP_MAX 700.0   /* largest argument passed to exp (as actuation.EXP_MAX) */
 
-/* Up to four reduced rows of a section, evaluated together (`evaluate_tables`): the union of their
- * monomials, cols[0 .. n_cols), and for each of them the four rows' coefficients, coef[4 p + lane]
- * (zero where a row has no such term, and in the lanes of a chunk short of four rows); offsets into
- * the model's chunk_cols and chunk_coef. Lane l of chunk k gives values[4 k + l]. */
+/* Up to LANES reduced rows of a section, evaluated together (`evaluate_tables`): the union of their
+ * monomials, cols[0 .. n_cols) (indices into the monomials at v = 0, `fold_monomials`; an even count, an
+ * odd one padded with the monomial 1 at coefficients zero), and for each of them the rows'
+ * coefficients, coef[LANES p + lane] (zero where a row has no such term); offsets into the model's
+ * chunk_cols and chunk_coef. A chunk short of LANES rows repeats its last row in the missing lanes.
+ * Lane l's value goes to the double to[l] of tables_t, the first place of its row, and the n_copies
+ * copies from `copies` on (in the model's) to the other places of the rows. Twelve lanes, three
+ * AVX2 vectors: grouped (`group_rows`), the rows share most of their monomials twelve by twelve too,
+ * and a column's index and monomial serve three times the rows of four lanes (measured: fewer
+ * instructions and less time than 4, 8 or 16 lanes). */
+enum { LANES = 12 };
+
 typedef struct {
-    int32_t n_cols;
-    int64_t cols, coef;
+    int32_t n_cols, n_copies, to[LANES];
+    int64_t cols, coef, copies;
 } chunk_t;
 
-/* One place of a row's value in tables_t: values[from] goes to the double `to` of the struct. */
+/* A row's value copied to one of its other places in tables_t (a symmetric one): the chunk's lane
+ * `from` goes to the double `to` of the struct. */
 typedef struct {
     int32_t from, to;
 } place_t;
+
+/* The sets of rows a section's chunks come in, in this order: the frame chain's (Rt, Rtk,
+ * pt, ptk: all the tips need), the rest. evaluate_tables evaluates the first `level` of them. */
+enum { SET_FRAMES, SET_REST, N_SETS };
 
 /* Section i's integrals at w, expanded from the reduced rows. */
 typedef struct {
@@ -67,19 +80,17 @@ typedef struct {
 #define N_SLOTS ((int)(sizeof(tables_t) / sizeof(double)))
 
 struct ca_model {
-    int32_t N, n, n_mono, top, top_of[4];  /* the largest exponent, and that of each of u, v, kappa, s */
-    int32_t *exponents;
-    chunk_t *chunks;                       /* the tables' rows four by four (`chunk_rows`), */
-    int32_t *first_chunk;                  /* section i's from first_chunk[i] to first_chunk[i + 1], */
-    int32_t *kinematic_chunks;             /* those of Rt, Rtk, pt, ptk before kinematic_chunks[i] */
+    int32_t N, n, top_u, top_s;            /* the largest exponents of u and s at v = 0 (`fold_monomials`) */
+    chunk_t *chunks;                       /* the tables' rows LANES at a time (`chunk_rows`), section i's */
+    int32_t *chunk_at;                     /* set s from chunk_at[(N_SETS + 1) i + s] to the next entry */
+                                           /* (sections of the same table share them, `same_rows`) */
     int32_t *chunk_cols;
     double *chunk_coef;
+    place_t *copies;                       /* the chunks' copies of their rows' values */
     int16_t row_of[N_SLOTS];               /* the reduced row of each double of tables_t */
-    place_t *places;                       /* section i's from first_place[i] to first_place[i + 1], */
-    int32_t *first_place, *kinematic_places;   /* those of the frame chain's rows before kinematic_places[i] */
-    tables_t *cache;                       /* each section's tables at cache_w (N of each) */
+    tables_t *cache;                       /* each section's tables at cache_w (N of each), */
     double *cache_w;
-    int32_t *cached;
+    int32_t *cached;                       /* the level evaluated (`evaluate_tables`) */
     double *m, *Ixx, *RJ, *pJ, *g, *B, *c, *Kmin, *lmin, *lmax, *D, Kmax, mu;
     /* workspace */
     double *mono, *powers, *values;
@@ -196,14 +207,14 @@ static size_t parameters(ca_model *M, double *base)
     return used + 2;   /* Kmax, mu */
 }
 
-/* The workspace of the kernel (M->top must be set). */
+/* The workspace of the kernel (M->top_u, M->top_s must be set). */
 static size_t workspace(ca_model *M, double *base)
 {
     const size_t N = M->N, n = M->n;
     size_t used = 0;
-    TAKE(mono, M->n_mono);
-    TAKE(powers, 4 * (M->top + 1));
-    TAKE(values, 4 * (size_t)M->first_chunk[M->N]);
+    TAKE(mono, (M->top_u + 1) * (M->top_s + 1));
+    TAKE(powers, M->top_u + M->top_s + 2);
+    TAKE(values, LANES);
     TAKE(a, 3 * n);
     TAKE(A, 9 * n);
     TAKE(ad, 3 * n);
@@ -282,71 +293,155 @@ static int place_rows(ca_model *M)
     return 0;
 }
 
-/* The rows of the frame chain without its second derivatives (Rt, Rtk, pt, ptk): all the tips need. */
-static int kinematic_row(int r) { return (r >= R_RT && r < R_RTKS) || (r >= R_PT && r < R_PTKS); }
-
-/* Whether row a's monomials (CSR ip, idx) come before row b's: in lexicographic order, a prefix first. */
-static int row_before(const int32_t *ip, const int32_t *idx, int a, int b)
+/* The set (N_SETS) of row r: the frame chain's rows without their second derivatives, or the rest. */
+static int row_set(int r)
 {
-    const int32_t la = ip[a + 1] - ip[a], lb = ip[b + 1] - ip[b];
-    for (int32_t p = 0; p < la && p < lb; p++)
-        if (idx[ip[a] + p] != idx[ip[b] + p]) return idx[ip[a] + p] < idx[ip[b] + p];
-    return la < lb;
+    return (r >= R_RT && r < R_RTKS) || (r >= R_PT && r < R_PTKS) ? SET_FRAMES : SET_REST;
 }
 
-/* Section i's CSR rows (ca_model_new's) in chunks of four (chunk_t), appended to the model's: the
- * kinematic rows' chunks first, each set sorted by its monomials so that the rows of a chunk share
- * most of theirs; *used counts the columns and coefficients taken so far. Then the section's places,
- * the frame chain's first (needs M->row_of, `place_rows`). A row without coefficients has no place:
- * its doubles stay at the zero the cache starts with. */
-static void chunk_rows(ca_model *M, int i, const int32_t *ip, const int32_t *idx, const double *val, int64_t *used)
+/* The monomials at v = 0, where the kernel evaluates the tables (`to_w`): there u^a v^b kappa^c s^d is
+ * u^(a + 2 c) s^d (kappa = u^2 + v^2), or zero for b > 0. Sets M->top_u, M->top_s, their largest
+ * exponents of u and s, and key_of[k], monomial k's key a (top_s + 1) + d as u^a s^d (-1: zero), the
+ * order of the chunks' columns. */
+static void fold_monomials(ca_model *M, int32_t n_mono, const int32_t *exponents, int32_t *key_of)
 {
-    const int R = CA_REDUCED_ROWS;
-    int32_t order[CA_REDUCED_ROWS], value_of[CA_REDUCED_ROWS];
-    int32_t count = M->first_chunk[i], placed = M->first_place[i];
-    for (int pass = 0; pass < 2; pass++) {               /* the kinematic rows, then the others */
-        int n = 0;
-        for (int r = 0; r < R; r++) {
-            if (kinematic_row(r) != !pass) continue;
-            value_of[r] = -1;
-            if (ip[r + 1] == ip[r]) continue;
-            int k = n++;                                 /* insertion into the sorted order */
-            for (; k > 0 && row_before(ip, idx, r, order[k - 1]); k--) order[k] = order[k - 1];
-            order[k] = r;
+    for (int32_t k = 0; k < n_mono; k++) {
+        const int32_t *e = exponents + 4 * k;
+        if (e[1] > 0) continue;
+        if (e[0] + 2 * e[2] > M->top_u) M->top_u = e[0] + 2 * e[2];
+        if (e[3] > M->top_s) M->top_s = e[3];
+    }
+    for (int32_t k = 0; k < n_mono; k++) {
+        const int32_t *e = exponents + 4 * k;
+        key_of[k] = e[1] > 0 ? -1 : (e[0] + 2 * e[2]) * (M->top_s + 1) + e[3];
+    }
+}
+
+/* A section's CSR rows (ip, idx, val over ca_model_new's monomials) over the monomials at v = 0
+ * (key_of, `fold_monomials`), into fip, fidx, fval: the zero terms left out, each row's terms
+ * sorted by monomial. */
+static void fold_rows(const int32_t *key_of, const int32_t *ip, const int32_t *idx, const double *val,
+                      int32_t *fip, int32_t *fidx, double *fval)
+{
+    int32_t used = 0;
+    fip[0] = 0;
+    for (int r = 0; r < CA_REDUCED_ROWS; r++) {
+        for (int32_t p = ip[r]; p < ip[r + 1]; p++) {
+            const int32_t g = key_of[idx[p]];
+            if (g < 0) continue;
+            int32_t k = used++;                          /* insertion into the row's sorted terms */
+            for (; k > fip[r] && fidx[k - 1] > g; k--) {
+                fidx[k] = fidx[k - 1];
+                fval[k] = fval[k - 1];
+            }
+            fidx[k] = g;
+            fval[k] = val[p];
         }
-        for (int c = 0; c < n; c += 4, count++) {
-            const int lanes = n - c < 4 ? n - c : 4;
-            int32_t at[4] = {0, 0, 0, 0};                /* merge the lanes' monomials */
+        fip[r + 1] = used;
+    }
+}
+
+/* The index of the monomial of key g (`fold_monomials`) in the workspace's: by powers of s, u^a s^d at
+ * d (top_u + 1) + a, each power's run formed by one loop (`evaluate_tables`). The monomial 1 is 0. */
+static int32_t mono_index(const ca_model *M, int32_t g)
+{
+    return g % (M->top_s + 1) * (M->top_u + 1) + g / (M->top_s + 1);
+}
+
+/* The rows of set `set` with coefficients (CSR ip, idx) in the order of their chunks, LANES rows a
+ * chunk (the last fewer), into order; returns their count. Greedy, so that the rows of a chunk share
+ * most of their monomials: the longest row left, then one after another the rows adding the fewest
+ * monomials to the chunk's (the longer first, then the first). in[] marks them: one zero per
+ * monomial key (`fold_monomials`), zero again on return. */
+static int group_rows(const int32_t *ip, const int32_t *idx, int set, char *in, int32_t *order)
+{
+    int32_t left[CA_REDUCED_ROWS];
+    int n_left = 0, n = 0;
+    for (int r = 0; r < CA_REDUCED_ROWS; r++)
+        if (row_set(r) == set && ip[r + 1] > ip[r]) left[n_left++] = r;
+    while (n_left > 0) {
+        const int start = n;
+        for (; n - start < LANES && n_left > 0; n++) {
+            int best = 0;
+            int32_t best_key = INT32_MAX, best_len = 0;
+            for (int k = 0; k < n_left; k++) {
+                const int r = left[k];
+                const int32_t len = ip[r + 1] - ip[r];
+                int32_t fresh = 0;
+                for (int32_t p = ip[r]; p < ip[r + 1]; p++) fresh += !in[idx[p]];
+                const int32_t key = n == start ? -len : fresh;
+                if (key < best_key || (key == best_key && len > best_len)) {
+                    best = k;
+                    best_key = key;
+                    best_len = len;
+                }
+            }
+            order[n] = left[best];
+            for (int32_t p = ip[order[n]]; p < ip[order[n] + 1]; p++) in[idx[p]] = 1;
+            memmove(left + best, left + best + 1, sizeof(int32_t) * (size_t)(n_left - best - 1));
+            n_left--;
+        }
+        for (int c = start; c < n; c++)
+            for (int32_t p = ip[order[c]]; p < ip[order[c] + 1]; p++) in[idx[p]] = 0;
+    }
+    return n;
+}
+
+/* Section i's rows (`fold_rows`) in chunks of LANES (chunk_t, `group_rows` with its marks in[]),
+ * appended to the model's set after set, with their copies to the other places of their rows (needs
+ * M->row_of, `place_rows`). A row without coefficients has no place: its doubles stay at the zero the
+ * cache starts with. used counts the columns, coefficients, chunks and copies taken so far. */
+static void chunk_rows(ca_model *M, int i, const int32_t *ip, const int32_t *idx, const double *val, char *in,
+                       int64_t *used)
+{
+    int32_t order[CA_REDUCED_ROWS], first[CA_REDUCED_ROWS];
+    for (int k = N_SLOTS - 1; k >= 0; k--) first[M->row_of[k]] = k;   /* each row's first place */
+    int32_t *chunk_at = M->chunk_at + (N_SETS + 1) * i, count = chunk_at[0] = (int32_t)used[2];
+    for (int set = 0; set < N_SETS; set++) {
+        const int n = group_rows(ip, idx, set, in, order);
+        for (int c = 0; c < n; c += LANES, count++) {
+            int32_t row[LANES], at[LANES] = {0};        /* merge the lanes' monomials */
             chunk_t *ch = M->chunks + count;
-            *ch = (chunk_t){0, used[0], used[1]};
+            *ch = (chunk_t){.n_cols = 0, .n_copies = 0, .cols = used[0], .coef = used[1], .copies = used[3]};
+            for (int l = 0; l < LANES; l++) {
+                row[l] = order[c + l < n ? c + l : n - 1];
+                ch->to[l] = first[row[l]];
+            }
             for (;;) {
                 int32_t next = INT32_MAX;
-                for (int l = 0; l < lanes; l++) {
-                    const int r = order[c + l];
+                for (int l = 0; l < LANES; l++) {
+                    const int r = row[l];
                     if (ip[r] + at[l] < ip[r + 1] && idx[ip[r] + at[l]] < next) next = idx[ip[r] + at[l]];
                 }
-                if (next == INT32_MAX) break;
-                M->chunk_cols[used[0]++] = next;
-                for (int l = 0; l < 4; l++) {
-                    const int r = l < lanes ? order[c + l] : -1;
-                    const int has = r >= 0 && ip[r] + at[l] < ip[r + 1] && idx[ip[r] + at[l]] == next;
+                const int pad = next == INT32_MAX;
+                if (pad && ch->n_cols % 2 == 0) break;
+                M->chunk_cols[used[0]++] = pad ? 0 : mono_index(M, next);
+                for (int l = 0; l < LANES; l++) {
+                    const int r = row[l];
+                    const int has = !pad && ip[r] + at[l] < ip[r + 1] && idx[ip[r] + at[l]] == next;
                     M->chunk_coef[used[1]++] = has ? val[ip[r] + at[l]++] : 0.0;
                 }
                 ch->n_cols++;
             }
-            for (int l = 0; l < lanes; l++) value_of[order[c + l]] = 4 * count + l;
+            for (int l = 0; l < LANES && c + l < n; l++)   /* the other places of the lanes' rows */
+                for (int k = 0; k < N_SLOTS; k++)
+                    if (M->row_of[k] == row[l] && k != first[row[l]]) {
+                        M->copies[used[3]++] = (place_t){l, k};
+                        ch->n_copies++;
+                    }
         }
-        for (int k = 0; k < N_SLOTS; k++) {              /* the places of this set's values */
-            const int r = M->row_of[k];
-            if (kinematic_row(r) == !pass && value_of[r] >= 0) M->places[placed++] = (place_t){value_of[r], k};
-        }
-        if (!pass) {
-            M->kinematic_chunks[i] = count;
-            M->kinematic_places[i] = placed;
-        }
+        chunk_at[set + 1] = count;
     }
-    M->first_chunk[i + 1] = count;
-    M->first_place[i + 1] = placed;
+    used[2] = count;
+}
+
+/* Whether two sections' CSR rows (ca_model_new's) are the same, to the bit. */
+static int same_rows(const int32_t *ip, const int32_t *idx, const double *val, const int32_t *ip2,
+                     const int32_t *idx2, const double *val2)
+{
+    return !memcmp(ip, ip2, sizeof(int32_t) * (CA_REDUCED_ROWS + 1))
+           && !memcmp(idx, idx2, sizeof(int32_t) * (size_t)ip[CA_REDUCED_ROWS])
+           && !memcmp(val, val2, sizeof(double) * (size_t)ip[CA_REDUCED_ROWS]);
 }
 
 ca_model *ca_model_new(int32_t n_sections, int32_t n_mono, const int32_t *exponents, const int32_t *indptr,
@@ -358,43 +453,66 @@ ca_model *ca_model_new(int32_t n_sections, int32_t n_mono, const int32_t *expone
     const int N = n_sections, n = 3 * n_sections, R = CA_REDUCED_ROWS;
     M->N = N;
     M->n = n;
-    M->n_mono = n_mono;
-    M->exponents = copy_of(exponents, sizeof(int32_t) * 4 * (size_t)n_mono);
-    M->first_chunk = malloc(sizeof(int32_t) * (size_t)(N + 1));
-    M->kinematic_chunks = malloc(sizeof(int32_t) * (size_t)N);
-    M->chunks = malloc(sizeof(chunk_t) * (size_t)N * (R / 4 + 2));   /* each set of rows: a chunk short at most */
-    M->places = malloc(sizeof(place_t) * (size_t)N * N_SLOTS);
-    M->first_place = malloc(sizeof(int32_t) * (size_t)(N + 1));
-    M->kinematic_places = malloc(sizeof(int32_t) * (size_t)N);
+    int64_t nnz = 0, widest = 1;   /* the coefficients of all sections, and the most of one */
+    for (int i = 0; i < N; i++) {
+        const int64_t k = indptr[(size_t)i * (R + 1) + R];
+        nnz += k;
+        if (k > widest) widest = k;
+    }
+    const int64_t chunks = (int64_t)N * (R / LANES + N_SETS);   /* each set of rows: a chunk short at most */
+    int32_t *key_of = malloc(sizeof(int32_t) * (size_t)n_mono), *fip = malloc(sizeof(int32_t) * (R + 1));
+    int32_t *fidx = malloc(sizeof(int32_t) * (size_t)widest);
+    double *fval = malloc(sizeof(double) * (size_t)widest);
+    int64_t *start_of = malloc(sizeof(int64_t) * (size_t)N);   /* where each section's coefficients begin */
+    M->chunks = malloc(sizeof(chunk_t) * (size_t)chunks);
+    M->chunk_at = malloc(sizeof(int32_t) * (size_t)((N_SETS + 1) * N));
+    M->chunk_cols = malloc(sizeof(int32_t) * (size_t)(nnz + chunks));       /* a union has at most its */
+    M->chunk_coef = malloc(sizeof(double) * LANES * (size_t)(nnz + chunks));   /* rows' monomials, and a pad */
+    M->copies = malloc(sizeof(place_t) * (size_t)N * N_SLOTS);
     M->cache = calloc((size_t)N, sizeof(tables_t));   /* zero: the places of rows without coefficients */
     M->cache_w = malloc(sizeof(double) * 3 * (size_t)N);
     M->cached = calloc((size_t)N, sizeof(int32_t));
-    if (!M->exponents || !M->first_chunk || !M->kinematic_chunks || !M->chunks || !M->places
-        || !M->first_place || !M->kinematic_places || !M->cache || !M->cache_w || !M->cached || place_rows(M)) {
+    const size_t n_params = parameters(M, NULL);
+    double *p = copy_of(params, sizeof(double) * n_params);
+    int ok = key_of && fip && fidx && fval && start_of && M->chunks && M->chunk_at && M->chunk_cols && M->chunk_coef
+             && M->copies && M->cache && M->cache_w && M->cached && p && !place_rows(M);
+    char *in = NULL;                       /* group_rows' marks */
+    if (ok) {
+        fold_monomials(M, n_mono, exponents, key_of);
+        in = calloc((size_t)(M->top_u + 1) * (size_t)(M->top_s + 1), 1);
+        ok = in != NULL;
+    }
+    if (ok) {
+        int64_t used[4] = {0, 0, 0, 0}, start = 0;   /* columns, coefficients, chunks, copies */
+        for (int i = 0; i < N; i++) {
+            const int32_t *ip = indptr + (size_t)i * (R + 1);
+            int j = 0;                                   /* an earlier section of the same table */
+            while (j < i && !same_rows(ip, indices + start, data + start, indptr + (size_t)j * (R + 1),
+                                       indices + start_of[j], data + start_of[j])) j++;
+            start_of[i] = start;
+            if (j < i) {                                 /* shares its chunks */
+                memcpy(M->chunk_at + (N_SETS + 1) * i, M->chunk_at + (N_SETS + 1) * j, sizeof(int32_t) * (N_SETS + 1));
+            } else {
+                fold_rows(key_of, ip, indices + start, data + start, fip, fidx, fval);
+                chunk_rows(M, i, fip, fidx, fval, in, used);
+            }
+            start += ip[R];
+        }
+        parameters(M, p);
+        M->Kmax = p[n_params - 2];
+        M->mu = p[n_params - 1];
+    }
+    free(key_of);
+    free(fip);
+    free(fidx);
+    free(fval);
+    free(start_of);
+    free(in);
+    if (!ok) {
+        free(p);
         ca_model_free(M);
         return NULL;
     }
-    for (int k = 0; k < 4 * n_mono; k++)
-        if (exponents[k] > M->top_of[k % 4]) M->top_of[k % 4] = exponents[k];
-    for (int v = 0; v < 4; v++) if (M->top_of[v] > M->top) M->top = M->top_of[v];
-    int64_t nnz = 0;
-    for (int i = 0; i < N; i++) nnz += indptr[(size_t)i * (R + 1) + R];
-    M->chunk_cols = malloc(sizeof(int32_t) * (size_t)(nnz ? nnz : 1));       /* a union has at most */
-    M->chunk_coef = malloc(sizeof(double) * 4 * (size_t)(nnz ? nnz : 1));   /* its rows' monomials */
-    size_t n_params = parameters(M, NULL);
-    double *p = copy_of(params, sizeof(double) * n_params);
-    if (!M->chunk_cols || !M->chunk_coef || !p) { free(p); ca_model_free(M); return NULL; }
-    int64_t used[2] = {0, 0}, start = 0;   /* columns, coefficients */
-    M->first_chunk[0] = 0;
-    M->first_place[0] = 0;
-    for (int i = 0; i < N; i++) {
-        const int32_t *ip = indptr + (size_t)i * (R + 1);
-        chunk_rows(M, i, ip, indices + start, data + start, used);
-        start += ip[R];
-    }
-    parameters(M, p);
-    M->Kmax = p[n_params - 2];
-    M->mu = p[n_params - 1];
     double *s = calloc(workspace(M, NULL), sizeof(double));
     if (!s) { ca_model_free(M); return NULL; }
     workspace(M, s);
@@ -404,18 +522,14 @@ ca_model *ca_model_new(int32_t n_sections, int32_t n_mono, const int32_t *expone
 void ca_model_free(ca_model *M)
 {
     if (!M) return;
-    free(M->exponents);
-    free(M->first_chunk);
-    free(M->kinematic_chunks);
     free(M->chunks);
-    free(M->places);
-    free(M->first_place);
-    free(M->kinematic_places);
+    free(M->chunk_at);
+    free(M->chunk_cols);
+    free(M->chunk_coef);
+    free(M->copies);
     free(M->cache);
     free(M->cache_w);
     free(M->cached);
-    free(M->chunk_cols);
-    free(M->chunk_coef);
     free(M->m);      /* the packed parameters */
     free(M->mono);   /* the workspace */
     free(M);
@@ -425,44 +539,36 @@ int32_t ca_model_dof(const ca_model *M) { return M->n; }
 
 /* -- the tables -- */
 
-/* The reduced rows of section i at w, the section's table times the monomials in (u, v, kappa = u^2 + v^2,
- * s) (see `symbolic`), put in their places in t: every row, or without dynamics only those of the frame
- * chain (Rt, Rtk, pt, ptk; the rest of t is left as it was). */
-HOT static void evaluate_tables(ca_model *M, int i, const double *w, int dynamics, tables_t *t)
+/* The reduced rows of section i at w = (u, 0, s) (`to_w`), the section's table times the monomials u^a s^b
+ * (`fold_monomials`), put in their places in t: those of the first `level` sets of rows (N_SETS: every
+ * row; the rest of t is left as it was). */
+HOT static void evaluate_tables(ca_model *M, int i, const double *w, int level, tables_t *t)
 {
-    const double x[4] = {w[0], w[1], w[0] * w[0] + w[1] * w[1], w[2]};
-    const int stride = M->top + 1;
-    double *pw = M->powers;
-    for (int v = 0; v < 4; v++) {
-        pw[v * stride] = 1.0;
-        for (int d = 1; d <= M->top_of[v]; d++) pw[v * stride + d] = pw[v * stride + d - 1] * x[v];
-    }
-    const int32_t *e = M->exponents;
-    for (int k = 0; k < M->n_mono; k++, e += 4)
-        M->mono[k] = pw[e[0]] * pw[stride + e[1]] * pw[2 * stride + e[2]] * pw[3 * stride + e[3]];
-    const double *mono = M->mono;
-    const int32_t end = dynamics ? M->first_chunk[i + 1] : M->kinematic_chunks[i];
-    for (int32_t k = M->first_chunk[i]; k < end; k++) {   /* four rows at a time, a monomial after another */
-        const chunk_t *ch = M->chunks + k;
+    double *pu = M->powers, *ps = M->powers + M->top_u + 1, *mono = M->mono;
+    pu[0] = ps[0] = 1.0;
+    for (int d = 1; d <= M->top_u; d++) pu[d] = pu[d - 1] * w[0];
+    for (int d = 1; d <= M->top_s; d++) ps[d] = ps[d - 1] * w[2];
+    for (int b = 0; b <= M->top_s; b++)
+        for (int a = 0; a <= M->top_u; a++) mono[b * (M->top_u + 1) + a] = pu[a] * ps[b];
+    double *slot = (double *)t, *value = M->values;
+    const int32_t *chunk_at = M->chunk_at + (N_SETS + 1) * i;
+    const chunk_t *ch = M->chunks + chunk_at[0], *end = M->chunks + chunk_at[level];
+    for (; ch < end; ch++) {                             /* LANES rows at a time, a monomial after another */
         const int32_t *cols = M->chunk_cols + ch->cols;
         const double *coef = M->chunk_coef + ch->coef;
-        double a[4] = {0.0, 0.0, 0.0, 0.0}, b[4] = {0.0, 0.0, 0.0, 0.0};   /* even and odd monomials: */
-        int32_t p = 0;                                                      /* two chains of additions */
-        for (; p + 2 <= ch->n_cols; p += 2, coef += 8) {
+        double a[LANES] = {0.0}, b[LANES] = {0.0};          /* even and odd monomials: */
+        for (int32_t p = 0; p < ch->n_cols; p += 2, coef += 2 * LANES) {   /* two chains of additions */
             const double m0 = mono[cols[p]], m1 = mono[cols[p + 1]];
-            for (int l = 0; l < 4; l++) {
+            for (int l = 0; l < LANES; l++) {
                 a[l] += coef[l] * m0;
-                b[l] += coef[4 + l] * m1;
+                b[l] += coef[LANES + l] * m1;
             }
         }
-        if (p < ch->n_cols)
-            for (int l = 0; l < 4; l++) a[l] += coef[l] * mono[cols[p]];
-        double *value = M->values + 4 * (int64_t)k;
-        for (int l = 0; l < 4; l++) value[l] = a[l] + b[l];
+        for (int l = 0; l < LANES; l++) value[l] = a[l] + b[l];
+        for (int l = 0; l < LANES; l++) slot[ch->to[l]] = value[l];
+        const place_t *c = M->copies + ch->copies;
+        for (int32_t q = 0; q < ch->n_copies; q++) slot[c[q].to] = value[c[q].from];
     }
-    double *slot = (double *)t;
-    const int32_t last = dynamics ? M->first_place[i + 1] : M->kinematic_places[i];
-    for (int32_t k = M->first_place[i]; k < last; k++) slot[M->places[k].to] = M->values[M->places[k].from];
 }
 
 /* -- the recursion -- */
@@ -680,11 +786,11 @@ HOT static void recursion(ca_model *M, int dynamics, int coriolis, const double 
     for (int i = 0; i < N; i++) {
         const int P = 3 * i;
         const double *wi = M->w + 3 * i;                 /* tables depend on w only: the Jacobian's dq */
-        const int32_t need = dynamics ? 2 : 1;           /* cached: 1 the frame chain's rows, 2 all */
-        if (M->cached[i] < need || memcmp(M->cache_w + 3 * i, wi, 3 * sizeof(double))) {   /* columns reuse them */
-            evaluate_tables(M, i, wi, dynamics, M->cache + i);
+        const int32_t level = dynamics ? N_SETS : SET_FRAMES + 1;   /* the sets of rows needed */
+        if (M->cached[i] < level || memcmp(M->cache_w + 3 * i, wi, 3 * sizeof(double))) {   /* columns reuse them */
+            evaluate_tables(M, i, wi, level, M->cache + i);
             memcpy(M->cache_w + 3 * i, wi, 3 * sizeof(double));
-            M->cached[i] = need;
+            M->cached[i] = level;
         }
         const tables_t *tp = M->cache + i;
         const double *Q = M->Q + 9 * i;

@@ -942,32 +942,34 @@ static double elastic_force(const ca_model *M, int k, double l)
     return (M->Kmin[k] + M->Kmax * (above + below)) * l;
 }
 
-/* Solve A x = b in place (b becomes x) for a symmetric positive definite A (n x n, overwritten by its
- * Cholesky factor L, with 1 / L_jj on the diagonal: one division a column, multiplications after it).
- * Returns 1 if A is not positive definite. */
+/* Solve A x = b in place (b becomes x) for a symmetric positive definite A (n x n, both triangles
+ * stored) by A = L D L^T, L unit lower: no square root, and one division a column. The factorization
+ * overwrites A: L below the diagonal, 1 / D_jj on it, and U = L D (the unscaled L_ij D_jj, what the
+ * later columns need) above it, at the transposed place. Returns 1 if A is not positive definite. */
 HOT static int cholesky_solve(double *A, double *b, int n)
 {
     for (int j = 0; j < n; j++) {
         double d = A[j * n + j];
-        for (int k = 0; k < j; k++) d -= A[j * n + k] * A[j * n + k];
+        for (int k = 0; k < j; k++) d -= A[k * n + j] * A[j * n + k];           /* U_jk L_jk */
         if (!(d > 0.0)) return 1;
-        const double inv = 1.0 / sqrt(d);
+        const double inv = 1.0 / d;
         A[j * n + j] = inv;
         for (int i = j + 1; i < n; i++) {
-            double v = A[i * n + j];
-            for (int k = 0; k < j; k++) v -= A[i * n + k] * A[j * n + k];
-            A[i * n + j] = v * inv;
+            double u = A[i * n + j];
+            for (int k = 0; k < j; k++) u -= A[k * n + i] * A[j * n + k];       /* U_ik L_jk */
+            A[j * n + i] = u;
+            A[i * n + j] = u * inv;
         }
     }
-    for (int i = 0; i < n; i++) {
+    for (int i = 0; i < n; i++) {                                               /* L y = b */
         double v = b[i];
         for (int k = 0; k < i; k++) v -= A[i * n + k] * b[k];
-        b[i] = v * A[i * n + i];
+        b[i] = v;
     }
-    for (int i = n - 1; i >= 0; i--) {
-        double v = b[i];
+    for (int i = n - 1; i >= 0; i--) {                                          /* L^T x = D^-1 y */
+        double v = b[i] * A[i * n + i];
         for (int k = i + 1; k < n; k++) v -= A[k * n + i] * b[k];
-        b[i] = v * A[i * n + i];
+        b[i] = v;
     }
     return 0;
 }

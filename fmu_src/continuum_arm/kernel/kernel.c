@@ -92,6 +92,7 @@ struct ca_model {
     double *cache_w;
     int32_t *cached;                       /* the level evaluated (`evaluate_tables`) */
     double *m, *Ixx, *RJ, *pJ, *g, *B, *c, *Kmin, *lmin, *lmax, *D, Kmax, mu;
+    double *exp_span;                      /* exp(2 mu (lmax - lmin)) of each actuator, 0 if above exp(EXP_MAX) */
     /* workspace */
     double *mono, *powers, *values;
     double *a, *A, *ad, *Ad, *a2, *A2, *ad2, *Ad2, *b, *ab, *AX, *Mw, *Gw, *Fw, *Md, *grad;
@@ -213,6 +214,7 @@ static size_t workspace(ca_model *M, double *base)
     const size_t N = M->N, n = M->n;
     size_t used = 0;
     TAKE(mono, (M->top_u + 1) * (M->top_s + 1));
+    TAKE(exp_span, n);
     TAKE(powers, M->top_u + M->top_s + 2);
     TAKE(values, LANES);
     TAKE(a, 3 * n);
@@ -516,6 +518,10 @@ ca_model *ca_model_new(int32_t n_sections, int32_t n_mono, const int32_t *expone
     double *s = calloc(workspace(M, NULL), sizeof(double));
     if (!s) { ca_model_free(M); return NULL; }
     workspace(M, s);
+    for (int k = 0; k < M->n; k++) {
+        const double span = 2.0 * M->mu * (M->lmax[k] - M->lmin[k]);
+        M->exp_span[k] = span <= EXP_MAX ? exp(span) : 0.0;
+    }
     return M;
 }
 
@@ -934,12 +940,19 @@ HOT static void inertia_to_q(ca_model *M)
         }
 }
 
-/* K(l) l of one actuator (Eq. 56, Sec. 4.3), K through 1 +- tanh(y) = 2 expit(+-2 y) as actuation.py does. */
+/* K(l) l of one actuator (Eq. 56, Sec. 4.3), K through 1 +- tanh(y) = 2 expit(+-2 y) as actuation.py does:
+ * above = 1 / (1 + exp(a)), below = 1 / (1 + exp(b)). As a + b = 2 mu (lmax - lmin) > 0, one exp suffices:
+ * that of the smaller |argument| (at most mu (lmax - lmin) if positive: no overflow), the other exp_span / it,
+ * an expit below exp(-mu (lmax - lmin)) whose rounding is lost in K's (inf if it overflows: expit 0 where
+ * actuation.py's clamp gives 1e-304). Both exps, clamped as actuation.py's, if exp_span is not finite. */
 static double elastic_force(const ca_model *M, int k, double l)
 {
-    const double above = 1.0 / (1.0 + exp(fmin(-2.0 * M->mu * (l - M->lmax[k]), EXP_MAX)));
-    const double below = 1.0 / (1.0 + exp(fmin(2.0 * M->mu * (l - M->lmin[k]), EXP_MAX)));
-    return (M->Kmin[k] + M->Kmax * (above + below)) * l;
+    const double a = -2.0 * M->mu * (l - M->lmax[k]), b = 2.0 * M->mu * (l - M->lmin[k]), span = M->exp_span[k];
+    double ea, eb;
+    if (span == 0.0) ea = exp(fmin(a, EXP_MAX)), eb = exp(fmin(b, EXP_MAX));
+    else if (fabs(a) <= fabs(b)) ea = exp(a), eb = span / ea;
+    else eb = exp(b), ea = span / eb;
+    return (M->Kmin[k] + M->Kmax * (1.0 / (1.0 + ea) + 1.0 / (1.0 + eb))) * l;
 }
 
 /* Solve A x = b in place (b becomes x) for a symmetric positive definite A (n x n, both triangles

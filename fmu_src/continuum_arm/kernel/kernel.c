@@ -21,6 +21,7 @@
  */
 #include "kernel.h"
 
+#include <float.h>
 #include <math.h>
 #include <stdlib.h>
 #include <string.h>
@@ -958,13 +959,16 @@ static double elastic_force(const ca_model *M, int k, double l)
 /* Solve A x = b in place (b becomes x) for a symmetric positive definite A (n x n, both triangles
  * stored) by A = L D L^T, L unit lower: no square root, and one division a column. The factorization
  * overwrites A: L below the diagonal, 1 / D_jj on it, and U = L D (the unscaled L_ij D_jj, what the
- * later columns need) above it, at the transposed place. Returns 1 if A is not positive definite. */
+ * later columns need) above it, at the transposed place. Returns 1 if A is not positive definite to
+ * working precision: a pivot D_jj at most n eps A_jj, the rounding of its sum (a singular A, whose last
+ * pivot is rounding of either sign). */
 HOT static int cholesky_solve(double *A, double *b, int n)
 {
     for (int j = 0; j < n; j++) {
-        double d = A[j * n + j];
+        const double a = A[j * n + j];
+        double d = a;
         for (int k = 0; k < j; k++) d -= A[k * n + j] * A[j * n + k];           /* U_jk L_jk */
-        if (!(d > 0.0)) return 1;
+        if (!(d > n * DBL_EPSILON * a)) return 1;
         const double inv = 1.0 / d;
         A[j * n + j] = inv;
         for (int i = j + 1; i < n; i++) {

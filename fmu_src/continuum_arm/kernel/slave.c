@@ -443,8 +443,8 @@ static void drop_solver(ca_slave *s)
 }
 
 /* The outputs of the pose q, dq: the tips and their frames, with `velocities` their velocities too, from
- * one pass of the recursion (without velocities one that carries no derivatives of the frames: 28 % fewer
- * instructions, the tables being most of what is left). */
+ * one pass of the recursion (without velocities one that carries no derivatives of the frames, the
+ * cheaper one). */
 static void tip_outputs(ca_slave *s, ca_model *model, const double *q, const double *dq, int velocities)
 {
     double *R = s->value + s->at.frame;

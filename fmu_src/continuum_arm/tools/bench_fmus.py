@@ -5,8 +5,8 @@ Measured in one run, on the planar_bending inputs (Sec. 5.4, 12 s; 1 s with --qu
 - the standalone FMU (C only), the pythonfmu FMU of this checkout and the pythonfmu FMU of the baseline
   commit (REV, default BASELINE: main before the C slave), each built here;
 - in OSP libcosim and in fmpy (each run in a fresh Python, so that the FMUs' slave modules never meet,
-  best of REPEATS), as times real time, at communication steps STEPS, and in libcosim at 1 ms with the process pinned to
-  one CPU;
+  best of REPEATS), as times real time, at communication steps STEPS, and in libcosim at 1 ms with the
+  process pinned to one CPU;
 - in a C host (bench_host.c, compiled here with the kernel, the CVODE driver and the C slave), best of
   REPEATS runs: the time from dlopen to the end of the first doStep, the resident memory with one
   instance, and the time of a doStep beside the time of the integration it runs (the same CVODE solver
